@@ -1,0 +1,2 @@
+//! Placeholder; replaced by the physics demo.
+fn main() {}
