@@ -2,5 +2,9 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod config;
+pub mod curiosity;
+pub mod gail;
 pub mod heads;
 pub mod nn;
+pub mod policy;

@@ -1,0 +1,344 @@
+//! The inference-side policy: observation normaliser, actor network and categorical heads.
+
+use crate::heads::ActionBranches;
+use crate::nn::{Mlp, Network};
+use rand::Rng;
+
+/// Running observation normalisation as ML-Agents does it: mean and variance are updated with
+/// every batch of experience (Chan et al.'s parallel algorithm), starting from mean 0, variance 1
+/// and one pseudo-step, and observations are mapped to `clip((x − μ)/σ, −5, 5)`.
+#[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct ObsNormalizer {
+    mean: Vec<f64>,
+    /// Sum of squared deviations (ML-Agents' `running_variance`).
+    m2: Vec<f64>,
+    count: f64,
+    /// `f32` mean and `1/σ`, refreshed after each update for the hot path.
+    mean_f32: Vec<f32>,
+    inv_std: Vec<f32>,
+}
+
+/// The clip ML-Agents applies to normalised observations, ±5.
+pub const NORMALIZATION_CLIP: f32 = 5.0;
+
+impl ObsNormalizer {
+    /// The initial state for `dim` observations.
+    pub fn new(dim: usize) -> Self {
+        ObsNormalizer {
+            mean: vec![0.0; dim],
+            m2: vec![1.0; dim],
+            count: 1.0,
+            mean_f32: vec![0.0; dim],
+            inv_std: vec![1.0; dim],
+        }
+    }
+
+    /// Observation width.
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Current mean.
+    pub fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    /// Current variance `m2 / count`.
+    pub fn variance(&self) -> Vec<f64> {
+        self.m2.iter().map(|m| m / self.count).collect()
+    }
+
+    /// Folds a batch of rows (`rows.len()` a multiple of the width) into the statistics:
+    /// `μ' = μ + Σ(x − μ)/n'`, `M2' = M2 + Σ(x − μ')(x − μ)`, as ML-Agents' `update_normalization`.
+    pub fn update(&mut self, rows: &[f32]) {
+        let d = self.dim();
+        if d == 0 {
+            return;
+        }
+        let n = rows.len() / d;
+        if n == 0 {
+            return;
+        }
+        let total = self.count + n as f64;
+        for j in 0..d {
+            let old = self.mean[j];
+            let sum: f64 = rows.chunks_exact(d).map(|r| r[j] as f64 - old).sum();
+            let new = old + sum / total;
+            let m2: f64 = rows
+                .chunks_exact(d)
+                .map(|r| (r[j] as f64 - new) * (r[j] as f64 - old))
+                .sum();
+            self.mean[j] = new;
+            self.m2[j] += m2;
+        }
+        self.count = total;
+        for j in 0..d {
+            self.mean_f32[j] = self.mean[j] as f32;
+            self.inv_std[j] = (1.0 / (self.m2[j] / self.count).sqrt().max(1e-8)) as f32;
+        }
+    }
+
+    /// Normalises rows from `input` into `out` (same length).
+    pub fn normalize(&self, input: &[f32], out: &mut [f32]) {
+        let d = self.dim();
+        for (ri, ro) in input.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+            for j in 0..d {
+                ro[j] = ((ri[j] - self.mean_f32[j]) * self.inv_std[j])
+                    .clamp(-NORMALIZATION_CLIP, NORMALIZATION_CLIP);
+            }
+        }
+    }
+}
+
+/// A trained policy on its own: what a deployment needs to act (see [`crate::Trainer::policy`] and,
+/// with the `serde` feature, `Policy::save` / `Policy::load`).
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Policy {
+    obs_dim: usize,
+    branches: ActionBranches,
+    actor: Mlp,
+    normalizer: Option<ObsNormalizer>,
+    #[cfg_attr(feature = "serde", serde(skip))]
+    scratch_obs: Vec<f32>,
+    #[cfg_attr(feature = "serde", serde(skip))]
+    scratch_probs: Vec<f32>,
+}
+
+/// Why a policy cannot act on the given buffers.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ShapeError {
+    /// A buffer has the wrong length.
+    #[error("{what} has {found} values, expected {expected}")]
+    Length {
+        /// Which buffer.
+        what: &'static str,
+        /// Required length.
+        expected: usize,
+        /// Given length.
+        found: usize,
+    },
+    /// An observation is NaN or infinite.
+    #[error("observation value {index} is not finite")]
+    NonFinite {
+        /// Index in the flat buffer.
+        index: usize,
+    },
+}
+
+impl Policy {
+    /// Assembles a policy; `actor` maps `obs_dim` inputs to `branches.total()` logits.
+    ///
+    /// # Errors
+    /// [`ShapeError::Length`] if the network's widths do not fit.
+    pub fn new(
+        obs_dim: usize,
+        branches: ActionBranches,
+        actor: Mlp,
+        normalizer: Option<ObsNormalizer>,
+    ) -> Result<Self, ShapeError> {
+        if actor.input_dim() != obs_dim {
+            return Err(ShapeError::Length {
+                what: "actor input",
+                expected: obs_dim,
+                found: actor.input_dim(),
+            });
+        }
+        if actor.output_dim() != branches.total() {
+            return Err(ShapeError::Length {
+                what: "actor output",
+                expected: branches.total(),
+                found: actor.output_dim(),
+            });
+        }
+        if let Some(n) = &normalizer
+            && n.dim() != obs_dim
+        {
+            return Err(ShapeError::Length {
+                what: "normaliser",
+                expected: obs_dim,
+                found: n.dim(),
+            });
+        }
+        Ok(Policy {
+            obs_dim,
+            branches,
+            actor,
+            normalizer,
+            scratch_obs: Vec::new(),
+            scratch_probs: Vec::new(),
+        })
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Action branches.
+    pub fn branches(&self) -> &ActionBranches {
+        &self.branches
+    }
+
+    /// The actor network.
+    pub fn actor(&self) -> &Mlp {
+        &self.actor
+    }
+
+    pub(crate) fn actor_mut(&mut self) -> &mut Mlp {
+        &mut self.actor
+    }
+
+    /// The observation normaliser, if enabled.
+    pub fn normalizer(&self) -> Option<&ObsNormalizer> {
+        self.normalizer.as_ref()
+    }
+
+    pub(crate) fn normalizer_mut(&mut self) -> Option<&mut ObsNormalizer> {
+        self.normalizer.as_mut()
+    }
+
+    /// Normalises `obs` into `out` (a copy if normalisation is off).
+    pub fn normalize_into(&self, obs: &[f32], out: &mut [f32]) {
+        match &self.normalizer {
+            Some(n) => n.normalize(obs, out),
+            None => out.copy_from_slice(obs),
+        }
+    }
+
+    fn check(&self, obs: &[f32], actions: &[usize]) -> Result<usize, ShapeError> {
+        if obs.len() % self.obs_dim.max(1) != 0 || obs.is_empty() {
+            return Err(ShapeError::Length {
+                what: "observations",
+                expected: self.obs_dim,
+                found: obs.len(),
+            });
+        }
+        let n = obs.len() / self.obs_dim;
+        if actions.len() != n * self.branches.len() {
+            return Err(ShapeError::Length {
+                what: "actions",
+                expected: n * self.branches.len(),
+                found: actions.len(),
+            });
+        }
+        if let Some(index) = obs.iter().position(|x| !x.is_finite()) {
+            return Err(ShapeError::NonFinite { index });
+        }
+        Ok(n)
+    }
+
+    /// Samples actions (one per branch per agent) for a batch of raw observations
+    /// (`obs.len() == n_agents * obs_dim`), writing each agent's joint log-probability into
+    /// `log_probs` if given.
+    ///
+    /// # Errors
+    /// [`ShapeError`] for mismatched buffers or non-finite observations.
+    pub fn act<R: Rng + ?Sized>(
+        &mut self,
+        obs: &[f32],
+        actions: &mut [usize],
+        mut log_probs: Option<&mut [f32]>,
+        rng: &mut R,
+    ) -> Result<(), ShapeError> {
+        let n = self.check(obs, actions)?;
+        if let Some(lp) = &log_probs
+            && lp.len() != n
+        {
+            return Err(ShapeError::Length {
+                what: "log_probs",
+                expected: n,
+                found: lp.len(),
+            });
+        }
+        let Policy {
+            branches,
+            actor,
+            normalizer,
+            scratch_obs,
+            scratch_probs,
+            ..
+        } = self;
+        let logits = forward_normalized(actor, normalizer.as_ref(), scratch_obs, obs, n);
+        let (total, nb) = (branches.total(), branches.len());
+        scratch_probs.resize(total, 0.0);
+        for i in 0..n {
+            let lp = branches.sample(
+                &logits[i * total..(i + 1) * total],
+                &mut actions[i * nb..(i + 1) * nb],
+                scratch_probs,
+                rng,
+            );
+            if let Some(out) = log_probs.as_deref_mut() {
+                out[i] = lp;
+            }
+        }
+        Ok(())
+    }
+
+    /// The most probable action of each branch for each agent (deterministic deployment).
+    ///
+    /// # Errors
+    /// [`ShapeError`] for mismatched buffers or non-finite observations.
+    pub fn act_greedy(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), ShapeError> {
+        let n = self.check(obs, actions)?;
+        let Policy {
+            branches,
+            actor,
+            normalizer,
+            scratch_obs,
+            ..
+        } = self;
+        let logits = forward_normalized(actor, normalizer.as_ref(), scratch_obs, obs, n);
+        let (total, nb) = (branches.total(), branches.len());
+        for i in 0..n {
+            branches.greedy(
+                &logits[i * total..(i + 1) * total],
+                &mut actions[i * nb..(i + 1) * nb],
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Normalises `obs` (`n` rows) into `scratch` and runs `actor` on it.
+pub(crate) fn forward_normalized<'a>(
+    actor: &'a mut Mlp,
+    normalizer: Option<&ObsNormalizer>,
+    scratch: &mut Vec<f32>,
+    obs: &[f32],
+    n: usize,
+) -> &'a [f32] {
+    if scratch.len() < obs.len() {
+        scratch.resize(obs.len(), 0.0);
+    }
+    let buf = &mut scratch[..obs.len()];
+    match normalizer {
+        Some(norm) => norm.normalize(obs, buf),
+        None => buf.copy_from_slice(obs),
+    }
+    actor.forward(buf, n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normaliser_tracks_mean_and_variance() {
+        let mut n = ObsNormalizer::new(1);
+        let data: Vec<f32> = (0..10_000).map(|i| 3.0 + (i % 7) as f32).collect();
+        for chunk in data.chunks(100) {
+            n.update(chunk);
+        }
+        let mean = data.iter().map(|&x| x as f64).sum::<f64>() / data.len() as f64;
+        assert!((n.mean()[0] - mean).abs() < 1e-3);
+        let var = data.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / data.len() as f64;
+        assert!((n.variance()[0] - var).abs() / var < 1e-2);
+        let mut out = [0.0];
+        n.normalize(&[1e6], &mut out);
+        assert_eq!(out[0], NORMALIZATION_CLIP);
+    }
+}
