@@ -2,6 +2,24 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+mod encoder;
+mod error;
+mod feedback;
+mod imu;
+mod ips;
+mod lidar;
 mod raycast;
+mod sensor;
+mod state;
+mod world2d;
 
+pub use encoder::{Direction, EncoderReading, IncrementalEncoder};
+pub use error::SensorError;
+pub use feedback::FeedbackSensor;
+pub use imu::{EulerAngles, GRAVITY, Imu, ImuReading, YawRange, wrap_angle};
+pub use ips::Ips;
+pub use lidar::{Lidar2d, LidarConfig, LidarTruth};
 pub use raycast::RayCast2d;
+pub use sensor::{GaussianNoise, Sensor, UpdateClock};
+pub use state::BodyState;
+pub use world2d::{Boundary, World2d};

@@ -1,0 +1,107 @@
+//! Typed errors of the sensor constructors and buffer-filling calls.
+
+/// A sensor configuration or call that cannot work.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SensorError {
+    /// A parameter is NaN or infinite where a finite value is required.
+    #[error("sensor parameter `{name}` must be finite, got {value}")]
+    NotFinite {
+        /// The parameter's name.
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+    },
+    /// A parameter that must be strictly positive is zero or negative.
+    #[error("sensor parameter `{name}` must be > 0, got {value}")]
+    NotPositive {
+        /// The parameter's name.
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+    },
+    /// A parameter that must be non-negative is negative.
+    #[error("sensor parameter `{name}` must be >= 0, got {value}")]
+    Negative {
+        /// The parameter's name.
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+    },
+    /// An interval whose lower end is not below its upper end.
+    #[error("sensor interval `{name}` must have min < max, got [{min}, {max}]")]
+    EmptyInterval {
+        /// The interval's name.
+        name: &'static str,
+        /// Its lower end.
+        min: f64,
+        /// Its upper end.
+        max: f64,
+    },
+    /// A count that must be at least one is zero.
+    #[error("sensor parameter `{name}` must be at least 1")]
+    Zero {
+        /// The parameter's name.
+        name: &'static str,
+    },
+    /// A caller's buffer has the wrong length.
+    #[error("buffer `{name}` must hold {expected} values, got {actual}")]
+    BufferLength {
+        /// Which buffer.
+        name: &'static str,
+        /// The length the sensor needs.
+        expected: usize,
+        /// The length passed.
+        actual: usize,
+    },
+}
+
+pub(crate) fn finite(name: &'static str, value: f64) -> Result<f64, SensorError> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(SensorError::NotFinite { name, value })
+    }
+}
+
+pub(crate) fn positive(name: &'static str, value: f64) -> Result<f64, SensorError> {
+    if finite(name, value)? > 0.0 {
+        Ok(value)
+    } else {
+        Err(SensorError::NotPositive { name, value })
+    }
+}
+
+pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<f64, SensorError> {
+    if finite(name, value)? >= 0.0 {
+        Ok(value)
+    } else {
+        Err(SensorError::Negative { name, value })
+    }
+}
+
+pub(crate) fn interval(name: &'static str, min: f64, max: f64) -> Result<(), SensorError> {
+    finite(name, min)?;
+    finite(name, max)?;
+    if min < max {
+        Ok(())
+    } else {
+        Err(SensorError::EmptyInterval { name, min, max })
+    }
+}
+
+pub(crate) fn buffer(
+    name: &'static str,
+    expected: usize,
+    actual: usize,
+) -> Result<(), SensorError> {
+    if expected == actual {
+        Ok(())
+    } else {
+        Err(SensorError::BufferLength {
+            name,
+            expected,
+            actual,
+        })
+    }
+}

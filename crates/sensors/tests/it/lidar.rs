@@ -1,0 +1,230 @@
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
+
+use av_sensors::{
+    BodyState, Boundary, Lidar2d, LidarConfig, LidarTruth, RayCast2d, Sensor, World2d,
+};
+use nalgebra::{Isometry2, Isometry3, Point2, Vector2, Vector3};
+use parry2d_f64::shape::{Ball, Cuboid};
+use proptest::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// A LIDAR at the vehicle origin with `beams` beams over the full circle.
+fn ring(beams: usize, range_min: f64, range_max: f64) -> Lidar2d {
+    let config = LidarConfig::from_range(
+        -PI,
+        TAU / beams as f64,
+        PI - 0.5 * TAU / beams as f64,
+        range_min,
+        range_max,
+        10.0,
+        Isometry3::identity(),
+    )
+    .unwrap();
+    assert_eq!(config.beam_count, beams);
+    Lidar2d::new(config).unwrap()
+}
+
+/// Distance from (px, py) inside the box [-a, a] × [-b, b] to its wall along angle θ.
+fn box_distance(px: f64, py: f64, a: f64, b: f64, theta: f64) -> f64 {
+    let (s, c) = theta.sin_cos();
+    let mut best = f64::INFINITY;
+    if c.abs() > 1e-12 {
+        for t in [(a - px) / c, (-a - px) / c] {
+            if t > 0.0 {
+                best = best.min(t);
+            }
+        }
+    }
+    if s.abs() > 1e-12 {
+        for t in [(b - py) / s, (-b - py) / s] {
+            if t > 0.0 {
+                best = best.min(t);
+            }
+        }
+    }
+    best
+}
+
+/// Distance from p inside a circle of radius r at the origin to the circle along angle θ.
+fn circle_distance(px: f64, py: f64, r: f64, theta: f64) -> f64 {
+    let (s, c) = theta.sin_cos();
+    let pd = px * c + py * s;
+    -pd + (pd * pd - (px * px + py * py) + r * r).sqrt()
+}
+
+fn box_room_polyline(a: f64, b: f64) -> World2d {
+    let mut world = World2d::new();
+    let corners = vec![
+        Point2::new(-a, -b),
+        Point2::new(a, -b),
+        Point2::new(a, b),
+        Point2::new(-a, b),
+    ];
+    world.add_polyline(corners, true);
+    world
+}
+
+#[test]
+fn box_room_matches_the_analytic_distances() {
+    let (a, b) = (4.0, 2.5);
+    let lidar = ring(360, 0.0, 100.0);
+    let polyline_room = box_room_polyline(a, b);
+    let cuboid_room = Boundary(Cuboid::new(Vector2::new(a, b)));
+    let mut ranges = vec![0.0; 360];
+    for (px, py, yaw) in [(0.0, 0.0, 0.0), (1.3, -0.7, 0.4), (-3.1, 2.0, -2.0)] {
+        let pose = BodyState::planar(px, py, yaw).pose;
+        for world in [&polyline_room as &dyn RayCast2d, &cuboid_room] {
+            lidar.scan_into(&pose, world, &mut ranges).unwrap();
+            for (i, range) in ranges.iter().enumerate() {
+                let expected = box_distance(px, py, a, b, yaw + lidar.config().beam_angle(i));
+                assert!(
+                    (range - expected).abs() < 1e-6,
+                    "beam {i}: {range} vs {expected}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn circle_room_matches_the_analytic_distances() {
+    let radius = 5.0;
+    let lidar = ring(720, 0.0, 20.0);
+    let room = Boundary(Ball::new(radius));
+    let mut ranges = vec![0.0; 720];
+    for (px, py, yaw) in [(0.0, 0.0, 0.0), (2.0, 1.0, 1.0), (-4.5, 0.2, 3.0)] {
+        let pose = BodyState::planar(px, py, yaw).pose;
+        lidar.scan_into(&pose, &room, &mut ranges).unwrap();
+        for (i, range) in ranges.iter().enumerate() {
+            let expected = circle_distance(px, py, radius, yaw + lidar.config().beam_angle(i));
+            assert!(
+                (range - expected).abs() < 1e-6,
+                "beam {i}: {range} vs {expected}"
+            );
+        }
+    }
+}
+
+#[test]
+fn beyond_range_max_and_below_range_min_read_infinity() {
+    // A 24 m wide room seen from 1 m off its left wall by a 0.15–12 m LIDAR: beams to the right
+    // wall (23 m) are beyond r_max; a 0.5 m range floor hides the near wall.
+    let room = Boundary(Cuboid::new(Vector2::new(12.0, 12.0)));
+    let pose = BodyState::planar(-11.0, 0.0, 0.0).pose;
+    let lidar = ring(4, 0.5, 12.0); // beams at −180°, −90°, 0°, 90°
+    let mut ranges = vec![0.0; 4];
+    lidar.scan_into(&pose, &room, &mut ranges).unwrap();
+    assert!((ranges[0] - 1.0).abs() < 1e-9); // behind: the near wall at 1 m
+    assert!((ranges[1] - 12.0).abs() < 1e-9); // exactly at r_max still counts
+    assert_eq!(ranges[2], f64::INFINITY); // 23 m ahead
+    let close = ring(4, 1.5, 12.0);
+    close.scan_into(&pose, &room, &mut ranges).unwrap();
+    assert_eq!(ranges[0], f64::INFINITY); // 1 m < r_min
+    assert_eq!(ranges[2], f64::INFINITY);
+}
+
+#[test]
+fn presets_have_the_published_geometry() {
+    let nigel = LidarConfig::nigel();
+    assert_eq!(nigel.beam_count, 360);
+    assert!((nigel.beam_angle(359) - 359f64.to_radians()).abs() < 1e-12);
+    assert_eq!(
+        (nigel.range_min, nigel.range_max, nigel.rate_hz),
+        (0.15, 12.0, 7.0)
+    );
+    let f1tenth = LidarConfig::f1tenth();
+    assert_eq!(f1tenth.beam_count, 1080);
+    assert!((f1tenth.beam_angle(0) + 135f64.to_radians()).abs() < 1e-12);
+    assert!((f1tenth.beam_angle(1079) - 135f64.to_radians()).abs() < 1e-12);
+    assert_eq!(
+        (f1tenth.range_min, f1tenth.range_max, f1tenth.rate_hz),
+        (0.06, 10.0, 40.0)
+    );
+    let racing = LidarConfig::racing_27();
+    assert_eq!(racing.beam_count, 27);
+    assert!(racing.beam_angle(13).abs() < 1e-12); // the centre beam looks straight ahead
+    let paper = LidarConfig::from_range(
+        0.0,
+        1f64.to_radians(),
+        359f64.to_radians(),
+        0.15,
+        12.0,
+        7.0,
+        Isometry3::identity(),
+    )
+    .unwrap();
+    assert_eq!(paper.beam_count, 360);
+}
+
+#[test]
+fn the_mount_offset_moves_the_scan_origin() {
+    // F1TENTH LIDAR 0.2733 m ahead of the rear axle, car facing +y at (1, 1): the LIDAR is at
+    // (1, 1.2733), so the wall at y = 3 is 1.7267 m straight ahead (the centre beam of 27).
+    let mut world = World2d::new();
+    world.add_polyline(vec![Point2::new(-10.0, 3.0), Point2::new(10.0, 3.0)], false);
+    let mut lidar = Lidar2d::new(LidarConfig::racing_27()).unwrap();
+    let state = BodyState::planar(1.0, 1.0, FRAC_PI_2);
+    let truth = LidarTruth {
+        state: &state,
+        world: &world,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let scan = lidar.update(0.01, &truth, &mut rng).unwrap();
+    assert!((scan[13] - 1.7267).abs() < 1e-9, "{}", scan[13]);
+    // 40 Hz: not due again 0.01 s later.
+    assert!(lidar.update(0.01, &truth, &mut rng).is_none());
+}
+
+#[test]
+fn other_cars_are_boxes_that_move() {
+    let mut world = box_room_polyline(10.0, 10.0);
+    let car = world.add_box(Isometry2::translation(3.0, 0.0), 0.5, 0.27);
+    let lidar = ring(4, 0.06, 20.0);
+    let mut ranges = vec![0.0; 4];
+    let pose = Isometry3::identity();
+    lidar.scan_into(&pose, &world, &mut ranges).unwrap();
+    assert!((ranges[2] - 2.75).abs() < 1e-9);
+    assert!(world.set_pose(car, Isometry2::new(Vector2::new(0.0, 4.0), FRAC_PI_2)));
+    lidar.scan_into(&pose, &world, &mut ranges).unwrap();
+    assert!((ranges[2] - 10.0).abs() < 1e-9);
+    assert!((ranges[3] - 3.75).abs() < 1e-9);
+    assert!(!world.set_pose(99, Isometry2::identity()));
+}
+
+#[test]
+fn a_wrong_buffer_length_is_an_error() {
+    let lidar = Lidar2d::new(LidarConfig::racing_27()).unwrap();
+    let mut short = vec![0.0; 26];
+    assert!(
+        lidar
+            .scan_into(&Isometry3::identity(), &World2d::new(), &mut short)
+            .is_err()
+    );
+    assert!(
+        LidarConfig {
+            range_min: 5.0,
+            range_max: 1.0,
+            ..LidarConfig::nigel()
+        }
+        .validate()
+        .is_err()
+    );
+}
+
+proptest! {
+    #[test]
+    fn scans_are_positive_or_infinite_for_finite_poses(
+        x in -100.0f64..100.0, y in -100.0f64..100.0, yaw in -10.0f64..10.0,
+        roll in -0.3f64..0.3, z in -1.0f64..1.0,
+    ) {
+        let world = (box_room_polyline(6.0, 4.0), Boundary(Ball::new(3.0)));
+        let lidar = Lidar2d::new(LidarConfig::f1tenth()).unwrap();
+        let pose = Isometry3::new(Vector3::new(x, y, z), Vector3::new(roll, 0.0, yaw));
+        let mut ranges = vec![0.0; 1080];
+        lidar.scan_into(&pose, &world, &mut ranges).unwrap();
+        for range in ranges {
+            prop_assert!(range == f64::INFINITY || (0.06..=10.0).contains(&range));
+        }
+    }
+}

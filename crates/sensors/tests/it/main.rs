@@ -1,0 +1,5 @@
+//! Integration tests of av-sensors (one binary, see the workspace guide).
+
+mod encoder;
+mod imu_ips;
+mod lidar;
