@@ -1,0 +1,46 @@
+//! The trait that the full model and the reduced models share.
+
+use crate::{Pose2, StepError, VehicleInput, VehicleState};
+
+/// A vehicle model advanced by a fixed time step.
+///
+/// The full sprung-mass model ([`Vehicle`](crate::Vehicle)) and the reduced ones
+/// ([`KinematicBicycle`](crate::KinematicBicycle), [`SingleTrack`](crate::SingleTrack)) all take
+/// the same per-wheel input and report the same state, so a caller can swap one for another.
+pub trait VehicleModel {
+    /// Advances the model by `dt` seconds under `input`.
+    ///
+    /// # Errors
+    /// [`StepError`] if `dt` is not positive and finite or an input is not finite; the state is
+    /// then unchanged.
+    fn step(&mut self, input: &VehicleInput, dt: f64) -> Result<(), StepError>;
+
+    /// The current state.
+    fn state(&self) -> VehicleState;
+
+    /// Puts the vehicle at rest at `pose` on the ground, settled on its suspension.
+    fn reset(&mut self, pose: Pose2);
+}
+
+/// Checks a step's arguments, the common first line of every [`VehicleModel::step`].
+pub(crate) fn validate_step(input: &VehicleInput, dt: f64) -> Result<(), StepError> {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(StepError::InvalidTimeStep { dt });
+    }
+    for (wheel, w) in input.wheels.iter().enumerate() {
+        for (field, value) in [
+            ("drive_torque", w.drive_torque),
+            ("brake_torque", w.brake_torque),
+            ("steer_angle", w.steer_angle),
+        ] {
+            if !value.is_finite() {
+                return Err(StepError::NonFiniteInput {
+                    wheel,
+                    field,
+                    value,
+                });
+            }
+        }
+    }
+    Ok(())
+}

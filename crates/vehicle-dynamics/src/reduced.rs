@@ -1,0 +1,509 @@
+//! Reduced models behind the same trait: the kinematic bicycle and the single-track model of
+//! f1tenth_gym (CommonRoad ST).
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+use crate::error::{ParamsError, check};
+use crate::model::validate_step;
+use crate::{Pose2, StepError, VehicleInput, VehicleModel, VehicleState};
+
+/// Longitudinal acceleration that the per-wheel torques give a rigid car of mass `mass` on wheels of
+/// radius `radius` moving at `speed`, and the braking deceleration magnitude, m/s².
+fn torque_acceleration(input: &VehicleInput, mass: f64, radius: f64) -> (f64, f64) {
+    let drive: f64 = input.wheels.iter().map(|w| w.drive_torque).sum();
+    let brake: f64 = input.wheels.iter().map(|w| w.brake_torque.max(0.0)).sum();
+    (drive / (radius * mass), brake / (radius * mass))
+}
+
+/// Applies a braking deceleration `brake` (>= 0) over `dt` to `speed` without reversing it.
+fn apply_brake(speed: f64, brake: f64, dt: f64) -> f64 {
+    let dv = brake * dt;
+    if speed.abs() <= dv {
+        0.0
+    } else {
+        speed - dv.copysign(speed)
+    }
+}
+
+/// The planar motion a reduced model reports, turned into the common [`VehicleState`].
+struct PlanarMotion {
+    pose: Pose2,
+    velocity: Vector3<f64>,
+    yaw_rate: f64,
+    acceleration: Vector3<f64>,
+    speed: f64,
+    wheel_radius: f64,
+    wheel_angle: f64,
+    time: f64,
+}
+
+impl From<PlanarMotion> for VehicleState {
+    fn from(m: PlanarMotion) -> Self {
+        VehicleState {
+            pose: Isometry3::from_parts(
+                Translation3::new(m.pose.x, m.pose.y, m.wheel_radius),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, m.pose.yaw),
+            ),
+            linear_velocity: m.velocity,
+            angular_velocity: Vector3::new(0.0, 0.0, m.yaw_rate),
+            linear_acceleration: m.acceleration,
+            wheel_angle: [m.wheel_angle; 4],
+            wheel_speed: [m.speed / m.wheel_radius; 4],
+            time: m.time,
+        }
+    }
+}
+
+/// Parameters of the [`KinematicBicycle`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct KinematicBicycleParams {
+    /// Wheelbase `l`, m (> 0).
+    pub wheelbase: f64,
+    /// Mass, kg (> 0), to turn wheel torques into acceleration.
+    pub mass: f64,
+    /// Wheel radius, m (> 0).
+    pub wheel_radius: f64,
+}
+
+impl KinematicBicycleParams {
+    /// The F1TENTH twin's wheelbase, mass and wheel radius (`PARAMETERS.md`).
+    pub fn f1tenth() -> Self {
+        Self {
+            wheelbase: 0.3240,
+            mass: 3.906,
+            wheel_radius: 0.0590,
+        }
+    }
+
+    /// The Nigel twin's wheelbase, mass and wheel radius (`PARAMETERS.md`).
+    pub fn nigel() -> Self {
+        Self {
+            wheelbase: 0.1415,
+            mass: 2.68,
+            wheel_radius: 0.0325,
+        }
+    }
+}
+
+/// The kinematic bicycle about the rear axle: `ẋ = v·cos ψ`, `ẏ = v·sin ψ`, `ψ̇ = v·tan δ / l`,
+/// `v̇ = Στ / (r·m)`, with `δ` the mean front steer angle and no tire slip.
+///
+/// Integrated exactly for constant inputs over a step (arcs of constant curvature).
+#[derive(Debug, Clone, PartialEq)]
+pub struct KinematicBicycle {
+    params: KinematicBicycleParams,
+    pose: Pose2,
+    speed: f64,
+    yaw_rate: f64,
+    acceleration: Vector3<f64>,
+    wheel_angle: f64,
+    time: f64,
+}
+
+impl KinematicBicycle {
+    /// A bicycle at rest at the origin.
+    ///
+    /// # Errors
+    /// [`ParamsError`] if a parameter is not positive and finite.
+    pub fn new(params: KinematicBicycleParams) -> Result<Self, ParamsError> {
+        check(
+            || "wheelbase".into(),
+            params.wheelbase,
+            params.wheelbase > 0.0,
+            "must be > 0 m",
+        )?;
+        check(
+            || "mass".into(),
+            params.mass,
+            params.mass > 0.0,
+            "must be > 0 kg",
+        )?;
+        check(
+            || "wheel_radius".into(),
+            params.wheel_radius,
+            params.wheel_radius > 0.0,
+            "must be > 0 m",
+        )?;
+        Ok(Self {
+            params,
+            pose: Pose2::default(),
+            speed: 0.0,
+            yaw_rate: 0.0,
+            acceleration: Vector3::zeros(),
+            wheel_angle: 0.0,
+            time: 0.0,
+        })
+    }
+
+    /// Sets the forward speed, m/s.
+    pub fn set_forward_speed(&mut self, speed: f64) {
+        if speed.is_finite() {
+            self.speed = speed;
+        }
+    }
+
+    fn velocity(&self) -> Vector3<f64> {
+        Vector3::new(self.pose.yaw.cos(), self.pose.yaw.sin(), 0.0) * self.speed
+    }
+}
+
+impl VehicleModel for KinematicBicycle {
+    fn step(&mut self, input: &VehicleInput, dt: f64) -> Result<(), StepError> {
+        validate_step(input, dt)?;
+        let p = self.params;
+        let before = self.velocity();
+        let (drive, brake) = torque_acceleration(input, p.mass, p.wheel_radius);
+        let v0 = self.speed;
+        let v1 = apply_brake(v0 + drive * dt, brake, dt);
+        let curvature = input.front_steer().tan() / p.wheelbase;
+        // Distance along the arc with the speed changing linearly over the step.
+        let distance = 0.5 * (v0 + v1) * dt;
+        let turn = curvature * distance;
+        let (x, y, yaw) = (self.pose.x, self.pose.y, self.pose.yaw);
+        let (dx, dy) = if turn.abs() < 1e-9 {
+            (distance * yaw.cos(), distance * yaw.sin())
+        } else {
+            (
+                ((yaw + turn).sin() - yaw.sin()) / curvature,
+                (yaw.cos() - (yaw + turn).cos()) / curvature,
+            )
+        };
+        self.pose = Pose2::new(x + dx, y + dy, yaw + turn);
+        self.speed = v1;
+        self.yaw_rate = curvature * v1;
+        self.wheel_angle += distance / p.wheel_radius;
+        self.acceleration = (self.velocity() - before) / dt;
+        self.time += dt;
+        Ok(())
+    }
+
+    fn state(&self) -> VehicleState {
+        PlanarMotion {
+            pose: self.pose,
+            velocity: self.velocity(),
+            yaw_rate: self.yaw_rate,
+            acceleration: self.acceleration,
+            speed: self.speed,
+            wheel_radius: self.params.wheel_radius,
+            wheel_angle: self.wheel_angle,
+            time: self.time,
+        }
+        .into()
+    }
+
+    fn reset(&mut self, pose: Pose2) {
+        self.pose = pose;
+        self.speed = 0.0;
+        self.yaw_rate = 0.0;
+        self.acceleration = Vector3::zeros();
+        self.wheel_angle = 0.0;
+        self.time = 0.0;
+    }
+}
+
+/// Parameters of the [`SingleTrack`] model, named as in f1tenth_gym.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct SingleTrackParams {
+    /// Friction coefficient `mu`.
+    pub mu: f64,
+    /// Front cornering stiffness coefficient `C_Sf`, 1/rad.
+    pub c_sf: f64,
+    /// Rear cornering stiffness coefficient `C_Sr`, 1/rad.
+    pub c_sr: f64,
+    /// Distance from the centre of gravity to the front axle `lf`, m.
+    pub lf: f64,
+    /// Distance from the centre of gravity to the rear axle `lr`, m.
+    pub lr: f64,
+    /// Height of the centre of gravity `h`, m.
+    pub h: f64,
+    /// Mass `m`, kg.
+    pub m: f64,
+    /// Yaw moment of inertia `I`, kg·m².
+    pub i: f64,
+    /// Minimum steer angle `s_min`, rad.
+    pub s_min: f64,
+    /// Maximum steer angle `s_max`, rad.
+    pub s_max: f64,
+    /// Minimum steering velocity `sv_min`, rad/s.
+    pub sv_min: f64,
+    /// Maximum steering velocity `sv_max`, rad/s.
+    pub sv_max: f64,
+    /// Speed above which the acceleration limit falls as `a_max·v_switch/v`, m/s.
+    pub v_switch: f64,
+    /// Maximum acceleration magnitude `a_max`, m/s².
+    pub a_max: f64,
+    /// Minimum speed `v_min`, m/s.
+    pub v_min: f64,
+    /// Maximum speed `v_max`, m/s.
+    pub v_max: f64,
+    /// Wheel radius, m, to turn wheel torques into acceleration (not an f1tenth_gym parameter;
+    /// the F1TENTH twin's 0.059 m by default).
+    pub wheel_radius: f64,
+    /// Gravitational acceleration, m/s² (f1tenth_gym uses 9.81).
+    pub g: f64,
+}
+
+impl Default for SingleTrackParams {
+    /// f1tenth_gym's defaults (`PARAMETERS.md`): mu 1.0489, C_Sf 4.718, C_Sr 5.4562, lf 0.15875,
+    /// lr 0.17145, h 0.074, m 3.74, I 0.04712, steer ±0.4189 rad, steer rate ±3.2 rad/s,
+    /// v_switch 7.319, a_max 9.51, v in [−5, 20] m/s.
+    fn default() -> Self {
+        Self {
+            mu: 1.0489,
+            c_sf: 4.718,
+            c_sr: 5.4562,
+            lf: 0.15875,
+            lr: 0.17145,
+            h: 0.074,
+            m: 3.74,
+            i: 0.04712,
+            s_min: -0.4189,
+            s_max: 0.4189,
+            sv_min: -3.2,
+            sv_max: 3.2,
+            v_switch: 7.319,
+            a_max: 9.51,
+            v_min: -5.0,
+            v_max: 20.0,
+            wheel_radius: 0.0590,
+            g: 9.81,
+        }
+    }
+}
+
+/// Speed below which the single-track model switches to its kinematic form, m/s (f1tenth_gym).
+const KINEMATIC_BELOW: f64 = 0.5;
+/// Longest RK4 step, s (f1tenth_gym's 0.01 s).
+const RK4_STEP: f64 = 0.01;
+
+/// The CommonRoad single-track (ST) model as f1tenth_gym integrates it: state
+/// `[x, y, δ, v, ψ, ψ̇, β]` of the centre of gravity, kinematic below 0.5 m/s, RK4 in steps of at
+/// most 0.01 s, with f1tenth_gym's acceleration and steering constraints.
+///
+/// Inputs: the mean front steer angle of the [`VehicleInput`] is the steering target, reached at
+/// the steering-rate limit (f1tenth_gym's controller is bang-bang at `sv_max`; here the rate is
+/// `clamp((δ_cmd − δ)/dt, sv_min, sv_max)`, which reaches the target without chattering); the
+/// wheel torques give the acceleration `Στ / (r·m)` and the brake torques a deceleration that
+/// cannot reverse the car; the speed is clamped to `[v_min, v_max]` after each RK4 step.
+/// [`VehicleModel::state`] reports the vehicle frame at the rear axle,
+/// `lr` behind the centre of gravity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SingleTrack {
+    params: SingleTrackParams,
+    /// `[x, y, δ, v, ψ, ψ̇, β]`.
+    x: [f64; 7],
+    acceleration: Vector3<f64>,
+    wheel_angle: f64,
+    time: f64,
+}
+
+impl SingleTrack {
+    /// A car at rest at the origin.
+    ///
+    /// # Errors
+    /// [`ParamsError`] if a mass, length, inertia or limit is out of range.
+    pub fn new(params: SingleTrackParams) -> Result<Self, ParamsError> {
+        let p = &params;
+        let positive = [
+            ("mu", p.mu),
+            ("c_sf", p.c_sf),
+            ("c_sr", p.c_sr),
+            ("lf", p.lf),
+            ("lr", p.lr),
+            ("m", p.m),
+            ("i", p.i),
+            ("sv_max", p.sv_max),
+            ("v_switch", p.v_switch),
+            ("a_max", p.a_max),
+            ("v_max", p.v_max),
+            ("wheel_radius", p.wheel_radius),
+            ("g", p.g),
+        ];
+        for (field, value) in positive {
+            check(|| field.to_string(), value, value > 0.0, "must be > 0")?;
+        }
+        check(|| "h".into(), p.h, p.h >= 0.0, "must be >= 0 m")?;
+        check(
+            || "s_max".into(),
+            p.s_max,
+            p.s_max > p.s_min,
+            "must be > s_min",
+        )?;
+        check(|| "sv_min".into(), p.sv_min, p.sv_min < 0.0, "must be < 0")?;
+        check(
+            || "v_min".into(),
+            p.v_min,
+            p.v_min < p.v_max,
+            "must be < v_max",
+        )?;
+        Ok(Self {
+            params,
+            x: [0.0; 7],
+            acceleration: Vector3::zeros(),
+            wheel_angle: 0.0,
+            time: 0.0,
+        })
+    }
+
+    /// Sets the forward speed of the centre of gravity, m/s.
+    pub fn set_forward_speed(&mut self, speed: f64) {
+        if speed.is_finite() {
+            self.x[3] = speed;
+        }
+    }
+
+    /// The model's own state `[x, y, δ, v, ψ, ψ̇, β]` (centre of gravity; m, rad, m/s, rad/s).
+    pub fn raw_state(&self) -> [f64; 7] {
+        self.x
+    }
+
+    /// f1tenth_gym's `accl_constraints`.
+    fn constrain_acceleration(&self, v: f64, a: f64) -> f64 {
+        let p = &self.params;
+        let positive_limit = if v > p.v_switch {
+            p.a_max * p.v_switch / v
+        } else {
+            p.a_max
+        };
+        if (v <= p.v_min && a <= 0.0) || (v >= p.v_max && a >= 0.0) {
+            0.0
+        } else {
+            a.clamp(-p.a_max, positive_limit)
+        }
+    }
+
+    /// f1tenth_gym's `steering_constraint`.
+    fn constrain_steering(&self, delta: f64, rate: f64) -> f64 {
+        let p = &self.params;
+        if (delta <= p.s_min && rate <= 0.0) || (delta >= p.s_max && rate >= 0.0) {
+            0.0
+        } else {
+            rate.clamp(p.sv_min, p.sv_max)
+        }
+    }
+
+    /// The time derivative of the state (f1tenth_gym's `vehicle_dynamics_st`).
+    fn derivative(&self, x: &[f64; 7], steer_rate: f64, accel: f64) -> [f64; 7] {
+        let p = &self.params;
+        let sv = self.constrain_steering(x[2], steer_rate);
+        let a = self.constrain_acceleration(x[3], accel);
+        let lwb = p.lf + p.lr;
+        if x[3].abs() < KINEMATIC_BELOW {
+            let cos_d = x[2].cos();
+            return [
+                x[3] * x[4].cos(),
+                x[3] * x[4].sin(),
+                sv,
+                a,
+                x[3] / lwb * x[2].tan(),
+                a / lwb * x[2].tan() + x[3] / (lwb * cos_d * cos_d) * sv,
+                0.0,
+            ];
+        }
+        let (mu, m, i, g, h) = (p.mu, p.m, p.i, p.g, p.h);
+        let (lf, lr, csf, csr) = (p.lf, p.lr, p.c_sf, p.c_sr);
+        let (delta, v, yaw_rate, beta) = (x[2], x[3], x[5], x[6]);
+        let front = g * lr - a * h;
+        let rear = g * lf + a * h;
+        [
+            v * (x[4] + beta).cos(),
+            v * (x[4] + beta).sin(),
+            sv,
+            a,
+            yaw_rate,
+            -mu * m / (v * i * lwb) * (lf * lf * csf * front + lr * lr * csr * rear) * yaw_rate
+                + mu * m / (i * lwb) * (lr * csr * rear - lf * csf * front) * beta
+                + mu * m / (i * lwb) * lf * csf * front * delta,
+            (mu / (v * v * lwb) * (csr * rear * lr - csf * front * lf) - 1.0) * yaw_rate
+                - mu / (v * lwb) * (csr * rear + csf * front) * beta
+                + mu / (v * lwb) * (csf * front) * delta,
+        ]
+    }
+
+    fn rear_axle_pose(&self) -> Pose2 {
+        let (x, y, yaw) = (self.x[0], self.x[1], self.x[4]);
+        Pose2::new(
+            x - self.params.lr * yaw.cos(),
+            y - self.params.lr * yaw.sin(),
+            yaw,
+        )
+    }
+
+    /// Velocity of the rear-axle point, world frame.
+    fn rear_axle_velocity(&self) -> Vector3<f64> {
+        let (v, yaw, yaw_rate, beta) = (self.x[3], self.x[4], self.x[5], self.x[6]);
+        let lr = self.params.lr;
+        Vector3::new(
+            v * (yaw + beta).cos() + yaw_rate * lr * yaw.sin(),
+            v * (yaw + beta).sin() - yaw_rate * lr * yaw.cos(),
+            0.0,
+        )
+    }
+}
+
+impl VehicleModel for SingleTrack {
+    fn step(&mut self, input: &VehicleInput, dt: f64) -> Result<(), StepError> {
+        validate_step(input, dt)?;
+        let before = self.rear_axle_velocity();
+        let p = self.params;
+        let (drive, brake) = torque_acceleration(input, p.m, p.wheel_radius);
+        let target = input.front_steer();
+        let substeps = (dt / RK4_STEP).ceil().max(1.0);
+        let h = dt / substeps;
+        for _ in 0..substeps as usize {
+            let steer_rate = (target - self.x[2]) / h;
+            let x0 = self.x;
+            let k1 = self.derivative(&x0, steer_rate, drive);
+            let k2 = self.derivative(&axpy(&x0, 0.5 * h, &k1), steer_rate, drive);
+            let k3 = self.derivative(&axpy(&x0, 0.5 * h, &k2), steer_rate, drive);
+            let k4 = self.derivative(&axpy(&x0, h, &k3), steer_rate, drive);
+            for k in 0..7 {
+                self.x[k] = x0[k] + h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
+            }
+            // The constraint acts on the RK4 stages; clamping the result keeps RK4 from
+            // overshooting the limits by a stage's worth of acceleration.
+            self.x[3] = apply_brake(self.x[3], brake, h).clamp(p.v_min, p.v_max);
+            self.wheel_angle += h * self.x[3] / p.wheel_radius;
+        }
+        self.acceleration = (self.rear_axle_velocity() - before) / dt;
+        self.time += dt;
+        Ok(())
+    }
+
+    fn state(&self) -> VehicleState {
+        PlanarMotion {
+            pose: self.rear_axle_pose(),
+            velocity: self.rear_axle_velocity(),
+            yaw_rate: self.x[5],
+            acceleration: self.acceleration,
+            speed: self.x[3],
+            wheel_radius: self.params.wheel_radius,
+            wheel_angle: self.wheel_angle,
+            time: self.time,
+        }
+        .into()
+    }
+
+    fn reset(&mut self, pose: Pose2) {
+        let lr = self.params.lr;
+        self.x = [
+            pose.x + lr * pose.yaw.cos(),
+            pose.y + lr * pose.yaw.sin(),
+            0.0,
+            0.0,
+            pose.yaw,
+            0.0,
+            0.0,
+        ];
+        self.acceleration = Vector3::zeros();
+        self.wheel_angle = 0.0;
+        self.time = 0.0;
+    }
+}
+
+#[inline]
+fn axpy(x: &[f64; 7], a: f64, k: &[f64; 7]) -> [f64; 7] {
+    std::array::from_fn(|i| x[i] + a * k[i])
+}

@@ -1,0 +1,78 @@
+//! A seeded golden trajectory: pins the model's numbers so an accidental change of behaviour
+//! shows. If you change the physics on purpose, rerun with `--nocapture` and update the values.
+
+use av_vehicle_dynamics::{Vehicle, VehicleInput, VehicleModel, VehicleParams, WheelInput};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn run(params: VehicleParams, seed: u64) -> [f64; 6] {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // Torque per wheel for a given acceleration of the whole car, N·m per m/s².
+    let torque_scale = params.total_mass() * params.wheels[0].radius / 4.0;
+    let mut car = Vehicle::new(params).unwrap();
+    let mut input = VehicleInput::default();
+    for k in 0..500 {
+        if k % 25 == 0 {
+            let torque = torque_scale * rng.random_range(-3.0..5.0);
+            let steer = rng.random_range(-0.4..0.4);
+            let brake = if rng.random_bool(0.1) {
+                torque_scale * 4.0
+            } else {
+                0.0
+            };
+            input = VehicleInput {
+                wheels: std::array::from_fn(|i| WheelInput {
+                    drive_torque: torque,
+                    brake_torque: brake,
+                    steer_angle: if i < 2 { steer } else { 0.0 },
+                }),
+            };
+        }
+        car.step(&input, 0.01).unwrap();
+    }
+    let s = car.state();
+    let t = s.pose.translation.vector;
+    [t.x, t.y, t.z, s.yaw(), s.forward_speed(), s.wheel_speed[0]]
+}
+
+fn assert_golden(name: &str, got: [f64; 6], expected: [f64; 6]) {
+    println!("{name}: {got:?}");
+    for (g, e) in got.iter().zip(&expected) {
+        assert!(
+            (g - e).abs() <= 1e-9 * (1.0 + e.abs()),
+            "{name}: got {got:?}, expected {expected:?}"
+        );
+    }
+}
+
+#[test]
+fn f1tenth_golden_trajectory() {
+    assert_golden(
+        "f1tenth",
+        run(VehicleParams::f1tenth(), 3),
+        [
+            3.6966100787549583,
+            -1.3217638932859654,
+            0.06205473308278628,
+            -0.6004630048258616,
+            1.4642380684714087,
+            22.900562125927816,
+        ],
+    );
+}
+
+#[test]
+fn nigel_golden_trajectory() {
+    assert_golden(
+        "nigel",
+        run(VehicleParams::nigel(), 11),
+        [
+            0.30508148833055704,
+            -0.534996314855286,
+            0.03082885822871509,
+            -1.0801500955939876,
+            0.47807323542080216,
+            14.408911114607594,
+        ],
+    );
+}

@@ -1,0 +1,161 @@
+//! Physics oracles: each test names its tolerance.
+
+use av_vehicle_dynamics::{
+    Pose2, STANDARD_GRAVITY, Vehicle, VehicleInput, VehicleModel, VehicleParams,
+};
+
+use crate::common::input;
+
+fn presets() -> [(&'static str, VehicleParams); 2] {
+    [
+        ("f1tenth", VehicleParams::f1tenth()),
+        ("nigel", VehicleParams::nigel()),
+    ]
+}
+
+/// Settled at rest, the four normal loads carry the whole weight within 0.5 %.
+#[test]
+fn settled_normal_loads_sum_to_weight_within_half_percent() {
+    for (name, params) in presets() {
+        let weight = params.total_mass() * STANDARD_GRAVITY;
+        let mut car = Vehicle::new(params).unwrap();
+        car.step(&VehicleInput::default(), 0.01).unwrap();
+        let sum: f64 = car.wheels().iter().map(|w| w.normal_load).sum();
+        let error = (sum - weight).abs() / weight;
+        println!(
+            "{name}: loads {:?} sum {sum:.5} N, weight {weight:.5} N",
+            car.wheels().map(|w| w.normal_load)
+        );
+        assert!(
+            error < 0.005,
+            "{name}: loads sum to {sum} N, weight {weight} N"
+        );
+    }
+}
+
+/// 60 s at rest with no input moves the vehicle frame less than 1 mm.
+#[test]
+fn sixty_seconds_at_rest_drift_below_one_millimetre() {
+    for (name, params) in presets() {
+        let mut car = Vehicle::new(params).unwrap();
+        car.reset(Pose2::new(1.0, -2.0, 0.7));
+        let start = car.state().pose.translation.vector;
+        for _ in 0..6000 {
+            car.step(&VehicleInput::default(), 0.01).unwrap();
+        }
+        let drift = (car.state().pose.translation.vector - start).norm();
+        println!("{name}: drift {drift:e} m");
+        assert!(drift < 1e-3, "{name}: drifted {drift} m");
+    }
+}
+
+/// At 0.5 m/s with a fixed steer the path radius is within 5 % of the kinematic `l / tan δ`.
+#[test]
+fn low_speed_circle_radius_within_five_percent_of_kinematic() {
+    for (name, params) in presets() {
+        for delta in [0.15f64, 0.3] {
+            let expected = params.wheelbase() / delta.tan();
+            let mut car = Vehicle::new(params.clone()).unwrap();
+            car.set_forward_speed(0.5);
+            let mut points = Vec::new();
+            let dt = 0.01;
+            for k in 0..4000 {
+                let speed = car.state().forward_speed();
+                let torque = (0.5 - speed) * 2.0 * params.total_mass() * params.wheels[0].radius;
+                car.step(&input(&params, torque, 0.0, delta), dt).unwrap();
+                if k >= 1000 {
+                    let t = car.state().pose.translation.vector;
+                    points.push((t.x, t.y));
+                }
+            }
+            let radius = fit_circle_radius(&points);
+            let error = (radius - expected).abs() / expected;
+            println!(
+                "{name} δ={delta}: radius {radius:.4} m, kinematic {expected:.4} m ({:.2} %)",
+                error * 100.0
+            );
+            assert!(
+                error < 0.05,
+                "{name} δ={delta}: radius {radius}, expected {expected}"
+            );
+        }
+    }
+}
+
+/// From 3 m/s with brakes sized to 95 % of the peak friction under the ideal deceleration's load
+/// transfer (as a brake-bias valve or ABS would), the stopping distance is within 20 % of
+/// `v² / (2·μ_peak·g)`. (Equal brakes lock the unloaded rear wheels, which then slide at the
+/// asymptote's 0.464 instead of the 0.72 peak: that is the model being right, not the oracle.)
+#[test]
+fn braking_from_three_metres_per_second_within_twenty_percent() {
+    for (name, params) in presets() {
+        let mu_peak = params.wheels[0].tire.longitudinal.peak();
+        let v0 = 3.0;
+        let expected = v0 * v0 / (2.0 * mu_peak * STANDARD_GRAVITY);
+        let mut car = Vehicle::new(params.clone()).unwrap();
+        car.set_forward_speed(v0);
+        let start = car.state().pose.translation.vector;
+        let (m, g, l) = (params.total_mass(), STANDARD_GRAVITY, params.wheelbase());
+        let com = params.center_of_mass();
+        let height = params.wheels[0].radius + com.z;
+        let transfer = m * mu_peak * g * height / l / 2.0;
+        let front = m * g * com.x / l / 2.0 + transfer;
+        let rear = m * g * (l - com.x) / l / 2.0 - transfer;
+        let r = params.wheels[0].radius;
+        let mut command = input(&params, 0.0, 0.0, 0.0);
+        for (i, w) in command.wheels.iter_mut().enumerate() {
+            w.brake_torque = 0.95 * mu_peak * if i < 2 { front } else { rear } * r;
+        }
+        let mut steps = 0;
+        while car.state().forward_speed() > 1e-3 && steps < 1000 {
+            car.step(&command, 0.01).unwrap();
+            steps += 1;
+        }
+        let distance = (car.state().pose.translation.vector - start).norm();
+        let error = (distance - expected).abs() / expected;
+        println!(
+            "{name} braking: {distance:.4} m in {steps} steps, ideal {expected:.4} m ({:.1} %)",
+            error * 100.0
+        );
+        assert!(
+            error < 0.2,
+            "{name}: stopped in {distance} m, ideal {expected} m"
+        );
+        // Stands still under the holding brake once the pitch has recovered: no creep, no jitter.
+        for _ in 0..300 {
+            car.step(&command, 0.01).unwrap();
+        }
+        let stop = car.state().pose.translation.vector;
+        for _ in 0..1000 {
+            car.step(&command, 0.01).unwrap();
+        }
+        let creep = (car.state().pose.translation.vector - stop).norm();
+        println!("{name}: {creep:e} m in the 10 s after settling");
+        assert!(creep < 1e-4, "{name}: crept {creep} m after stopping");
+    }
+}
+
+/// Least-squares circle through points (Kåsa fit); returns the radius.
+fn fit_circle_radius(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), p| (a + p.0 / n, b + p.1 / n));
+    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(x, y) in points {
+        let (u, v) = (x - mx, y - my);
+        suu += u * u;
+        svv += v * v;
+        suv += u * v;
+        suuu += u * u * u;
+        svvv += v * v * v;
+        suvv += u * v * v;
+        svuu += v * u * u;
+    }
+    let (b1, b2) = (0.5 * (suuu + suvv), 0.5 * (svvv + svuu));
+    let det = suu * svv - suv * suv;
+    let uc = (b1 * svv - b2 * suv) / det;
+    let vc = (suu * b2 - suv * b1) / det;
+    (uc * uc + vc * vc + (suu + svv) / n).sqrt()
+}

@@ -1,0 +1,32 @@
+//! Parameter sets round-trip through TOML and JSON; bad files give errors that name the field.
+
+use av_vehicle_dynamics::{Vehicle, VehicleParams};
+
+#[test]
+fn presets_round_trip_through_toml_and_json() {
+    for params in [VehicleParams::f1tenth(), VehicleParams::nigel()] {
+        let text = toml::to_string(&params).unwrap();
+        let back: VehicleParams = toml::from_str(&text).unwrap();
+        assert_eq!(back, params);
+        let json = serde_json::to_string_pretty(&params).unwrap();
+        let back: VehicleParams = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, params);
+    }
+}
+
+#[test]
+fn an_edited_file_is_validated() {
+    let text = toml::to_string(&VehicleParams::f1tenth()).unwrap();
+    // A friction curve whose asymptote comes before its extremum is refused while parsing.
+    let bad_curve = text.replacen("asymptote_slip = 0.25", "asymptote_slip = 0.05", 1);
+    assert_ne!(bad_curve, text, "the TOML layout changed; update the test");
+    let err = toml::from_str::<VehicleParams>(&bad_curve)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("asymptote_slip"), "{err}");
+    // A negative mass parses, and the vehicle refuses it, naming the field.
+    let mut params: VehicleParams = toml::from_str(&text).unwrap();
+    params.wheels[1].mass = -0.1;
+    let err = Vehicle::new(params).unwrap_err().to_string();
+    assert!(err.contains("wheels[1].mass"), "{err}");
+}
