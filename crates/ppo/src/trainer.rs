@@ -1,0 +1,1005 @@
+//! The PPO trainer: rollout buffer, GAE, the clipped-surrogate update and the auxiliary modules.
+
+use crate::config::PpoConfig;
+use crate::curiosity::{Curiosity, CuriosityStats};
+use crate::demo::{DemoError, Demonstrations};
+use crate::gail::{Gail, GailStats};
+use crate::heads::{ActionBranches, clipped_surrogate, cross_entropy, value_loss};
+use crate::nn::{Adam, Mlp, MlpError, Network, clip_global_norm};
+use crate::policy::{ObsNormalizer, Policy, ShapeError};
+use rand::Rng;
+
+/// The shape of the agents a trainer learns from: all agents of one policy.
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct EnvSpec {
+    /// Observation values per agent.
+    pub obs_dim: usize,
+    /// Discrete action branches per agent.
+    pub branches: ActionBranches,
+    /// Agents stepped together (rows of every flat buffer).
+    pub n_agents: usize,
+}
+
+/// What the environment returned for the actions of the last [`Trainer::act`], as flat
+/// per-agent buffers.
+///
+/// Auto-reset convention: when an agent's episode ends (`terminated` or `truncated`), the
+/// environment resets that agent at once, so `next_obs` already holds the **first observation of
+/// its next episode**, and the observation the episode ended in is given separately in `final_obs`
+/// (rows of agents that did not finish are ignored). The trainer bootstraps a truncated episode from
+/// the value of its `final_obs` and a terminated one from zero.
+#[derive(Debug, Clone, Copy)]
+pub struct StepResult<'a> {
+    /// Reward per agent for the last action.
+    pub rewards: &'a [f32],
+    /// Episode ended in a terminal state (no bootstrap).
+    pub terminated: &'a [bool],
+    /// Episode was cut by a time limit or similar (bootstrap from `final_obs`).
+    pub truncated: &'a [bool],
+    /// Observations to act on next (`n_agents × obs_dim`), after any auto-reset.
+    pub next_obs: &'a [f32],
+    /// Last observations of finished episodes (`n_agents × obs_dim`, rows of finished agents used).
+    pub final_obs: &'a [f32],
+}
+
+/// Typed record of one PPO update.
+#[derive(Debug, Clone, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct UpdateMetrics {
+    /// Updates done so far, this one included.
+    pub update: u64,
+    /// Agent-steps collected so far.
+    pub steps: u64,
+    /// Mean clipped-surrogate loss over minibatches.
+    pub policy_loss: f32,
+    /// Mean value loss (averaged over heads).
+    pub value_loss: f32,
+    /// Mean policy entropy (summed over branches).
+    pub entropy: f32,
+    /// Mean approximate KL divergence between the rollout policy and the updated one.
+    pub approx_kl: f32,
+    /// Mean fraction of clipped ratios.
+    pub clip_fraction: f32,
+    /// Explained variance `1 − Var(R − V)/Var(R)` of the extrinsic value head before the update.
+    pub explained_variance: f32,
+    /// Learning rate used.
+    pub learning_rate: f32,
+    /// Entropy strength β used.
+    pub beta: f32,
+    /// Clip range ε used.
+    pub epsilon: f32,
+    /// Mean extrinsic reward per agent-step in the buffer (after its strength).
+    pub extrinsic_reward: f32,
+    /// Mean GAIL reward per agent-step (after its strength), if enabled.
+    pub gail_reward: Option<f32>,
+    /// Mean curiosity reward per agent-step (after its strength), if enabled.
+    pub curiosity_reward: Option<f32>,
+    /// Mean discriminator statistics over the update, if GAIL is enabled.
+    pub gail: Option<GailStats>,
+    /// Mean ICM losses over the update, if curiosity is enabled.
+    pub curiosity: Option<CuriosityStats>,
+    /// Mean behavioural-cloning loss, if enabled.
+    pub bc_loss: Option<f32>,
+    /// Mean return of the episodes that ended since the previous update (extrinsic, unscaled).
+    pub episode_return: Option<f32>,
+}
+
+/// Errors of the trainer.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PpoError {
+    /// The configuration is unusable.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// A buffer has the wrong shape or a non-finite value.
+    #[error(transparent)]
+    Shape(#[from] ShapeError),
+    /// A network could not be built.
+    #[error(transparent)]
+    Network(#[from] MlpError),
+    /// Demonstrations are invalid or do not fit.
+    #[error(transparent)]
+    Demo(#[from] DemoError),
+    /// GAIL or behavioural cloning is configured without demonstrations.
+    #[error("{0} is enabled but no demonstrations were given")]
+    MissingDemonstrations(&'static str),
+    /// `act` and `record` were not called alternately.
+    #[error("{0}")]
+    OutOfOrder(&'static str),
+    /// The spec has zero agents or a zero observation width.
+    #[error("the environment spec needs at least one agent and one observation value")]
+    EmptySpec,
+    /// An action given to the trainer is out of range.
+    #[error("agent {agent}: action {action} out of range for branch {branch}")]
+    InvalidAction {
+        /// The agent.
+        agent: usize,
+        /// The branch.
+        branch: usize,
+        /// The action.
+        action: usize,
+    },
+}
+
+#[derive(Debug, Clone, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+struct Rollout {
+    rows: usize,
+    t: usize,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    actions: Vec<usize>,
+    log_probs: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    cut: Vec<bool>,
+    traj_len: Vec<usize>,
+    episode_return: Vec<f32>,
+    finished_returns_sum: f64,
+    finished_episodes: u64,
+}
+
+/// Work buffers of the update, kept between updates so steady-state training does not allocate.
+#[derive(Debug, Clone, Default)]
+struct Work {
+    norm_obs: Vec<f32>,
+    norm_next: Vec<f32>,
+    values: Vec<f32>,
+    next_values: Vec<f32>,
+    rewards: Vec<Vec<f32>>,
+    signal_adv: Vec<f32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+    perm: Vec<usize>,
+    mb_obs: Vec<f32>,
+    mb_next: Vec<f32>,
+    mb_actions: Vec<usize>,
+    mb_logp: Vec<f32>,
+    mb_adv: Vec<f32>,
+    mb_ret: Vec<f32>,
+    mb_oldv: Vec<f32>,
+    grad_logits: Vec<f32>,
+    grad_values: Vec<f32>,
+    probs: Vec<f32>,
+    tmp: Vec<f32>,
+    gail_policy: Vec<f32>,
+    gail_expert: Vec<f32>,
+    demo_raw: Vec<f32>,
+    demo_perm: Vec<usize>,
+}
+
+/// A PPO trainer for one policy, fed from flat per-agent buffers.
+///
+/// The caller owns the environment loop: [`Trainer::act`] on the current observations, step the
+/// environment, [`Trainer::record`] the outcome; `record` runs an update whenever
+/// `ceil(buffer_size / n_agents)` steps are collected and returns its metrics. For several policies
+/// side by side (one per car), use one trainer per policy and give each its agents' rows.
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Trainer {
+    config: PpoConfig,
+    spec: EnvSpec,
+    gammas: Vec<f32>,
+    policy: Policy,
+    critic: Mlp,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    bc_opt: Option<Adam>,
+    gail: Option<Gail>,
+    curiosity: Option<Curiosity>,
+    demos: Option<Demonstrations>,
+    rollout: Rollout,
+    steps: u64,
+    updates: u64,
+    awaiting_record: bool,
+    #[cfg_attr(feature = "serde", serde(skip))]
+    work: Work,
+}
+
+fn hidden_sizes(input: usize, hidden: usize, layers: usize, output: usize) -> Vec<usize> {
+    let mut s = vec![input];
+    s.extend(std::iter::repeat_n(hidden, layers));
+    s.push(output);
+    s
+}
+
+impl Trainer {
+    /// A fresh trainer. `demos` are required when GAIL or behavioural cloning is configured.
+    ///
+    /// # Errors
+    /// [`PpoError`] for an invalid config or spec, or missing/mismatched demonstrations.
+    pub fn new<R: Rng + ?Sized>(
+        config: PpoConfig,
+        spec: EnvSpec,
+        demos: Option<Demonstrations>,
+        rng: &mut R,
+    ) -> Result<Self, PpoError> {
+        config.validate()?;
+        if spec.n_agents == 0 || spec.obs_dim == 0 {
+            return Err(PpoError::EmptySpec);
+        }
+        if let Some(d) = &demos {
+            d.check_fits(spec.obs_dim, &spec.branches)?;
+        }
+        if config.reward_signals.gail.is_some() && demos.is_none() {
+            return Err(PpoError::MissingDemonstrations("GAIL"));
+        }
+        if config.behavioral_cloning.is_some() && demos.is_none() {
+            return Err(PpoError::MissingDemonstrations("behavioural cloning"));
+        }
+        let gammas = config.signal_gammas();
+        let ns = &config.network_settings;
+        let actor = Mlp::new(
+            &hidden_sizes(
+                spec.obs_dim,
+                ns.hidden_units,
+                ns.num_layers,
+                spec.branches.total(),
+            ),
+            ns.activation,
+            crate::nn::Activation::Identity,
+            0.01,
+            rng,
+        )?;
+        let vs = &config.value_network;
+        let critic = Mlp::new(
+            &hidden_sizes(spec.obs_dim, vs.hidden_units, vs.num_layers, gammas.len()),
+            vs.activation,
+            crate::nn::Activation::Identity,
+            1.0,
+            rng,
+        )?;
+        let normalizer = ns.normalize.then(|| ObsNormalizer::new(spec.obs_dim));
+        let policy = Policy::new(spec.obs_dim, spec.branches.clone(), actor, normalizer)?;
+        let gail = match &config.reward_signals.gail {
+            Some(s) => Some(Gail::new(
+                s.clone(),
+                spec.obs_dim,
+                spec.branches.clone(),
+                rng,
+            )?),
+            None => None,
+        };
+        let curiosity = match &config.reward_signals.curiosity {
+            Some(s) => Some(Curiosity::new(
+                s.clone(),
+                spec.obs_dim,
+                spec.branches.clone(),
+                rng,
+            )?),
+            None => None,
+        };
+        let rows = config.hyperparameters.buffer_size.div_ceil(spec.n_agents);
+        let n = rows * spec.n_agents;
+        let (d, nb) = (spec.obs_dim, spec.branches.len());
+        let rollout = Rollout {
+            rows,
+            t: 0,
+            obs: vec![0.0; n * d],
+            next_obs: vec![0.0; n * d],
+            actions: vec![0; n * nb],
+            log_probs: vec![0.0; n],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            cut: vec![false; n],
+            traj_len: vec![0; spec.n_agents],
+            episode_return: vec![0.0; spec.n_agents],
+            finished_returns_sum: 0.0,
+            finished_episodes: 0,
+        };
+        Ok(Trainer {
+            actor_opt: Adam::new(policy.actor().params().len()),
+            critic_opt: Adam::new(critic.params().len()),
+            bc_opt: config
+                .behavioral_cloning
+                .as_ref()
+                .map(|_| Adam::new(policy.actor().params().len())),
+            config,
+            spec,
+            gammas,
+            policy,
+            critic,
+            gail,
+            curiosity,
+            demos,
+            rollout,
+            steps: 0,
+            updates: 0,
+            awaiting_record: false,
+            work: Work::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PpoConfig {
+        &self.config
+    }
+
+    /// The agents' shape.
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// Agent-steps recorded so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Updates done so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The current policy (normaliser, actor, heads); clone it to export.
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+
+    /// Mutable access to the policy, e.g. for greedy evaluation between updates.
+    pub fn policy_mut(&mut self) -> &mut Policy {
+        &mut self.policy
+    }
+
+    /// The value network (one output per reward signal: extrinsic, GAIL, curiosity).
+    pub fn critic(&self) -> &Mlp {
+        &self.critic
+    }
+
+    /// The GAIL discriminator, if enabled.
+    pub fn gail(&self) -> Option<&Gail> {
+        self.gail.as_ref()
+    }
+
+    /// Mutable access to the GAIL discriminator, if enabled.
+    pub fn gail_mut(&mut self) -> Option<&mut Gail> {
+        self.gail.as_mut()
+    }
+
+    /// The curiosity module, if enabled.
+    pub fn curiosity(&self) -> Option<&Curiosity> {
+        self.curiosity.as_ref()
+    }
+
+    /// Steps per agent collected per update (`ceil(buffer_size / n_agents)`).
+    pub fn rows_per_update(&self) -> usize {
+        self.rollout.rows
+    }
+
+    /// Samples actions for the current observations (`n_agents × obs_dim`, raw) into `actions`
+    /// (`n_agents × branches`) and stores the step in the rollout buffer.
+    ///
+    /// # Errors
+    /// [`PpoError::Shape`] for mismatched buffers or non-finite observations,
+    /// [`PpoError::OutOfOrder`] if the previous step was not recorded.
+    pub fn act<R: Rng + ?Sized>(
+        &mut self,
+        obs: &[f32],
+        actions: &mut [usize],
+        rng: &mut R,
+    ) -> Result<(), PpoError> {
+        if self.awaiting_record {
+            return Err(PpoError::OutOfOrder("act called twice without record"));
+        }
+        let (n, d, nb) = (
+            self.spec.n_agents,
+            self.spec.obs_dim,
+            self.spec.branches.len(),
+        );
+        check_len("observations", obs.len(), n * d)?;
+        check_len("actions", actions.len(), n * nb)?;
+        let t = self.rollout.t;
+        let ro = &mut self.rollout;
+        self.policy.act(
+            obs,
+            actions,
+            Some(&mut ro.log_probs[t * n..(t + 1) * n]),
+            rng,
+        )?;
+        ro.obs[t * n * d..(t + 1) * n * d].copy_from_slice(obs);
+        ro.actions[t * n * nb..(t + 1) * n * nb].copy_from_slice(actions);
+        self.awaiting_record = true;
+        Ok(())
+    }
+
+    /// Records the outcome of the last [`Trainer::act`] (see [`StepResult`] for the auto-reset
+    /// convention) and, when the buffer is full, runs an update and returns its metrics.
+    ///
+    /// # Errors
+    /// [`PpoError::Shape`] for mismatched buffers or non-finite values,
+    /// [`PpoError::OutOfOrder`] if there was no `act` before.
+    pub fn record<R: Rng + ?Sized>(
+        &mut self,
+        step: StepResult<'_>,
+        rng: &mut R,
+    ) -> Result<Option<UpdateMetrics>, PpoError> {
+        if !self.awaiting_record {
+            return Err(PpoError::OutOfOrder("record called without act"));
+        }
+        let (n, d) = (self.spec.n_agents, self.spec.obs_dim);
+        check_len("rewards", step.rewards.len(), n)?;
+        check_len("terminated", step.terminated.len(), n)?;
+        check_len("truncated", step.truncated.len(), n)?;
+        check_len("next_obs", step.next_obs.len(), n * d)?;
+        check_len("final_obs", step.final_obs.len(), n * d)?;
+        for i in 0..n {
+            let done = step.terminated[i] || step.truncated[i];
+            let row = if done {
+                &step.final_obs[i * d..(i + 1) * d]
+            } else {
+                &step.next_obs[i * d..(i + 1) * d]
+            };
+            if let Some(j) = row.iter().position(|x| !x.is_finite()) {
+                return Err(ShapeError::NonFinite { index: i * d + j }.into());
+            }
+            if !step.rewards[i].is_finite() {
+                return Err(ShapeError::NonFinite { index: i }.into());
+            }
+        }
+        let horizon = self.config.time_horizon;
+        let ro = &mut self.rollout;
+        let t = ro.t;
+        for i in 0..n {
+            let k = t * n + i;
+            let done = step.terminated[i] || step.truncated[i];
+            let src = if done { step.final_obs } else { step.next_obs };
+            ro.next_obs[k * d..(k + 1) * d].copy_from_slice(&src[i * d..(i + 1) * d]);
+            ro.rewards[k] = step.rewards[i];
+            ro.terminated[k] = step.terminated[i];
+            ro.truncated[k] = step.truncated[i] && !step.terminated[i];
+            ro.traj_len[i] += 1;
+            ro.cut[k] = !done && ro.traj_len[i] >= horizon;
+            ro.episode_return[i] += step.rewards[i];
+            if done {
+                ro.finished_returns_sum += ro.episode_return[i] as f64;
+                ro.finished_episodes += 1;
+                ro.episode_return[i] = 0.0;
+            }
+            if done || ro.cut[k] {
+                ro.traj_len[i] = 0;
+            }
+        }
+        ro.t += 1;
+        self.steps += n as u64;
+        self.awaiting_record = false;
+        if self.rollout.t == self.rollout.rows {
+            let m = self.update(rng);
+            self.rollout.t = 0;
+            return Ok(Some(m));
+        }
+        Ok(None)
+    }
+
+    /// Checks the invariants a deserialised trainer must satisfy (buffer lengths, optimiser
+    /// sizes, network widths).
+    pub(crate) fn check_consistent(&self) -> Result<(), String> {
+        let (n_agents, d, nb) = (
+            self.spec.n_agents,
+            self.spec.obs_dim,
+            self.spec.branches.len(),
+        );
+        let ro = &self.rollout;
+        let n = ro.rows * n_agents;
+        let lens = [
+            ("obs", ro.obs.len(), n * d),
+            ("next_obs", ro.next_obs.len(), n * d),
+            ("actions", ro.actions.len(), n * nb),
+            ("log_probs", ro.log_probs.len(), n),
+            ("rewards", ro.rewards.len(), n),
+            ("terminated", ro.terminated.len(), n),
+            ("truncated", ro.truncated.len(), n),
+            ("cut", ro.cut.len(), n),
+            ("traj_len", ro.traj_len.len(), n_agents),
+            ("episode_return", ro.episode_return.len(), n_agents),
+            (
+                "actor_opt",
+                self.actor_opt.len(),
+                self.policy.actor().params().len(),
+            ),
+            (
+                "critic_opt",
+                self.critic_opt.len(),
+                self.critic.params().len(),
+            ),
+            (
+                "critic outputs",
+                self.critic.output_dim(),
+                self.gammas.len(),
+            ),
+            ("critic inputs", self.critic.input_dim(), d),
+            ("policy obs_dim", self.policy.obs_dim(), d),
+        ];
+        for (what, found, expected) in lens {
+            if found != expected {
+                return Err(format!("{what} has {found} entries, expected {expected}"));
+            }
+        }
+        if ro.t >= ro.rows.max(1) {
+            return Err(format!("buffer position {} beyond {} rows", ro.t, ro.rows));
+        }
+        if ro
+            .actions
+            .chunks(nb.max(1))
+            .any(|a| !self.spec.branches.valid(a))
+        {
+            return Err("stored action out of range".into());
+        }
+        Ok(())
+    }
+
+    /// The schedules' current values `(learning_rate, beta, epsilon)` (ML-Agents' floors 1e-10,
+    /// 1e-5 and 0.1).
+    pub fn schedules(&self) -> (f32, f32, f32) {
+        let h = &self.config.hyperparameters;
+        let m = self.config.max_steps;
+        (
+            h.learning_rate_schedule
+                .value(h.learning_rate, 1e-10, self.steps, m),
+            h.beta_schedule.value(h.beta, 1e-5, self.steps, m),
+            h.epsilon_schedule.value(h.epsilon, 0.1, self.steps, m),
+        )
+    }
+
+    fn update<R: Rng + ?Sized>(&mut self, rng: &mut R) -> UpdateMetrics {
+        let (lr, beta, epsilon) = self.schedules();
+        let n_agents = self.spec.n_agents;
+        let rows = self.rollout.rows;
+        let n = rows * n_agents;
+        let d = self.spec.obs_dim;
+        let nb = self.spec.branches.len();
+        let s_count = self.gammas.len();
+        let mut metrics = UpdateMetrics {
+            learning_rate: lr,
+            beta,
+            epsilon,
+            ..UpdateMetrics::default()
+        };
+        if self.rollout.finished_episodes > 0 {
+            metrics.episode_return = Some(
+                (self.rollout.finished_returns_sum / self.rollout.finished_episodes as f64) as f32,
+            );
+            self.rollout.finished_returns_sum = 0.0;
+            self.rollout.finished_episodes = 0;
+        }
+
+        // Normalise with statistics that include this buffer, as ML-Agents updates its normaliser
+        // from each trajectory before evaluating it.
+        if let Some(norm) = self.policy.normalizer_mut() {
+            norm.update(&self.rollout.obs);
+        }
+        let w = &mut self.work;
+        w.norm_obs.resize(n * d, 0.0);
+        w.norm_next.resize(n * d, 0.0);
+        self.policy
+            .normalize_into(&self.rollout.obs, &mut w.norm_obs);
+        self.policy
+            .normalize_into(&self.rollout.next_obs, &mut w.norm_next);
+        w.values.clear();
+        w.values
+            .extend_from_slice(self.critic.forward(&w.norm_obs, n));
+        w.next_values.clear();
+        w.next_values
+            .extend_from_slice(self.critic.forward(&w.norm_next, n));
+
+        // Rewards of every signal, scaled by their strengths.
+        w.rewards.resize(s_count, Vec::new());
+        let ext = self.config.reward_signals.extrinsic.strength;
+        w.rewards[0].clear();
+        w.rewards[0].extend(self.rollout.rewards.iter().map(|r| r * ext));
+        metrics.extrinsic_reward = mean(&w.rewards[0]);
+        let mut signal = 1;
+        if let Some(g) = &mut self.gail {
+            g.build_inputs(&w.norm_obs, &self.rollout.actions, &mut w.gail_policy);
+            w.rewards[signal].resize(n, 0.0);
+            g.reward(&w.gail_policy, &mut w.rewards[signal]);
+            let strength = g.settings().strength;
+            w.rewards[signal].iter_mut().for_each(|r| *r *= strength);
+            metrics.gail_reward = Some(mean(&w.rewards[signal]));
+            signal += 1;
+        }
+        if let Some(c) = &mut self.curiosity {
+            w.rewards[signal].resize(n, 0.0);
+            c.reward(
+                &w.norm_obs,
+                &w.norm_next,
+                &self.rollout.actions,
+                &mut w.rewards[signal],
+            );
+            let strength = c.settings().strength;
+            w.rewards[signal].iter_mut().for_each(|r| *r *= strength);
+            metrics.curiosity_reward = Some(mean(&w.rewards[signal]));
+        }
+
+        // GAE(λ) per signal and agent, then the mean over signals (ML-Agents).
+        let lambda = self.config.hyperparameters.lambd;
+        w.returns.resize(n * s_count, 0.0);
+        w.advantages.clear();
+        w.advantages.resize(n, 0.0);
+        w.signal_adv.resize(n, 0.0);
+        for (s, &gamma) in self.gammas.iter().enumerate() {
+            gae(
+                &w.rewards[s],
+                &w.values,
+                &w.next_values,
+                s,
+                s_count,
+                &self.rollout,
+                n_agents,
+                gamma,
+                lambda,
+                &mut w.signal_adv,
+            );
+            for k in 0..n {
+                w.returns[k * s_count + s] = w.signal_adv[k] + w.values[k * s_count + s];
+                w.advantages[k] += w.signal_adv[k] / s_count as f32;
+            }
+        }
+        metrics.explained_variance = explained_variance(&w.returns, &w.values, s_count);
+        if self.config.normalize_advantages {
+            let m = mean(&w.advantages);
+            let var = w.advantages.iter().map(|a| (a - m) * (a - m)).sum::<f32>() / n as f32;
+            let sd = var.sqrt() + 1e-10;
+            w.advantages.iter_mut().for_each(|a| *a = (*a - m) / sd);
+        }
+
+        // Minibatch epochs.
+        let h = &self.config.hyperparameters;
+        let batch = h.batch_size;
+        let per_epoch = n / batch;
+        let total = self.spec.branches.total();
+        w.perm.clear();
+        w.perm.extend(0..n);
+        w.probs.resize(total, 0.0);
+        let mut gail_acc = GailStats::default();
+        let mut cur_acc = CuriosityStats::default();
+        let mut minibatches = 0usize;
+        for _ in 0..h.num_epoch {
+            shuffle(&mut w.perm, rng);
+            for mb in 0..per_epoch {
+                let idx = &w.perm[mb * batch..(mb + 1) * batch];
+                gather_rows(&w.norm_obs, d, idx, &mut w.mb_obs);
+                gather_rows(&self.rollout.actions, nb, idx, &mut w.mb_actions);
+                gather_rows(&self.rollout.log_probs, 1, idx, &mut w.mb_logp);
+                gather_rows(&w.advantages, 1, idx, &mut w.mb_adv);
+                gather_rows(&w.returns, s_count, idx, &mut w.mb_ret);
+                gather_rows(&w.values, s_count, idx, &mut w.mb_oldv);
+
+                let actor = self.policy.actor_mut();
+                actor.zero_grad();
+                let logits = actor.forward(&w.mb_obs, batch);
+                w.grad_logits.resize(logits.len(), 0.0);
+                let st = clipped_surrogate(
+                    &self.spec.branches,
+                    logits,
+                    &w.mb_actions,
+                    &w.mb_logp,
+                    &w.mb_adv,
+                    epsilon,
+                    beta,
+                    &mut w.grad_logits,
+                    &mut w.probs,
+                );
+                actor.backward(&w.grad_logits);
+
+                self.critic.zero_grad();
+                let values = self.critic.forward(&w.mb_obs, batch);
+                w.grad_values.resize(values.len(), 0.0);
+                let vl = value_loss(
+                    values,
+                    &w.mb_oldv,
+                    &w.mb_ret,
+                    epsilon,
+                    self.config.clip_value,
+                    &mut w.grad_values,
+                );
+                // Total loss = policy + 0.5·value − β·entropy, as ML-Agents.
+                w.grad_values.iter_mut().for_each(|g| *g *= 0.5);
+                self.critic.backward(&w.grad_values);
+                if let Some(max) = self.config.max_grad_norm {
+                    clip_pair(self.policy.actor_mut(), &mut self.critic, max);
+                }
+                self.actor_opt.step_network(self.policy.actor_mut(), lr);
+                self.critic_opt.step_network(&mut self.critic, lr);
+
+                metrics.policy_loss += st.policy_loss;
+                metrics.entropy += st.entropy;
+                metrics.approx_kl += st.approx_kl;
+                metrics.clip_fraction += st.clip_fraction;
+                metrics.value_loss += vl;
+                minibatches += 1;
+
+                if self.gail.is_some() || self.curiosity.is_some() {
+                    gather_rows(&w.norm_next, d, idx, &mut w.mb_next);
+                }
+                if let (Some(g), Some(demos)) = (&mut self.gail, &self.demos) {
+                    g.build_inputs(&w.mb_obs, &w.mb_actions, &mut w.gail_policy);
+                    sample_demos(demos, batch, rng, &mut w.demo_perm);
+                    gather_rows(demos.observations(), d, &w.demo_perm, &mut w.demo_raw);
+                    w.tmp.resize(w.demo_raw.len(), 0.0);
+                    self.policy.normalize_into(&w.demo_raw, &mut w.tmp);
+                    gather_rows(demos.actions(), nb, &w.demo_perm, &mut w.mb_actions);
+                    g.build_inputs(&w.tmp, &w.mb_actions, &mut w.gail_expert);
+                    let gs = g.update(&w.gail_expert, &w.gail_policy, rng);
+                    gail_acc.loss += gs.loss;
+                    gail_acc.gradient_penalty += gs.gradient_penalty;
+                    gail_acc.expert_estimate += gs.expert_estimate;
+                    gail_acc.policy_estimate += gs.policy_estimate;
+                    // Restore the minibatch's own actions for curiosity.
+                    gather_rows(&self.rollout.actions, nb, idx, &mut w.mb_actions);
+                }
+                if let Some(c) = &mut self.curiosity {
+                    let cs = c.update(&w.mb_obs, &w.mb_next, &w.mb_actions);
+                    cur_acc.forward_loss += cs.forward_loss;
+                    cur_acc.inverse_loss += cs.inverse_loss;
+                }
+            }
+        }
+        let inv = 1.0 / minibatches.max(1) as f32;
+        metrics.policy_loss *= inv;
+        metrics.entropy *= inv;
+        metrics.approx_kl *= inv;
+        metrics.clip_fraction *= inv;
+        metrics.value_loss *= inv;
+        if self.gail.is_some() {
+            metrics.gail = Some(GailStats {
+                loss: gail_acc.loss * inv,
+                gradient_penalty: gail_acc.gradient_penalty * inv,
+                expert_estimate: gail_acc.expert_estimate * inv,
+                policy_estimate: gail_acc.policy_estimate * inv,
+            });
+        }
+        if self.curiosity.is_some() {
+            metrics.curiosity = Some(CuriosityStats {
+                forward_loss: cur_acc.forward_loss * inv,
+                inverse_loss: cur_acc.inverse_loss * inv,
+            });
+        }
+        metrics.bc_loss = self.behavioural_cloning(rng);
+        self.updates += 1;
+        metrics.update = self.updates;
+        metrics.steps = self.steps;
+        metrics
+    }
+
+    /// Behavioural cloning after the PPO epochs, as ML-Agents' BC module: its own Adam on the actor,
+    /// learning rate `strength × learning_rate`, decaying linearly to zero over `steps` if non-zero.
+    fn behavioural_cloning<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Option<f32> {
+        let settings = self.config.behavioral_cloning.as_ref()?;
+        let demos = self.demos.as_ref()?;
+        let opt = self.bc_opt.as_mut()?;
+        let h = &self.config.hyperparameters;
+        let anneal = if settings.steps > 0 {
+            1.0 - (self.steps as f64 / settings.steps as f64).min(1.0)
+        } else {
+            1.0
+        } as f32;
+        let lr = settings.strength * h.learning_rate * anneal;
+        let batch = if settings.batch_size == 0 {
+            h.batch_size
+        } else {
+            settings.batch_size
+        };
+        let epochs = if settings.num_epoch == 0 {
+            h.num_epoch
+        } else {
+            settings.num_epoch
+        };
+        let available = demos.len();
+        let per_update = if settings.samples_per_update == 0 {
+            available
+        } else {
+            settings.samples_per_update.min(available)
+        };
+        let batch = batch.min(per_update).max(1);
+        let (d, nb) = (self.spec.obs_dim, self.spec.branches.len());
+        let w = &mut self.work;
+        let mut loss_sum = 0.0;
+        let mut count = 0;
+        for _ in 0..epochs {
+            w.demo_perm.clear();
+            w.demo_perm.extend(0..available);
+            shuffle(&mut w.demo_perm, rng);
+            for mb in 0..per_update / batch {
+                let idx = &w.demo_perm[mb * batch..(mb + 1) * batch];
+                gather_rows(demos.observations(), d, idx, &mut w.demo_raw);
+                w.tmp.resize(w.demo_raw.len(), 0.0);
+                self.policy.normalize_into(&w.demo_raw, &mut w.tmp);
+                gather_rows(demos.actions(), nb, idx, &mut w.mb_actions);
+                let actor = self.policy.actor_mut();
+                actor.zero_grad();
+                let logits = actor.forward(&w.tmp, batch);
+                w.grad_logits.resize(logits.len(), 0.0);
+                w.probs.resize(self.spec.branches.total(), 0.0);
+                loss_sum += cross_entropy(
+                    &self.spec.branches,
+                    logits,
+                    &w.mb_actions,
+                    &mut w.grad_logits,
+                    &mut w.probs,
+                );
+                actor.backward(&w.grad_logits);
+                if anneal > 0.0 {
+                    opt.step_network(self.policy.actor_mut(), lr);
+                }
+                count += 1;
+            }
+        }
+        Some(loss_sum / count.max(1) as f32)
+    }
+}
+
+fn clip_pair(actor: &mut Mlp, critic: &mut Mlp, max: f32) {
+    let (_, ga) = actor.parameters_and_gradients();
+    let (_, gc) = critic.parameters_and_gradients();
+    clip_global_norm(&mut [ga, gc], max);
+}
+
+fn check_len(what: &'static str, found: usize, expected: usize) -> Result<(), PpoError> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(ShapeError::Length {
+            what,
+            expected,
+            found,
+        }
+        .into())
+    }
+}
+
+fn mean(x: &[f32]) -> f32 {
+    if x.is_empty() {
+        0.0
+    } else {
+        (x.iter().map(|&v| v as f64).sum::<f64>() / x.len() as f64) as f32
+    }
+}
+
+/// Fisher–Yates shuffle with the caller's generator.
+fn shuffle<T, R: Rng + ?Sized>(v: &mut [T], rng: &mut R) {
+    for i in (1..v.len()).rev() {
+        let j = rng.random_range(0..=i);
+        v.swap(i, j);
+    }
+}
+
+fn sample_demos<R: Rng + ?Sized>(
+    demos: &Demonstrations,
+    n: usize,
+    rng: &mut R,
+    out: &mut Vec<usize>,
+) {
+    out.clear();
+    out.extend((0..n).map(|_| rng.random_range(0..demos.len())));
+}
+
+fn gather_rows<T: Copy + Default>(src: &[T], width: usize, idx: &[usize], out: &mut Vec<T>) {
+    out.clear();
+    for &i in idx {
+        out.extend_from_slice(&src[i * width..(i + 1) * width]);
+    }
+}
+
+/// `1 − Var(R − V)/Var(R)` of head 0.
+fn explained_variance(returns: &[f32], values: &[f32], heads: usize) -> f32 {
+    let n = returns.len() / heads;
+    let r: Vec<f64> = (0..n).map(|k| returns[k * heads] as f64).collect();
+    let e: Vec<f64> = (0..n)
+        .map(|k| (returns[k * heads] - values[k * heads]) as f64)
+        .collect();
+    let var = |x: &[f64]| {
+        let m = x.iter().sum::<f64>() / x.len() as f64;
+        x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len() as f64
+    };
+    let vr = var(&r);
+    if vr <= 1e-12 {
+        0.0
+    } else {
+        (1.0 - var(&e) / vr) as f32
+    }
+}
+
+/// Generalised advantage estimation (Schulman et al. 2016) of one reward signal, per agent over
+/// the buffer:
+///
+/// `δ_t = r_t + γ·(1 − term_t)·V(s'_t) − V(s_t)`, `A_t = δ_t + γλ·(1 − end_t)·A_{t+1}`,
+///
+/// where `s'_t` is the true next observation (the final one of a finished episode, so a truncated
+/// episode bootstraps from it), `term_t` marks terminal states and `end_t` marks any trajectory
+/// break: episode end, the `time_horizon` cut, or the end of the buffer (bootstrapped from `V(s'_t)`).
+#[allow(clippy::too_many_arguments)]
+fn gae(
+    rewards: &[f32],
+    values: &[f32],
+    next_values: &[f32],
+    head: usize,
+    heads: usize,
+    ro: &Rollout,
+    n_agents: usize,
+    gamma: f32,
+    lambda: f32,
+    out: &mut [f32],
+) {
+    let rows = ro.rows;
+    for i in 0..n_agents {
+        let mut next_adv = 0.0f32;
+        for t in (0..rows).rev() {
+            let k = t * n_agents + i;
+            let end = ro.terminated[k] || ro.truncated[k] || ro.cut[k] || t + 1 == rows;
+            let bootstrap = if ro.terminated[k] {
+                0.0
+            } else {
+                next_values[k * heads + head]
+            };
+            let delta = rewards[k] + gamma * bootstrap - values[k * heads + head];
+            let carry = if end { 0.0 } else { gamma * lambda * next_adv };
+            next_adv = delta + carry;
+            out[k] = next_adv;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rollout(rows: usize, term: &[bool], trunc: &[bool]) -> Rollout {
+        Rollout {
+            rows,
+            terminated: term.to_vec(),
+            truncated: trunc.to_vec(),
+            cut: vec![false; rows],
+            ..Rollout::default()
+        }
+    }
+
+    #[test]
+    fn gae_bootstraps_on_truncation_and_not_on_termination() {
+        // One agent, three steps: step 0 truncated, step 1 terminated, step 2 end of buffer.
+        let ro = rollout(3, &[false, true, false], &[true, false, false]);
+        let rewards = [1.0, 2.0, 3.0];
+        let values = [0.5, 0.25, 0.75];
+        let next_values = [10.0, 20.0, 30.0];
+        let mut out = [0.0; 3];
+        gae(
+            &rewards,
+            &values,
+            &next_values,
+            0,
+            1,
+            &ro,
+            1,
+            0.9,
+            0.8,
+            &mut out,
+        );
+        assert!((out[2] - (3.0 + 0.9 * 30.0 - 0.75)).abs() < 1e-5);
+        assert!((out[1] - (2.0 - 0.25)).abs() < 1e-5);
+        assert!((out[0] - (1.0 + 0.9 * 10.0 - 0.5)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn gae_chains_with_gamma_lambda() {
+        let ro = rollout(2, &[false, true], &[false, false]);
+        let rewards = [1.0, 1.0];
+        let values = [0.0, 0.0];
+        let next_values = [0.0, 0.0];
+        let mut out = [0.0; 2];
+        gae(
+            &rewards,
+            &values,
+            &next_values,
+            0,
+            1,
+            &ro,
+            1,
+            0.5,
+            0.5,
+            &mut out,
+        );
+        assert!((out[1] - 1.0).abs() < 1e-6);
+        assert!((out[0] - 1.25).abs() < 1e-6);
+    }
+}
