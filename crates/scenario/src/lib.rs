@@ -2,18 +2,36 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+mod checkpoints;
+mod csv;
+mod derive;
 mod field;
 mod image;
 mod map;
+mod path;
 mod pose;
 mod region;
+mod track;
 mod walls;
 
+pub use av_sensors::RayCast2d;
+pub use checkpoints::{
+    CheckpointError, Checkpoints, Crossing, Gate, LapCounter, LapEvent, StartGrid, gate_name,
+};
+pub use csv::{
+    CenterlinePoint, CsvError, RacelinePoint, parse_centerline_csv, parse_raceline_csv,
+    read_centerline_csv, read_raceline_csv,
+};
+pub use derive::{CenterlineError, CenterlineOptions, derive_centerline, orient};
 pub use field::{DistanceField, squared_edt};
 pub use map::{
     CellState, ColorHandling, GridFrame, LoadOptions, MapError, MapMetadata, MapMode, MapProblem,
     OccupancyGrid,
 };
+pub use path::{ClosedPath, Frenet, PathError, ProgressTracker};
 pub use pose::{Pose2, wrap_angle};
 pub use region::{DrivableRegion, RegionError};
+pub use track::{
+    PORTO_LICENSE, PORTO_PGM, PORTO_START, PORTO_YAML, Track, TrackError, TrackOptions,
+};
 pub use walls::{WallError, WallOptions, Walls};

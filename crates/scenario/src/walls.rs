@@ -192,11 +192,29 @@ impl RayCast2d for Walls {
 /// Traces the zero level set of the field (drivable on the left) into closed loops of world points.
 fn marching_squares(field: &DistanceField) -> Vec<Vec<Point2<f64>>> {
     let (pw, ph) = field.padded_size();
-    let v = |i: usize, j: usize| field.padded_value(i, j);
+    let frame = *field.frame();
+    // Padded index k has its centre at grid coordinate k - 0.5.
+    trace_level_set(
+        pw,
+        ph,
+        |i, j| field.padded_value(i, j),
+        |u, v| frame.grid_to_world(u - 0.5, v - 0.5),
+    )
+}
+
+/// Marching squares on a `pw × ph` lattice of values: closed loops of the zero level set with the
+/// positive side on the left, mapped to the world by `to_world(lattice_u, lattice_v)`. The
+/// lattice border must be negative for every loop to close.
+pub(crate) fn trace_level_set(
+    pw: usize,
+    ph: usize,
+    v: impl Fn(usize, usize) -> f64,
+    to_world: impl Fn(f64, f64) -> Point2<f64>,
+) -> Vec<Vec<Point2<f64>>> {
     let edge_id = |i: usize, j: usize, vertical: bool| 2 * (j * pw + i) + usize::from(vertical);
     let mut next: HashMap<usize, usize> = HashMap::new();
-    for j in 0..ph - 1 {
-        for i in 0..pw - 1 {
+    for j in 0..ph.saturating_sub(1) {
+        for i in 0..pw.saturating_sub(1) {
             let corners = [v(i, j), v(i + 1, j), v(i + 1, j + 1), v(i, j + 1)];
             let inside = corners.map(|c| c > 0.0);
             let count = inside.iter().filter(|&&b| b).count();
@@ -229,7 +247,6 @@ fn marching_squares(field: &DistanceField) -> Vec<Vec<Point2<f64>>> {
             }
         }
     }
-    let frame = *field.frame();
     let point = |id: usize| -> Point2<f64> {
         let vertical = id % 2 == 1;
         let cell = id / 2;
@@ -237,10 +254,10 @@ fn marching_squares(field: &DistanceField) -> Vec<Vec<Point2<f64>>> {
         let (i2, j2) = if vertical { (i, j + 1) } else { (i + 1, j) };
         let (a, b) = (v(i, j), v(i2, j2));
         let t = if a == b { 0.5 } else { a / (a - b) };
-        // Padded index k has its centre at grid coordinate k - 0.5.
-        let gx = i as f64 - 0.5 + t * (i2 as f64 - i as f64);
-        let gy = j as f64 - 0.5 + t * (j2 as f64 - j as f64);
-        frame.grid_to_world(gx, gy)
+        to_world(
+            i as f64 + t * (i2 as f64 - i as f64),
+            j as f64 + t * (j2 as f64 - j as f64),
+        )
     };
     let mut loops = Vec::new();
     let mut starts: Vec<usize> = next.keys().copied().collect();

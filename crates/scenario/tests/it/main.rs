@@ -1,0 +1,6 @@
+//! The integration tests of av-scenario (one binary).
+
+mod common;
+mod loader;
+mod porto;
+mod tracks;
