@@ -1,0 +1,130 @@
+//! Checkpoints resume bit for bit; damaged or mismatched files are typed errors.
+
+use crate::imitation::{K, expert_demos, small};
+use av_ppo::checkpoint::CheckpointError;
+use av_ppo::policy::Policy;
+use av_ppo::{MatchEnv, PpoConfig, Runner, Trainer, VecEnv};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn setup(seed: u64) -> (Trainer, MatchEnv, Runner, ChaCha8Rng) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut config = small(PpoConfig::racing());
+    config.reward_signals.gail.as_mut().unwrap().encoding_size = 16;
+    config
+        .reward_signals
+        .curiosity
+        .as_mut()
+        .unwrap()
+        .encoding_size = 16;
+    config.network_settings.normalize = true;
+    let mut env = MatchEnv::new(4, K, 16);
+    let trainer = Trainer::new(config, env.spec(), Some(expert_demos(300, 3)), &mut rng).unwrap();
+    let runner = Runner::new(&mut env, &mut rng);
+    (trainer, env, runner, rng)
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("av-ppo-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn bits(t: &Trainer) -> Vec<u32> {
+    let mut v: Vec<u32> = t
+        .policy()
+        .actor()
+        .params()
+        .iter()
+        .map(|x| x.to_bits())
+        .collect();
+    v.extend(t.critic().params().iter().map(|x| x.to_bits()));
+    v
+}
+
+#[test]
+fn resumed_run_continues_bit_for_bit() {
+    // Uninterrupted: 5 updates' worth of steps (saving mid-rollout at an odd step count).
+    let (mut t, mut env, mut runner, mut rng) = setup(4);
+    runner.run(&mut t, &mut env, 64 * 5, &mut rng).unwrap();
+    let straight = bits(&t);
+
+    let (mut t, mut env, mut runner, mut rng) = setup(4);
+    runner.run(&mut t, &mut env, 64 * 2 + 17, &mut rng).unwrap();
+    let path = tmp("resume.ckpt");
+    t.save_checkpoint(&path, &rng).unwrap();
+    drop(t);
+    let (mut t, mut rng) = Trainer::load_checkpoint_for(&path, &env.spec()).unwrap();
+    runner.run(&mut t, &mut env, 64 * 3 - 17, &mut rng).unwrap();
+    assert_eq!(t.updates(), 5);
+    assert_eq!(bits(&t), straight);
+}
+
+#[test]
+fn damaged_and_mismatched_files_are_typed_errors() {
+    let (mut t, mut env, mut runner, mut rng) = setup(5);
+    runner.run(&mut t, &mut env, 70, &mut rng).unwrap();
+    let path = tmp("damaged.ckpt");
+    t.save_checkpoint(&path, &rng).unwrap();
+    let good = std::fs::read(&path).unwrap();
+
+    // One altered digit in the payload.
+    let mut bad = good.clone();
+    let pos = bad.iter().rposition(|b| b.is_ascii_digit()).unwrap();
+    bad[pos] = if bad[pos] == b'1' { b'2' } else { b'1' };
+    std::fs::write(&path, &bad).unwrap();
+    assert!(matches!(
+        Trainer::load_checkpoint(&path),
+        Err(CheckpointError::Corrupted { .. })
+    ));
+
+    // Truncated.
+    std::fs::write(&path, &good[..good.len() / 2]).unwrap();
+    assert!(matches!(
+        Trainer::load_checkpoint(&path),
+        Err(CheckpointError::Corrupted { .. })
+    ));
+
+    // A policy file is not a checkpoint.
+    let policy_path = tmp("policy.json");
+    t.export_policy(&policy_path).unwrap();
+    assert!(matches!(
+        Trainer::load_checkpoint(&policy_path),
+        Err(CheckpointError::WrongKind { .. })
+    ));
+
+    // Valid, but for other agents.
+    std::fs::write(&path, &good).unwrap();
+    let other = av_ppo::EnvSpec {
+        n_agents: 3,
+        ..env.spec()
+    };
+    assert!(matches!(
+        Trainer::load_checkpoint_for(&path, &other),
+        Err(CheckpointError::Mismatch { .. })
+    ));
+    assert!(Trainer::load_checkpoint_for(&path, &env.spec()).is_ok());
+    assert!(matches!(
+        Trainer::load_checkpoint(tmp("missing.ckpt")),
+        Err(CheckpointError::Io { .. })
+    ));
+}
+
+#[test]
+fn exported_policy_acts_like_the_trainer() {
+    let (mut t, mut env, mut runner, mut rng) = setup(6);
+    runner.run(&mut t, &mut env, 64 * 2, &mut rng).unwrap();
+    let path = tmp("export.policy");
+    t.export_policy(&path).unwrap();
+    let mut p = Policy::load(&path).unwrap();
+    let mut obs = vec![0.0; 4 * K];
+    env.reset(&mut obs, &mut rng);
+    let (mut a, mut b) = (vec![0; 4], vec![0; 4]);
+    t.policy_mut().act_greedy(&obs, &mut a).unwrap();
+    p.act_greedy(&obs, &mut b).unwrap();
+    assert_eq!(a, b);
+    let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(1));
+    t.policy_mut().act(&obs, &mut a, None, &mut r1).unwrap();
+    p.act(&obs, &mut b, None, &mut r2).unwrap();
+    assert_eq!(a, b);
+}
