@@ -86,3 +86,8 @@ pub use reduced::{KinematicBicycle, KinematicBicycleParams, SingleTrack, SingleT
 pub use state::{Pose2, VehicleState};
 pub use tire::{LinearTire, Slip, SplineTire, TireForce, TireModel};
 pub use vehicle::{Vehicle, WheelState};
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

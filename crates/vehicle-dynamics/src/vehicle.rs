@@ -336,15 +336,20 @@ impl<G: Ground> Vehicle<G> {
         let before = self.origin_velocity();
         let substeps = (dt / self.params.integrator.max_substep).ceil().max(1.0);
         let h = dt / substeps;
+        // The steer angles are constant over the step: their unit headings once, not per substep.
+        let headings: [(f64, f64); 4] =
+            std::array::from_fn(|i| input.wheels[i].steer_angle.sin_cos());
         for _ in 0..substeps as usize {
-            self.substep(input, h);
+            self.substep(input, &headings, h);
         }
+        // Keep the quaternion unit to machine precision over millions of steps.
+        self.body.orientation.renormalize_fast();
         self.linear_acceleration = (self.origin_velocity() - before) / dt;
         self.time += dt;
     }
 
     /// One linearly implicit Euler substep of length `h`.
-    fn substep(&mut self, input: &VehicleInput, h: f64) {
+    fn substep(&mut self, input: &VehicleInput, headings: &[(f64, f64); 4], h: f64) {
         let params = &self.params;
         let d = &self.derived;
         let g = params.gravity;
@@ -426,11 +431,11 @@ impl<G: Ground> Vehicle<G> {
                     t.spring_force = force;
                     t.normal_damping = damping;
                     t.j_normal = j_normal;
-                    a.ger(h * damping, &j_normal, &j_normal, 1.0);
+                    a.syger(h * damping, &j_normal, &j_normal, 1.0);
                     b += j_normal * (h * cosine * force);
 
                     // Tire: heading of the wheel projected on the ground plane.
-                    let (sin_s, cos_s) = command.steer_angle.sin_cos();
+                    let (sin_s, cos_s) = headings[i];
                     let heading = r * Vector3::new(cos_s, sin_s, 0.0);
                     let e_long = (heading - normal * normal.dot(&heading)).normalize();
                     let e_lat = normal.cross(&e_long);
@@ -456,14 +461,14 @@ impl<G: Ground> Vehicle<G> {
                     let brake = h * command.brake_torque.max(0.0) * inv_i;
                     t.locked = predicted_spin.abs() * coupling <= brake;
                     if t.locked {
-                        a.ger(h * k_long, &j_long, &j_long, 1.0);
+                        a.syger(h * k_long, &j_long, &j_long, 1.0);
                     } else {
                         spin_free -= brake.copysign(predicted_spin);
                         let k = k_long / coupling;
-                        a.ger(h * k, &j_long, &j_long, 1.0);
+                        a.syger(h * k, &j_long, &j_long, 1.0);
                         b += j_long * (h * k * wp.radius * spin_free);
                     }
-                    a.ger(h * k_lat, &j_lat, &j_lat, 1.0);
+                    a.syger(h * k_lat, &j_lat, &j_lat, 1.0);
                     t.j_long = j_long;
                     t.j_lat = j_lat;
                     t.k_long = k_long;
@@ -513,6 +518,7 @@ impl<G: Ground> Vehicle<G> {
             }
         }
 
+        // `syger` maintains the lower triangle only, which is all the factorisation reads.
         let twist = match a.cholesky() {
             Some(cholesky) => cholesky.solve(&b),
             // Unreachable for valid parameters (A is mass plus positive semi-definite terms);

@@ -1,2 +1,0 @@
-//! Placeholder; replaced by the physics demo.
-fn main() {}
