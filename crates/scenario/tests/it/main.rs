@@ -1,6 +1,7 @@
 //! The integration tests of av-scenario (one binary).
 
 mod common;
+mod intersection;
 mod loader;
 mod porto;
 mod tracks;
