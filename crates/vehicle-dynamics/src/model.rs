@@ -27,6 +27,16 @@ pub(crate) fn validate_step(input: &VehicleInput, dt: f64) -> Result<(), StepErr
     if !(dt.is_finite() && dt > 0.0) {
         return Err(StepError::InvalidTimeStep { dt });
     }
+    // Fast path: a sum of finite numbers is finite unless it overflows, so a finite sum means
+    // every input is finite; only a non-finite sum needs the per-field search.
+    let sum: f64 = input
+        .wheels
+        .iter()
+        .map(|w| w.drive_torque + w.brake_torque + w.steer_angle)
+        .sum();
+    if sum.is_finite() {
+        return Ok(());
+    }
     for (wheel, w) in input.wheels.iter().enumerate() {
         for (field, value) in [
             ("drive_torque", w.drive_torque),

@@ -169,7 +169,7 @@ impl VehicleModel for KinematicBicycle {
                 (yaw.cos() - (yaw + turn).cos()) / curvature,
             )
         };
-        self.pose = Pose2::new(x + dx, y + dy, yaw + turn);
+        self.pose = Pose2::new(x + dx, y + dy, wrap_angle(yaw + turn));
         self.speed = v1;
         self.yaw_rate = curvature * v1;
         self.wheel_angle += distance / p.wheel_radius;
@@ -384,41 +384,48 @@ impl SingleTrack {
         }
     }
 
-    /// The time derivative of the state (f1tenth_gym's `vehicle_dynamics_st`).
+    /// The time derivative of the state (f1tenth_gym's `vehicle_dynamics_st`), with the constant
+    /// factors `μ·m/(I·l)` and `μ/l` hoisted and each angle's sine and cosine taken once.
     fn derivative(&self, x: &[f64; 7], steer_rate: f64, accel: f64) -> [f64; 7] {
         let p = &self.params;
         let sv = self.constrain_steering(x[2], steer_rate);
         let a = self.constrain_acceleration(x[3], accel);
         let lwb = p.lf + p.lr;
-        if x[3].abs() < KINEMATIC_BELOW {
-            let cos_d = x[2].cos();
+        let (delta, v, yaw_rate, beta) = (x[2], x[3], x[5], x[6]);
+        if v.abs() < KINEMATIC_BELOW {
+            let tan_d = delta.tan();
+            let (sin_y, cos_y) = x[4].sin_cos();
             return [
-                x[3] * x[4].cos(),
-                x[3] * x[4].sin(),
+                v * cos_y,
+                v * sin_y,
                 sv,
                 a,
-                x[3] / lwb * x[2].tan(),
-                a / lwb * x[2].tan() + x[3] / (lwb * cos_d * cos_d) * sv,
+                v / lwb * tan_d,
+                // 1/cos²δ = 1 + tan²δ
+                a / lwb * tan_d + v / lwb * (1.0 + tan_d * tan_d) * sv,
                 0.0,
             ];
         }
-        let (mu, m, i, g, h) = (p.mu, p.m, p.i, p.g, p.h);
-        let (lf, lr, csf, csr) = (p.lf, p.lr, p.c_sf, p.c_sr);
-        let (delta, v, yaw_rate, beta) = (x[2], x[3], x[5], x[6]);
-        let front = g * lr - a * h;
-        let rear = g * lf + a * h;
+        let (g, h, lf, lr) = (p.g, p.h, p.lf, p.lr);
+        let yaw_gain = p.mu * p.m / (p.i * lwb);
+        let slip_gain = p.mu / lwb;
+        let front = p.c_sf * (g * lr - a * h);
+        let rear = p.c_sr * (g * lf + a * h);
+        let inv_v = 1.0 / v;
+        let (sin_c, cos_c) = (x[4] + beta).sin_cos();
         [
-            v * (x[4] + beta).cos(),
-            v * (x[4] + beta).sin(),
+            v * cos_c,
+            v * sin_c,
             sv,
             a,
             yaw_rate,
-            -mu * m / (v * i * lwb) * (lf * lf * csf * front + lr * lr * csr * rear) * yaw_rate
-                + mu * m / (i * lwb) * (lr * csr * rear - lf * csf * front) * beta
-                + mu * m / (i * lwb) * lf * csf * front * delta,
-            (mu / (v * v * lwb) * (csr * rear * lr - csf * front * lf) - 1.0) * yaw_rate
-                - mu / (v * lwb) * (csr * rear + csf * front) * beta
-                + mu / (v * lwb) * (csf * front) * delta,
+            yaw_gain
+                * (-(lf * lf * front + lr * lr * rear) * inv_v * yaw_rate
+                    + (lr * rear - lf * front) * beta
+                    + lf * front * delta),
+            (slip_gain * inv_v * inv_v * (rear * lr - front * lf) - 1.0) * yaw_rate
+                - slip_gain * inv_v * (rear + front) * beta
+                + slip_gain * inv_v * front * delta,
         ]
     }
 
@@ -467,6 +474,8 @@ impl VehicleModel for SingleTrack {
             self.x[3] = apply_brake(self.x[3], brake, h).clamp(p.v_min, p.v_max);
             self.wheel_angle += h * self.x[3] / p.wheel_radius;
         }
+        // Bounded angles keep the trigonometry fast and accurate over long runs.
+        self.x[4] = wrap_angle(self.x[4]);
         self.acceleration = (self.rear_axle_velocity() - before) / dt;
         self.time += dt;
         Ok(())
@@ -506,4 +515,16 @@ impl VehicleModel for SingleTrack {
 #[inline]
 fn axpy(x: &[f64; 7], a: f64, k: &[f64; 7]) -> [f64; 7] {
     std::array::from_fn(|i| x[i] + a * k[i])
+}
+
+/// `angle` wrapped to (−π, π].
+#[inline]
+fn wrap_angle(angle: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if angle > -PI && angle <= PI {
+        angle
+    } else {
+        let wrapped = angle.rem_euclid(TAU);
+        if wrapped > PI { wrapped - TAU } else { wrapped }
+    }
 }
