@@ -198,7 +198,7 @@ impl Default for CuriositySettings {
 
 /// ML-Agents' `reward_signals` block. Each signal has its own value head and γ; the advantages of
 /// the signals are averaged, as ML-Agents does.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(default))]
 pub struct RewardSignals {
@@ -208,16 +208,6 @@ pub struct RewardSignals {
     pub gail: Option<GailSettings>,
     /// Curiosity, if enabled.
     pub curiosity: Option<CuriositySettings>,
-}
-
-impl Default for RewardSignals {
-    fn default() -> Self {
-        RewardSignals {
-            extrinsic: ExtrinsicSettings::default(),
-            gail: None,
-            curiosity: None,
-        }
-    }
 }
 
 /// ML-Agents' `behavioral_cloning` block: a supervised loss on demonstrations inside the PPO update.
@@ -275,6 +265,10 @@ pub struct PpoConfig {
     pub normalize_advantages: bool,
     /// Extension: global gradient-norm clip of each PPO minibatch step (none in ML-Agents).
     pub max_grad_norm: Option<f32>,
+    /// Extension: split each minibatch's gradient into this many parts (1 or 2), computed in
+    /// parallel with the `parallel` feature. Results depend on this value only, never on the
+    /// feature or the machine, so seeded runs stay reproducible.
+    pub gradient_threads: usize,
 }
 
 impl Default for PpoConfig {
@@ -293,6 +287,7 @@ impl Default for PpoConfig {
             clip_value: true,
             normalize_advantages: true,
             max_grad_norm: None,
+            gradient_threads: 1,
         }
     }
 }
@@ -352,6 +347,9 @@ impl PpoConfig {
                 return bad("hidden_units", "must be positive when num_layers > 0");
             }
         }
+        if !(1..=2).contains(&self.gradient_threads) {
+            return bad("gradient_threads", "must be 1 or 2");
+        }
         if self.time_horizon == 0 {
             return bad("time_horizon", "must be positive");
         }
@@ -363,7 +361,7 @@ impl PpoConfig {
             if !gamma_ok(g.gamma) {
                 return bad("reward_signals.gail.gamma", "must be in [0, 1]");
             }
-            if g.encoding_size == 0 || !(g.learning_rate > 0.0) {
+            if g.encoding_size == 0 || g.learning_rate.is_nan() || g.learning_rate <= 0.0 {
                 return bad(
                     "reward_signals.gail",
                     "encoding_size and learning_rate must be positive",
@@ -374,7 +372,7 @@ impl PpoConfig {
             if !gamma_ok(c.gamma) {
                 return bad("reward_signals.curiosity.gamma", "must be in [0, 1]");
             }
-            if c.encoding_size == 0 || !(c.learning_rate > 0.0) {
+            if c.encoding_size == 0 || c.learning_rate.is_nan() || c.learning_rate <= 0.0 {
                 return bad(
                     "reward_signals.curiosity",
                     "encoding_size and learning_rate must be positive",
@@ -382,7 +380,7 @@ impl PpoConfig {
             }
         }
         if let Some(m) = self.max_grad_norm
-            && !(m > 0.0)
+            && (m.is_nan() || m <= 0.0)
         {
             return bad("max_grad_norm", "must be positive");
         }

@@ -424,6 +424,7 @@ mod file {
 mod tests {
     use super::*;
 
+    #[cfg(feature = "serde")]
     fn sample() -> Demonstrations {
         let mut r = DemoRecorder::new(2, ActionBranches::new(vec![2, 3]).unwrap());
         r.push(&[0.1, 0.2], &[1, 2], 0.0, false).unwrap();

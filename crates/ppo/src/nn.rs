@@ -382,6 +382,23 @@ impl Network for Mlp {
     }
 
     fn backward(&mut self, grad_output: &[f32]) -> &[f32] {
+        self.backward_impl(grad_output, true);
+        &self.delta[..self.batch * self.sizes[0]]
+    }
+
+    fn parameters_and_gradients(&mut self) -> (&mut [f32], &mut [f32]) {
+        (&mut self.params, &mut self.grads)
+    }
+}
+
+impl Mlp {
+    /// [`Network::backward`] without the input gradient (saves the first layer's `δ·Wᵀ` product
+    /// when the input is data, not a variable).
+    pub fn backward_params_only(&mut self, grad_output: &[f32]) {
+        self.backward_impl(grad_output, false);
+    }
+
+    fn backward_impl(&mut self, grad_output: &[f32], input_grad: bool) {
         let batch = self.batch;
         let layers = self.sizes.len() - 1;
         let out_dim = self.sizes[layers];
@@ -413,6 +430,9 @@ impl Network for Mlp {
             for row in self.delta[..batch * o].chunks_exact(o) {
                 db.iter_mut().zip(row).for_each(|(g, &d)| *g += d);
             }
+            if l == 0 && !input_grad {
+                break;
+            }
             // δ_prev = δ·Wᵀ
             grow(&mut self.delta_prev, batch * i);
             gemm(
@@ -424,11 +444,6 @@ impl Network for Mlp {
             );
             std::mem::swap(&mut self.delta, &mut self.delta_prev);
         }
-        &self.delta[..batch * self.sizes[0]]
-    }
-
-    fn parameters_and_gradients(&mut self) -> (&mut [f32], &mut [f32]) {
-        (&mut self.params, &mut self.grads)
     }
 }
 

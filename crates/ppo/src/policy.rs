@@ -209,7 +209,7 @@ impl Policy {
     }
 
     fn check(&self, obs: &[f32], actions: &[usize]) -> Result<usize, ShapeError> {
-        if obs.len() % self.obs_dim.max(1) != 0 || obs.is_empty() {
+        if !obs.len().is_multiple_of(self.obs_dim.max(1)) || obs.is_empty() {
             return Err(ShapeError::Length {
                 what: "observations",
                 expected: self.obs_dim,

@@ -4,7 +4,7 @@ use crate::config::PpoConfig;
 use crate::curiosity::{Curiosity, CuriosityStats};
 use crate::demo::{DemoError, Demonstrations};
 use crate::gail::{Gail, GailStats};
-use crate::heads::{ActionBranches, clipped_surrogate, cross_entropy, value_loss};
+use crate::heads::{ActionBranches, SurrogateStats, clipped_surrogate, cross_entropy, value_loss};
 use crate::nn::{Adam, Mlp, MlpError, Network, clip_global_norm};
 use crate::policy::{ObsNormalizer, Policy, ShapeError};
 use rand::Rng;
@@ -161,9 +161,10 @@ struct Work {
     mb_ret: Vec<f32>,
     mb_oldv: Vec<f32>,
     grad_logits: Vec<f32>,
-    grad_values: Vec<f32>,
     probs: Vec<f32>,
     tmp: Vec<f32>,
+    grad_scratch: GradScratch,
+    replica: Option<Replica>,
     gail_policy: Vec<f32>,
     gail_expert: Vec<f32>,
     demo_raw: Vec<f32>,
@@ -474,6 +475,7 @@ impl Trainer {
 
     /// Checks the invariants a deserialised trainer must satisfy (buffer lengths, optimiser
     /// sizes, network widths).
+    #[cfg(feature = "serde")]
     pub(crate) fn check_consistent(&self) -> Result<(), String> {
         let (n_agents, d, nb) = (
             self.spec.n_agents,
@@ -666,37 +668,74 @@ impl Trainer {
                 gather_rows(&w.returns, s_count, idx, &mut w.mb_ret);
                 gather_rows(&w.values, s_count, idx, &mut w.mb_oldv);
 
-                let actor = self.policy.actor_mut();
-                actor.zero_grad();
-                let logits = actor.forward(&w.mb_obs, batch);
-                w.grad_logits.resize(logits.len(), 0.0);
-                let st = clipped_surrogate(
-                    &self.spec.branches,
-                    logits,
-                    &w.mb_actions,
-                    &w.mb_logp,
-                    &w.mb_adv,
+                let mb = Minibatch {
+                    obs: &w.mb_obs,
+                    actions: &w.mb_actions,
+                    log_probs: &w.mb_logp,
+                    advantages: &w.mb_adv,
+                    returns: &w.mb_ret,
+                    old_values: &w.mb_oldv,
+                };
+                let settings = LossSettings {
+                    branches: &self.spec.branches,
                     epsilon,
                     beta,
-                    &mut w.grad_logits,
-                    &mut w.probs,
-                );
-                actor.backward(&w.grad_logits);
-
-                self.critic.zero_grad();
-                let values = self.critic.forward(&w.mb_obs, batch);
-                w.grad_values.resize(values.len(), 0.0);
-                let vl = value_loss(
-                    values,
-                    &w.mb_oldv,
-                    &w.mb_ret,
-                    epsilon,
-                    self.config.clip_value,
-                    &mut w.grad_values,
-                );
-                // Total loss = policy + 0.5·value − β·entropy, as ML-Agents.
-                w.grad_values.iter_mut().for_each(|g| *g *= 0.5);
-                self.critic.backward(&w.grad_values);
+                    clip_value: self.config.clip_value,
+                    obs_dim: d,
+                    heads: s_count,
+                };
+                let (st, vl) = if self.config.gradient_threads >= 2 && batch >= 2 {
+                    let replica = w.replica.get_or_insert_with(|| Replica {
+                        actor: self.policy.actor().clone(),
+                        critic: self.critic.clone(),
+                        scratch: GradScratch::default(),
+                    });
+                    replica
+                        .actor
+                        .parameters_and_gradients()
+                        .0
+                        .copy_from_slice(self.policy.actor().params());
+                    replica
+                        .critic
+                        .parameters_and_gradients()
+                        .0
+                        .copy_from_slice(self.critic.params());
+                    let h = batch / 2;
+                    let (first, second) = mb.split(h, &settings);
+                    let actor = self.policy.actor_mut();
+                    let critic = &mut self.critic;
+                    let main_scratch = &mut w.grad_scratch;
+                    let ((sa, va), (sb, vb)) = join(
+                        || gradients(actor, critic, &settings, &first, main_scratch),
+                        || {
+                            gradients(
+                                &mut replica.actor,
+                                &mut replica.critic,
+                                &settings,
+                                &second,
+                                &mut replica.scratch,
+                            )
+                        },
+                    );
+                    let (wa, wb) = (h as f32 / batch as f32, (batch - h) as f32 / batch as f32);
+                    merge_grads(self.policy.actor_mut(), &replica.actor, wa, wb);
+                    merge_grads(&mut self.critic, &replica.critic, wa, wb);
+                    let st = SurrogateStats {
+                        policy_loss: wa * sa.policy_loss + wb * sb.policy_loss,
+                        entropy: wa * sa.entropy + wb * sb.entropy,
+                        approx_kl: wa * sa.approx_kl + wb * sb.approx_kl,
+                        clip_fraction: wa * sa.clip_fraction + wb * sb.clip_fraction,
+                    };
+                    (st, wa * va + wb * vb)
+                } else {
+                    gradients(
+                        self.policy.actor_mut(),
+                        &mut self.critic,
+                        &settings,
+                        &mb,
+                        &mut w.grad_scratch,
+                    )
+                };
                 if let Some(max) = self.config.max_grad_norm {
                     clip_pair(self.policy.actor_mut(), &mut self.critic, max);
                 }
@@ -827,6 +866,146 @@ impl Trainer {
             }
         }
         Some(loss_sum / count.max(1) as f32)
+    }
+}
+
+/// The rows of one minibatch, gathered contiguously.
+struct Minibatch<'a> {
+    obs: &'a [f32],
+    actions: &'a [usize],
+    log_probs: &'a [f32],
+    advantages: &'a [f32],
+    returns: &'a [f32],
+    old_values: &'a [f32],
+}
+
+/// What the loss needs besides the rows.
+struct LossSettings<'a> {
+    branches: &'a ActionBranches,
+    epsilon: f32,
+    beta: f32,
+    clip_value: bool,
+    obs_dim: usize,
+    heads: usize,
+}
+
+impl<'a> Minibatch<'a> {
+    fn rows(&self) -> usize {
+        self.log_probs.len()
+    }
+
+    /// The first `h` rows and the rest.
+    fn split(&self, h: usize, s: &LossSettings<'_>) -> (Minibatch<'a>, Minibatch<'a>) {
+        let nb = s.branches.len();
+        let (o1, o2) = self.obs.split_at(h * s.obs_dim);
+        let (a1, a2) = self.actions.split_at(h * nb);
+        let (l1, l2) = self.log_probs.split_at(h);
+        let (d1, d2) = self.advantages.split_at(h);
+        let (r1, r2) = self.returns.split_at(h * s.heads);
+        let (v1, v2) = self.old_values.split_at(h * s.heads);
+        (
+            Minibatch {
+                obs: o1,
+                actions: a1,
+                log_probs: l1,
+                advantages: d1,
+                returns: r1,
+                old_values: v1,
+            },
+            Minibatch {
+                obs: o2,
+                actions: a2,
+                log_probs: l2,
+                advantages: d2,
+                returns: r2,
+                old_values: v2,
+            },
+        )
+    }
+}
+
+/// Loss-gradient scratch of one (part of a) minibatch.
+#[derive(Debug, Clone, Default)]
+struct GradScratch {
+    grad_logits: Vec<f32>,
+    grad_values: Vec<f32>,
+    probs: Vec<f32>,
+}
+
+/// A copy of the actor and critic for the second half of a split minibatch.
+#[derive(Debug, Clone)]
+struct Replica {
+    actor: Mlp,
+    critic: Mlp,
+    scratch: GradScratch,
+}
+
+/// Zeroes and fills the actor's and critic's gradients of the PPO loss
+/// `policy + 0.5·value − β·entropy` (ML-Agents' weighting) on `mb`, each term a mean over its rows.
+fn gradients(
+    actor: &mut Mlp,
+    critic: &mut Mlp,
+    s: &LossSettings<'_>,
+    mb: &Minibatch<'_>,
+    sc: &mut GradScratch,
+) -> (SurrogateStats, f32) {
+    let rows = mb.rows();
+    sc.probs.resize(s.branches.total(), 0.0);
+    actor.zero_grad();
+    let logits = actor.forward(mb.obs, rows);
+    sc.grad_logits.resize(logits.len(), 0.0);
+    let st = clipped_surrogate(
+        s.branches,
+        logits,
+        mb.actions,
+        mb.log_probs,
+        mb.advantages,
+        s.epsilon,
+        s.beta,
+        &mut sc.grad_logits,
+        &mut sc.probs,
+    );
+    actor.backward_params_only(&sc.grad_logits);
+    critic.zero_grad();
+    let values = critic.forward(mb.obs, rows);
+    sc.grad_values.resize(values.len(), 0.0);
+    let vl = value_loss(
+        values,
+        mb.old_values,
+        mb.returns,
+        s.epsilon,
+        s.clip_value,
+        &mut sc.grad_values,
+    );
+    sc.grad_values.iter_mut().for_each(|g| *g *= 0.5);
+    critic.backward_params_only(&sc.grad_values);
+    (st, vl)
+}
+
+/// `main.grad ← wa·main.grad + wb·other.grad`.
+fn merge_grads(main: &mut Mlp, other: &Mlp, wa: f32, wb: f32) {
+    let (_, g) = main.parameters_and_gradients();
+    for (x, &y) in g.iter_mut().zip(other.grads()) {
+        *x = wa * *x + wb * y;
+    }
+}
+
+/// Runs both closures, in parallel on rayon's pool with the `parallel` feature. The results do not
+/// depend on whether they ran in parallel.
+fn join<A, B, RA, RB>(a: A, b: B) -> (RA, RB)
+where
+    A: FnOnce() -> RA + Send,
+    B: FnOnce() -> RB + Send,
+    RA: Send,
+    RB: Send,
+{
+    #[cfg(feature = "parallel")]
+    {
+        rayon::join(a, b)
+    }
+    #[cfg(not(feature = "parallel"))]
+    {
+        (a(), b())
     }
 }
 
@@ -978,6 +1157,79 @@ mod tests {
         assert!((out[2] - (3.0 + 0.9 * 30.0 - 0.75)).abs() < 1e-5);
         assert!((out[1] - (2.0 - 0.25)).abs() < 1e-5);
         assert!((out[0] - (1.0 + 0.9 * 10.0 - 0.5)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn split_minibatch_gradient_equals_the_whole() {
+        use crate::nn::Activation;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let br = ActionBranches::new(vec![3, 2]).unwrap();
+        let (d, heads, rows) = (5, 2, 7);
+        let mut actor = Mlp::new(
+            &[d, 8, 8, br.total()],
+            Activation::Swish,
+            Activation::Identity,
+            1.0,
+            &mut rng,
+        )
+        .unwrap();
+        let mut critic = Mlp::new(
+            &[d, 8, heads],
+            Activation::Tanh,
+            Activation::Identity,
+            1.0,
+            &mut rng,
+        )
+        .unwrap();
+        let obs: Vec<f32> = (0..rows * d).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let actions: Vec<usize> = (0..rows)
+            .flat_map(|_| [rng.random_range(0..3), rng.random_range(0..2)])
+            .collect();
+        let logp: Vec<f32> = (0..rows).map(|_| rng.random_range(-2.0..-0.5)).collect();
+        let adv: Vec<f32> = (0..rows).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let ret: Vec<f32> = (0..rows * heads)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let oldv: Vec<f32> = (0..rows * heads)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let mb = Minibatch {
+            obs: &obs,
+            actions: &actions,
+            log_probs: &logp,
+            advantages: &adv,
+            returns: &ret,
+            old_values: &oldv,
+        };
+        let s = LossSettings {
+            branches: &br,
+            epsilon: 0.2,
+            beta: 0.01,
+            clip_value: true,
+            obs_dim: d,
+            heads,
+        };
+        let mut sc = GradScratch::default();
+        let (st, vl) = gradients(&mut actor, &mut critic, &s, &mb, &mut sc);
+        let (ga, gc) = (actor.grads().to_vec(), critic.grads().to_vec());
+        let (mut a2, mut c2) = (actor.clone(), critic.clone());
+        let h = 3;
+        let (m1, m2) = mb.split(h, &s);
+        let (s1, v1) = gradients(&mut actor, &mut critic, &s, &m1, &mut sc);
+        let (s2, v2) = gradients(&mut a2, &mut c2, &s, &m2, &mut sc);
+        let (wa, wb) = (h as f32 / rows as f32, (rows - h) as f32 / rows as f32);
+        merge_grads(&mut actor, &a2, wa, wb);
+        merge_grads(&mut critic, &c2, wa, wb);
+        for (x, y) in ga
+            .iter()
+            .zip(actor.grads())
+            .chain(gc.iter().zip(critic.grads()))
+        {
+            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+        }
+        assert!((st.policy_loss - (wa * s1.policy_loss + wb * s2.policy_loss)).abs() < 1e-5);
+        assert!((vl - (wa * v1 + wb * v2)).abs() < 1e-5);
     }
 
     #[test]
