@@ -1,0 +1,84 @@
+//! Typed errors of the environment API.
+
+use thiserror::Error;
+
+/// Why a batch of actions was refused. The environment is left unchanged.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum ActionError {
+    /// The buffer does not hold one action per agent.
+    #[error("expected {expected} {kind} action values ({agents} agents), got {got}")]
+    WrongCount {
+        /// `discrete` or `continuous`.
+        kind: &'static str,
+        /// Number of agents.
+        agents: usize,
+        /// Values expected.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
+    /// A discrete action is outside its branch.
+    #[error("agent {agent}: action {value} in branch {branch} is out of range 0..{size}")]
+    OutOfRange {
+        /// Agent index.
+        agent: usize,
+        /// Branch index.
+        branch: usize,
+        /// The action given.
+        value: usize,
+        /// Size of the branch.
+        size: usize,
+    },
+    /// A continuous action is NaN or infinite.
+    #[error("agent {agent}: continuous action component {index} is not finite ({value})")]
+    NotFinite {
+        /// Agent index.
+        agent: usize,
+        /// Component index.
+        index: usize,
+        /// The value given.
+        value: f32,
+    },
+}
+
+/// Why a runner could not be built or stepped.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum RunnerError {
+    /// No environments were given.
+    #[error("a runner needs at least one environment")]
+    NoEnvironments,
+    /// The environments do not all have the same agents and spaces.
+    #[error("environment {index} has different agents or spaces than environment 0")]
+    MismatchedEnvironments {
+        /// Index of the first environment that differs.
+        index: usize,
+    },
+    /// Agents that share a policy must share the observation and action spaces.
+    #[error("agents `{first}` and `{second}` share policy {policy} but not their spaces")]
+    MismatchedPolicy {
+        /// The policy.
+        policy: usize,
+        /// One agent.
+        first: String,
+        /// Another agent with different spaces.
+        second: String,
+    },
+    /// The thread pool could not be built.
+    #[error("cannot build a thread pool of {threads} threads: {reason}")]
+    ThreadPool {
+        /// Threads asked for.
+        threads: usize,
+        /// What rayon said.
+        reason: String,
+    },
+    /// An environment refused its actions.
+    #[error("environment {env}: {source}")]
+    Action {
+        /// Index of the environment.
+        env: usize,
+        /// Why.
+        source: ActionError,
+    },
+}

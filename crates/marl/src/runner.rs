@@ -1,0 +1,349 @@
+//! M copies of an environment stepped in parallel into per-policy flat buffers.
+
+use std::sync::Mutex;
+
+use rayon::prelude::*;
+
+use crate::{Actions, EnvSpec, Info, ParallelEnv, RunnerError, StepOutput};
+
+/// The rows of one policy: every agent, in every environment copy, that the policy controls.
+///
+/// Rows are ordered environment-major (`(env 0, agent a₀), (env 0, agent a₁), …, (env 1, a₀), …`).
+/// A trainer writes the policy's actions into `discrete_actions` / `continuous_actions`, calls
+/// [`VecRunner::step`], and reads the results here without copying.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PolicyBatch {
+    rows: Vec<(usize, usize)>,
+    obs_dim: usize,
+    /// Observations after the last step (`rows × obs_dim`), after auto-reset.
+    pub observations: Vec<f32>,
+    /// Rewards of the last step.
+    pub rewards: Vec<f32>,
+    /// Terminated flags of the last step.
+    pub terminated: Vec<bool>,
+    /// Truncated flags of the last step.
+    pub truncated: Vec<bool>,
+    /// Final observations of the episodes that ended on the last step (other rows stale).
+    pub final_observations: Vec<f32>,
+    /// Per-row information of the last step.
+    pub infos: Vec<Info>,
+    /// The actions for the next step, `rows × discrete_width`, written by the trainer.
+    pub discrete_actions: Vec<usize>,
+    /// The actions for the next step, `rows × continuous_width`, written by the trainer.
+    pub continuous_actions: Vec<f32>,
+}
+
+impl PolicyBatch {
+    /// Number of rows (agents across all environment copies).
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// Whether the policy controls no agent.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// `(environment index, agent index)` of each row.
+    pub fn rows(&self) -> &[(usize, usize)] {
+        &self.rows
+    }
+
+    /// Width of one observation row.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+}
+
+/// Everything an environment copy reads and writes, environment-major and contiguous per copy.
+#[derive(Debug, Clone, Default)]
+struct EnvMajor {
+    observations: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    final_observations: Vec<f32>,
+    infos: Vec<Info>,
+    discrete: Vec<usize>,
+    continuous: Vec<f32>,
+}
+
+/// A vectorised runner: `M` copies of an environment stepped in parallel on a rayon pool.
+///
+/// Each copy owns its state and its random generator, seeded from the runner's seed and the copy's
+/// index, so the results are identical for any thread count.
+///
+/// ```
+/// use av_marl::{MatchingEnv, VecRunner};
+///
+/// let envs = (0..4).map(|_| MatchingEnv::new(2, 3, 5)).collect();
+/// let mut runner = VecRunner::new(envs, 2)?;
+/// runner.reset(42);
+/// let batch = runner.policy_mut(0);
+/// assert_eq!(batch.len(), 8); // 4 copies × 2 agents
+/// batch.discrete_actions.fill(0);
+/// runner.step()?;
+/// assert_eq!(runner.policy(0).rewards.len(), 8);
+/// # Ok::<(), av_marl::RunnerError>(())
+/// ```
+#[derive(Debug)]
+pub struct VecRunner<E> {
+    envs: Vec<E>,
+    spec: EnvSpec,
+    pool: rayon::ThreadPool,
+    scratch: EnvMajor,
+    batches: Vec<PolicyBatch>,
+}
+
+impl<E: ParallelEnv + Send> VecRunner<E> {
+    /// A runner over `envs` on `threads` worker threads (0: one per core).
+    ///
+    /// # Errors
+    /// [`RunnerError`] if `envs` is empty, if the copies differ in their [`EnvSpec`], if agents
+    /// that share a policy differ, or if the pool cannot be built.
+    pub fn new(envs: Vec<E>, threads: usize) -> Result<Self, RunnerError> {
+        let first = envs.first().ok_or(RunnerError::NoEnvironments)?;
+        let spec = first.spec().clone();
+        if let Some(index) = envs.iter().position(|e| e.spec() != &spec) {
+            return Err(RunnerError::MismatchedEnvironments { index });
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| RunnerError::ThreadPool {
+                threads,
+                reason: e.to_string(),
+            })?;
+        let (m, n, d) = (envs.len(), spec.n_agents(), spec.obs_dim());
+        let (dw, cw) = (spec.discrete_width(), spec.continuous_width());
+        let scratch = EnvMajor {
+            observations: vec![0.0; m * n * d],
+            rewards: vec![0.0; m * n],
+            terminated: vec![false; m * n],
+            truncated: vec![false; m * n],
+            final_observations: vec![0.0; m * n * d],
+            infos: vec![Info::default(); m * n],
+            discrete: vec![0; m * n * dw],
+            continuous: vec![0.0; m * n * cw],
+        };
+        let batches = (0..spec.n_policies())
+            .map(|p| {
+                let rows: Vec<(usize, usize)> = (0..m)
+                    .flat_map(|env| (0..n).map(move |agent| (env, agent)))
+                    .filter(|&(_, agent)| spec.policies[agent] == p)
+                    .collect();
+                let r = rows.len();
+                PolicyBatch {
+                    rows,
+                    obs_dim: d,
+                    observations: vec![0.0; r * d],
+                    rewards: vec![0.0; r],
+                    terminated: vec![false; r],
+                    truncated: vec![false; r],
+                    final_observations: vec![0.0; r * d],
+                    infos: vec![Info::default(); r],
+                    discrete_actions: vec![0; r * dw],
+                    continuous_actions: vec![0.0; r * cw],
+                }
+            })
+            .collect();
+        Ok(Self {
+            envs,
+            spec,
+            pool,
+            scratch,
+            batches,
+        })
+    }
+
+    /// The common spec of the copies.
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// The environment copies.
+    pub fn envs(&self) -> &[E] {
+        &self.envs
+    }
+
+    /// The environment copies, mutably (for rendering or scripted control between steps).
+    pub fn envs_mut(&mut self) -> &mut [E] {
+        &mut self.envs
+    }
+
+    /// Number of policies.
+    pub fn n_policies(&self) -> usize {
+        self.batches.len()
+    }
+
+    /// The rows of policy `p`.
+    ///
+    /// # Panics
+    /// If `p >= n_policies()`.
+    pub fn policy(&self, p: usize) -> &PolicyBatch {
+        &self.batches[p]
+    }
+
+    /// The rows of policy `p`, to write its actions.
+    ///
+    /// # Panics
+    /// If `p >= n_policies()`.
+    pub fn policy_mut(&mut self, p: usize) -> &mut PolicyBatch {
+        &mut self.batches[p]
+    }
+
+    /// Resets every copy; copy `k` gets the seed `splitmix(seed + k)`.
+    pub fn reset(&mut self, seed: u64) {
+        let d = self.spec.obs_dim() * self.spec.n_agents();
+        let envs = &mut self.envs;
+        let observations = &mut self.scratch.observations;
+        self.pool.install(|| {
+            envs.par_iter_mut()
+                .zip(observations.par_chunks_mut(d.max(1)))
+                .enumerate()
+                .for_each(|(k, (env, obs))| env.reset(copy_seed(seed, k), obs));
+        });
+        for batch in &mut self.batches {
+            batch.terminated.fill(false);
+            batch.truncated.fill(false);
+            batch.rewards.fill(0.0);
+        }
+        self.scatter();
+    }
+
+    /// Steps every copy with the actions in the policy batches.
+    ///
+    /// # Errors
+    /// [`RunnerError::Action`] naming the first copy whose actions are invalid; no copy is stepped
+    /// then.
+    pub fn step(&mut self) -> Result<(), RunnerError> {
+        self.gather_actions();
+        let spec = &self.spec;
+        let n = spec.n_agents();
+        let (d, dw, cw) = (
+            spec.obs_dim(),
+            spec.discrete_width(),
+            spec.continuous_width(),
+        );
+        for env in 0..self.envs.len() {
+            EnvActions {
+                discrete: &self.scratch.discrete,
+                continuous: &self.scratch.continuous,
+            }
+            .of(env, n, dw, cw)
+            .validate(spec)
+            .map_err(|source| RunnerError::Action { env, source })?;
+        }
+        let failure: Mutex<Option<(usize, crate::ActionError)>> = Mutex::new(None);
+        let EnvMajor {
+            observations,
+            rewards,
+            terminated,
+            truncated,
+            final_observations,
+            infos,
+            discrete,
+            continuous,
+        } = &mut self.scratch;
+        let actions_in = EnvActions {
+            discrete,
+            continuous,
+        };
+        let envs = &mut self.envs;
+        let per = |w: usize| (n * w).max(1);
+        self.pool.install(|| {
+            (
+                envs.par_iter_mut(),
+                observations.par_chunks_mut(per(d)),
+                rewards.par_chunks_mut(per(1)),
+                terminated.par_chunks_mut(per(1)),
+                truncated.par_chunks_mut(per(1)),
+                final_observations.par_chunks_mut(per(d)),
+                infos.par_chunks_mut(per(1)),
+            )
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(k, (env, obs, rew, term, trunc, fin, infos))| {
+                    let actions = actions_in.of(k, n, dw, cw);
+                    let out = StepOutput {
+                        observations: obs,
+                        rewards: rew,
+                        terminated: term,
+                        truncated: trunc,
+                        final_observations: fin,
+                        infos,
+                    };
+                    if let Err(e) = env.step(actions, out) {
+                        let mut slot = failure.lock().unwrap_or_else(|p| p.into_inner());
+                        if slot.as_ref().is_none_or(|(j, _)| k < *j) {
+                            *slot = Some((k, e));
+                        }
+                    }
+                });
+        });
+        if let Some((env, source)) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            return Err(RunnerError::Action { env, source });
+        }
+        self.scatter();
+        Ok(())
+    }
+
+    fn gather_actions(&mut self) {
+        let n = self.spec.n_agents();
+        let (dw, cw) = (self.spec.discrete_width(), self.spec.continuous_width());
+        for batch in &self.batches {
+            for (r, &(env, agent)) in batch.rows.iter().enumerate() {
+                let row = env * n + agent;
+                self.scratch.discrete[row * dw..(row + 1) * dw]
+                    .copy_from_slice(&batch.discrete_actions[r * dw..(r + 1) * dw]);
+                self.scratch.continuous[row * cw..(row + 1) * cw]
+                    .copy_from_slice(&batch.continuous_actions[r * cw..(r + 1) * cw]);
+            }
+        }
+    }
+
+    fn scatter(&mut self) {
+        let n = self.spec.n_agents();
+        let d = self.spec.obs_dim();
+        let s = &mut self.scratch;
+        for batch in &mut self.batches {
+            for (r, &(env, agent)) in batch.rows.iter().enumerate() {
+                let row = env * n + agent;
+                batch.observations[r * d..(r + 1) * d]
+                    .copy_from_slice(&s.observations[row * d..(row + 1) * d]);
+                batch.rewards[r] = s.rewards[row];
+                batch.terminated[r] = s.terminated[row];
+                batch.truncated[r] = s.truncated[row];
+                if s.terminated[row] || s.truncated[row] {
+                    batch.final_observations[r * d..(r + 1) * d]
+                        .copy_from_slice(&s.final_observations[row * d..(row + 1) * d]);
+                }
+                batch.infos[r] = std::mem::take(&mut s.infos[row]);
+            }
+        }
+    }
+}
+
+/// The action buffers of all copies, environment-major.
+struct EnvActions<'a> {
+    discrete: &'a [usize],
+    continuous: &'a [f32],
+}
+
+impl EnvActions<'_> {
+    /// The actions of copy `k` (`n` agents, `dw` integers and `cw` reals each).
+    fn of(&self, k: usize, n: usize, dw: usize, cw: usize) -> Actions<'_> {
+        Actions {
+            discrete: &self.discrete[k * n * dw..(k + 1) * n * dw],
+            continuous: &self.continuous[k * n * cw..(k + 1) * n * cw],
+        }
+    }
+}
+
+/// The seed of copy `k`: splitmix64 of `seed + k`, so neighbouring copies are decorrelated.
+pub fn copy_seed(seed: u64, k: usize) -> u64 {
+    let mut z = seed.wrapping_add((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}

@@ -1,0 +1,181 @@
+//! The environment contract and the vectorised runner, on the reference environment.
+
+use av_marl::{ActionError, MatchingEnv, ParallelEnv, RunnerError, VecRunner};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Answers right with probability 0.9, from a seeded generator.
+fn noisy_answers(obs: &[f32], d: usize, rng: &mut ChaCha8Rng, out: &mut [usize]) {
+    for (row, a) in obs.chunks(d).zip(out.iter_mut()) {
+        let cue = row.iter().position(|&x| x == 1.0).unwrap();
+        *a = if rng.random_bool(0.9) {
+            cue
+        } else {
+            (cue + 1) % d
+        };
+    }
+}
+
+fn trajectory(threads: usize, seed: u64) -> Vec<(Vec<f32>, Vec<f32>, Vec<bool>, Vec<bool>)> {
+    let envs = (0..5)
+        .map(|_| MatchingEnv::with_policies(vec![0, 1, 0], 4, 6))
+        .collect();
+    let mut runner = VecRunner::new(envs, threads).unwrap();
+    runner.reset(seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut out = Vec::new();
+    for _ in 0..200 {
+        for p in 0..runner.n_policies() {
+            let d = runner.policy(p).obs_dim();
+            let obs = runner.policy(p).observations.clone();
+            noisy_answers(
+                &obs,
+                d,
+                &mut rng,
+                &mut runner.policy_mut(p).discrete_actions,
+            );
+        }
+        runner.step().unwrap();
+        for p in 0..runner.n_policies() {
+            let b = runner.policy(p);
+            out.push((
+                b.observations.clone(),
+                b.rewards.clone(),
+                b.terminated.clone(),
+                b.truncated.clone(),
+            ));
+        }
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_trajectories_for_one_and_two_threads() {
+    let one = trajectory(1, 9);
+    let two = trajectory(2, 9);
+    assert_eq!(one, two);
+    assert_ne!(
+        one,
+        trajectory(2, 10),
+        "a different seed should change the cues"
+    );
+}
+
+#[test]
+fn policies_batch_their_own_agents() {
+    let envs = (0..3)
+        .map(|_| MatchingEnv::with_policies(vec![1, 0, 1], 2, 4))
+        .collect();
+    let mut runner = VecRunner::new(envs, 1).unwrap();
+    runner.reset(0);
+    assert_eq!(runner.n_policies(), 2);
+    assert_eq!(runner.policy(0).rows(), &[(0, 1), (1, 1), (2, 1)]);
+    assert_eq!(
+        runner.policy(1).rows(),
+        &[(0, 0), (0, 2), (1, 0), (1, 2), (2, 0), (2, 2)]
+    );
+    assert_eq!(runner.policy(1).observations.len(), 6 * 2);
+}
+
+#[test]
+fn auto_reset_keeps_the_final_observation() {
+    let mut env = MatchingEnv::new(2, 3, 3);
+    let d = env.spec().obs_dim();
+    let mut obs = vec![0.0; 2 * d];
+    env.reset(5, &mut obs);
+    let (mut rewards, mut term, mut trunc) = (vec![0.0; 2], vec![false; 2], vec![false; 2]);
+    let mut fin = vec![-1.0; 2 * d];
+    let mut infos = vec![av_marl::Info::default(); 2];
+    // Agent 0 answers wrong at once (terminated), agent 1 answers right three times (truncated).
+    for step in 0..4 {
+        let cues: Vec<usize> = obs
+            .chunks(d)
+            .map(|r| r.iter().position(|&x| x == 1.0).unwrap())
+            .collect();
+        let actions = [(cues[0] + 1) % d, cues[1]];
+        env.step(
+            av_marl::Actions::discrete(&actions),
+            av_marl::StepOutput {
+                observations: &mut obs,
+                rewards: &mut rewards,
+                terminated: &mut term,
+                truncated: &mut trunc,
+                final_observations: &mut fin,
+                infos: &mut infos,
+            },
+        )
+        .unwrap();
+        assert!(term[0] && !trunc[0], "agent 0 terminates every step");
+        assert_eq!(rewards[0], 0.0);
+        let stats = infos[0].episode.as_ref().unwrap();
+        assert_eq!((stats.length, stats.total_reward), (1, 0.0));
+        // Agent 1: horizon 3 + 1 = 4 steps, truncated on the fourth.
+        assert_eq!(trunc[1], step == 3, "step {step}");
+        if trunc[1] {
+            let stats = infos[1].episode.as_ref().unwrap();
+            assert_eq!(
+                (stats.length, stats.total_reward, stats.truncated),
+                (4, 4.0, true)
+            );
+            assert!(
+                fin[d..].iter().any(|&x| x == 1.0),
+                "final observation written"
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_actions_are_typed_errors() {
+    let mut env = MatchingEnv::new(2, 3, 3);
+    let d = env.spec().obs_dim();
+    let mut obs = vec![0.0; 2 * d];
+    env.reset(0, &mut obs);
+    let mut bufs = (
+        vec![0.0; 2],
+        vec![false; 2],
+        vec![false; 2],
+        vec![0.0; 2 * d],
+        vec![av_marl::Info::default(); 2],
+    );
+    let mut step = |actions: &[usize]| {
+        env.step(
+            av_marl::Actions::discrete(actions),
+            av_marl::StepOutput {
+                observations: &mut obs,
+                rewards: &mut bufs.0,
+                terminated: &mut bufs.1,
+                truncated: &mut bufs.2,
+                final_observations: &mut bufs.3,
+                infos: &mut bufs.4,
+            },
+        )
+    };
+    assert!(matches!(
+        step(&[0]),
+        Err(ActionError::WrongCount {
+            expected: 2,
+            got: 1,
+            ..
+        })
+    ));
+    assert!(matches!(
+        step(&[0, 7]),
+        Err(ActionError::OutOfRange {
+            agent: 1,
+            value: 7,
+            size: 3,
+            ..
+        })
+    ));
+    let envs = (0..2).map(|_| MatchingEnv::new(1, 2, 2)).collect();
+    let mut runner = VecRunner::new(envs, 1).unwrap();
+    runner.reset(0);
+    runner.policy_mut(0).discrete_actions[1] = 9;
+    let err = runner.step().unwrap_err();
+    assert!(matches!(err, RunnerError::Action { env: 1, .. }), "{err}");
+    assert!(matches!(
+        VecRunner::<MatchingEnv>::new(vec![], 1),
+        Err(RunnerError::NoEnvironments)
+    ));
+}

@@ -1,0 +1,3 @@
+//! Integration tests of av-marl: the API contract, the runner, and the study environments.
+
+mod api;
