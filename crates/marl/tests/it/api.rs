@@ -16,7 +16,10 @@ fn noisy_answers(obs: &[f32], d: usize, rng: &mut ChaCha8Rng, out: &mut [usize])
     }
 }
 
-fn trajectory(threads: usize, seed: u64) -> Vec<(Vec<f32>, Vec<f32>, Vec<bool>, Vec<bool>)> {
+/// Observations, rewards, terminated and truncated flags of one policy after one step.
+type StepRecord = (Vec<f32>, Vec<f32>, Vec<bool>, Vec<bool>);
+
+fn trajectory(threads: usize, seed: u64) -> Vec<StepRecord> {
     let envs = (0..5)
         .map(|_| MatchingEnv::with_policies(vec![0, 1, 0], 4, 6))
         .collect();
@@ -117,10 +120,7 @@ fn auto_reset_keeps_the_final_observation() {
                 (stats.length, stats.total_reward, stats.truncated),
                 (4, 4.0, true)
             );
-            assert!(
-                fin[d..].iter().any(|&x| x == 1.0),
-                "final observation written"
-            );
+            assert!(fin[d..].contains(&1.0), "final observation written");
         }
     }
 }
