@@ -35,12 +35,14 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+mod car;
 mod env;
 mod error;
 mod reference;
 mod runner;
 mod space;
 
+pub use car::{Car, CarConfig, CarReadings, body_state};
 pub use env::{Actions, EnvSpec, EpisodeStats, Info, ParallelEnv, StepOutput};
 pub use error::{ActionError, RunnerError};
 pub use reference::MatchingEnv;

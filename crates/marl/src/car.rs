@@ -1,0 +1,205 @@
+//! One simulated car: the full vehicle model driven through its actuators and observed through its
+//! sensors, the unit both study environments are built from.
+
+use av_actuators::{Actuator, DriveParams, Powertrain, PowertrainCommand, SteeringParams};
+use av_sensors::{BodyState, Imu, IncrementalEncoder, Ips, Sensor};
+use av_vehicle_dynamics::{Pose2, Vehicle, VehicleModel, VehicleParams, VehicleState, WheelId};
+use rand::{Rng, SeedableRng};
+
+/// The parts a [`Car`] is built from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CarConfig {
+    /// Vehicle dynamics parameters.
+    pub vehicle: VehicleParams,
+    /// Drive actuator.
+    pub drive: DriveParams,
+    /// Steering actuator.
+    pub steering: SteeringParams,
+    /// The IMU (its yaw range is what the observation reads).
+    pub imu: Imu,
+    /// The indoor positioning system.
+    pub ips: Ips,
+}
+
+impl CarConfig {
+    /// The Nigel twin (full model, Nigel actuators, IMU with yaw in [0, 2π), IPS at the origin).
+    pub fn nigel() -> Self {
+        Self {
+            vehicle: VehicleParams::nigel(),
+            drive: DriveParams::nigel(),
+            steering: SteeringParams::nigel(),
+            imu: Imu::nigel(),
+            ips: Ips::at_origin(),
+        }
+    }
+
+    /// The F1TENTH twin.
+    pub fn f1tenth() -> Self {
+        Self {
+            vehicle: VehicleParams::f1tenth(),
+            drive: DriveParams::f1tenth(),
+            steering: SteeringParams::f1tenth(),
+            imu: Imu::f1tenth(),
+            ips: Ips::f1tenth(),
+        }
+    }
+}
+
+/// What a car's sensors last reported.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CarReadings {
+    /// IPS position, world frame, m.
+    pub position: [f64; 3],
+    /// IMU yaw in the IMU's yaw range, rad.
+    pub yaw: f64,
+    /// Speed estimate from the rear encoders (5-sample moving average of Δticks/Δt, mean of both
+    /// wheels), m/s.
+    pub speed: f64,
+}
+
+/// A car: vehicle model, powertrain, rear-wheel encoders, IMU and IPS.
+#[derive(Debug, Clone)]
+pub struct Car {
+    vehicle: Vehicle,
+    powertrain: Powertrain,
+    /// The powertrain as built, at rest: what every reset restores.
+    powertrain_at_rest: Powertrain,
+    encoders: [IncrementalEncoder; 2],
+    imu: Imu,
+    ips: Ips,
+    readings: CarReadings,
+    command: PowertrainCommand,
+}
+
+/// The rear wheels, which carry the encoders on both twins.
+const ENCODER_WHEELS: [WheelId; 2] = [WheelId::RearLeft, WheelId::RearRight];
+
+impl Car {
+    /// Builds a car at rest at the origin.
+    ///
+    /// # Errors
+    /// A message naming the part whose parameters are invalid.
+    pub fn new(config: CarConfig) -> Result<Self, String> {
+        let vehicle = Vehicle::new(config.vehicle).map_err(|e| format!("vehicle: {e}"))?;
+        let powertrain = Powertrain::new(config.drive, config.steering)
+            .map_err(|e| format!("actuators: {e}"))?;
+        let mut car = Self {
+            vehicle,
+            powertrain_at_rest: powertrain.clone(),
+            powertrain,
+            encoders: [
+                IncrementalEncoder::autodrive(),
+                IncrementalEncoder::autodrive(),
+            ],
+            imu: config.imu,
+            ips: config.ips,
+            readings: CarReadings::default(),
+            command: PowertrainCommand::default(),
+        };
+        car.reset(
+            Pose2::default(),
+            0.0,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(0),
+        );
+        Ok(car)
+    }
+
+    /// Puts the car at rest (or at `speed` m/s forward) at `pose`, settled, with fresh sensors and
+    /// actuators.
+    pub fn reset<R: Rng + ?Sized>(&mut self, pose: Pose2, speed: f64, rng: &mut R) {
+        self.vehicle.reset(pose);
+        if speed != 0.0 {
+            self.vehicle.set_forward_speed(speed);
+        }
+        self.powertrain = self.powertrain_at_rest.clone();
+        for e in &mut self.encoders {
+            e.reset();
+        }
+        self.imu.clock_mut().reset();
+        self.ips.clock_mut().reset();
+        self.command = PowertrainCommand::default();
+        self.sense(0.0, rng);
+        self.readings.speed = speed;
+    }
+
+    /// Holds `throttle` and `steer` (normalised, clamped to [-1, 1]) for `steps` physics steps of
+    /// `dt` seconds, updating the sensors after each.
+    pub fn drive<R: Rng + ?Sized>(
+        &mut self,
+        throttle: f64,
+        steer: f64,
+        dt: f64,
+        steps: usize,
+        rng: &mut R,
+    ) {
+        for _ in 0..steps {
+            self.command = PowertrainCommand {
+                throttle,
+                steer,
+                forward_speed: self.vehicle.state().forward_speed(),
+            };
+            let input = self.powertrain.step(self.command, dt);
+            // Inputs from the actuators are finite and dt is positive: the step cannot fail.
+            let _ = self.vehicle.step(&input, dt);
+            self.sense(dt, rng);
+        }
+    }
+
+    fn sense<R: Rng + ?Sized>(&mut self, dt: f64, rng: &mut R) {
+        let state = self.vehicle.state();
+        let body = body_state(&state);
+        if let Some(p) = self.ips.update(dt, &body, rng) {
+            self.readings.position = [p.x, p.y, p.z];
+        }
+        if let Some(r) = self.imu.update(dt, &body, rng) {
+            self.readings.yaw = r.euler.yaw;
+        }
+        let radius = self.vehicle.params().wheels[WheelId::RearLeft.index()].radius;
+        let mut speed = 0.0;
+        let mut fresh = false;
+        for (encoder, wheel) in self.encoders.iter_mut().zip(ENCODER_WHEELS) {
+            if let Some(r) = encoder.update(dt, &state.wheel_angle[wheel.index()], rng) {
+                speed += 0.5 * r.angular_speed * radius;
+                fresh = true;
+            }
+        }
+        if fresh {
+            self.readings.speed = speed;
+        }
+    }
+
+    /// The true state of the vehicle.
+    pub fn state(&self) -> VehicleState {
+        self.vehicle.state()
+    }
+
+    /// The vehicle model.
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    /// What the sensors last reported.
+    pub fn readings(&self) -> &CarReadings {
+        &self.readings
+    }
+
+    /// The command last applied.
+    pub fn command(&self) -> &PowertrainCommand {
+        &self.command
+    }
+
+    /// The true planar pose (rear-axle centre, heading).
+    pub fn pose(&self) -> Pose2 {
+        self.vehicle.state().pose2()
+    }
+}
+
+/// The sensors' view of a vehicle state.
+pub fn body_state(state: &VehicleState) -> BodyState {
+    BodyState {
+        pose: state.pose,
+        linear_velocity: state.linear_velocity,
+        angular_velocity: state.angular_velocity,
+        linear_acceleration: state.linear_acceleration,
+    }
+}
