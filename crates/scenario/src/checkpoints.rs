@@ -289,13 +289,14 @@ pub struct StartGrid {
 }
 
 impl Default for StartGrid {
-    /// Not published; chosen for the F1TENTH car (0.50 m long) on a ~2 m track: first car 0.5 m
-    /// behind the line, 1.0 m between cars, ±0.4 m from the centerline.
+    /// Not published; chosen for the F1TENTH car (0.50 × 0.27 m) on tracks 1.2 m (Porto's narrowest)
+    /// to 2.6 m wide: first car 0.5 m behind the line, 1.0 m (two car lengths) between cars,
+    /// ±0.3 m from the centerline.
     fn default() -> Self {
         Self {
             first_s: -0.5,
             spacing: 1.0,
-            lateral_offset: 0.4,
+            lateral_offset: 0.3,
         }
     }
 }
@@ -396,7 +397,7 @@ mod tests {
         for (i, p) in poses.iter().enumerate() {
             let f = path.project(p.position());
             assert!(path.delta_s(0.0, f.s) < 0.0);
-            assert!((f.d.abs() - 0.4).abs() < 1e-3);
+            assert!((f.d.abs() - 0.3).abs() < 1e-3);
             assert_eq!(f.d > 0.0, i % 2 == 0);
         }
         let cp = Checkpoints::evenly_spaced(&path, 19, &Open, 0.0, 1.0).unwrap();

@@ -311,6 +311,7 @@ fn decode_png(bytes: &[u8], file: &Path) -> Result<DecodedImage, MapError> {
 }
 
 /// Encodes 8-bit samples (top row first) as a PNG: 1 channel gray, 3 RGB, 4 RGBA.
+#[cfg(any(test, feature = "render"))]
 pub(crate) fn encode_png(
     width: u32,
     height: u32,

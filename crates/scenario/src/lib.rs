@@ -13,6 +13,8 @@ mod map;
 mod path;
 mod pose;
 mod region;
+#[cfg(feature = "render")]
+mod render;
 mod track;
 mod walls;
 
@@ -38,6 +40,8 @@ pub use map::{
 pub use path::{ClosedPath, Frenet, PathError, ProgressTracker};
 pub use pose::{Pose2, wrap_angle};
 pub use region::{DrivableRegion, RegionError};
+#[cfg(feature = "render")]
+pub use render::{Canvas, Rgb};
 pub use track::{
     PORTO_LICENSE, PORTO_PGM, PORTO_START, PORTO_YAML, Track, TrackError, TrackOptions,
 };

@@ -146,10 +146,8 @@ fn strip_comment(line: &str) -> &str {
             '\'' if !in_double => in_single = !in_single,
             '"' if !in_single => in_double = !in_double,
             // YAML: a comment starts at `#` preceded by whitespace or at the line start.
-            '#' if !in_single && !in_double => {
-                if i == 0 || line[..i].ends_with([' ', '\t']) {
-                    return &line[..i];
-                }
+            '#' if !in_single && !in_double && (i == 0 || line[..i].ends_with([' ', '\t'])) => {
+                return &line[..i];
             }
             _ => {}
         }
@@ -569,7 +567,7 @@ impl OccupancyGrid {
                 MapProblem::Invalid("not finite".into()),
             ));
         }
-        if let Some(v) = data.iter().find(|&&v| v < -1 || v > 100) {
+        if let Some(v) = data.iter().find(|&&v| !(-1..=100).contains(&v)) {
             return Err(MapError::new(
                 here,
                 "data",

@@ -293,7 +293,7 @@ fn point_segment_distance(p: Point2<f64>, a: Point2<f64>, b: Point2<f64>) -> f64
 }
 
 /// Douglas–Peucker of an open polyline: indices of kept points (always the two ends).
-fn simplify_open(points: &[Point2<f64>], tolerance: f64, keep: &mut Vec<bool>) {
+fn simplify_open(points: &[Point2<f64>], tolerance: f64, keep: &mut [bool]) {
     let n = points.len();
     if n < 3 {
         return;
