@@ -8,12 +8,13 @@
 //! "environment" costs a copy.
 //!
 //! Run: `cargo bench -p av-benches --bench ppo -- --warm-up-time 1 --measurement-time 3`
-//! (add `--features av-ppo/threading` and `MATMUL_NUM_THREADS=2` for two GEMM threads).
+//! The `_2threads` cases set `gradient_threads = 2`; they only run in parallel with
+//! `--features av-ppo/parallel` (without it they measure the split's overhead on one thread).
 
 use av_ppo::demo::Demonstrations;
 use av_ppo::heads::ActionBranches;
 use av_ppo::{EnvSpec, PpoConfig, StepResult, Trainer};
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
@@ -43,7 +44,9 @@ struct FakeEnv {
 impl FakeEnv {
     fn new(rng: &mut ChaCha8Rng) -> Self {
         FakeEnv {
-            pool: (0..POOL * OBS).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            pool: (0..POOL * OBS)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect(),
             rewards: vec![0.0; AGENTS],
             terminated: vec![false; AGENTS],
             truncated: vec![false; AGENTS],
@@ -76,6 +79,11 @@ fn config(batch: usize) -> PpoConfig {
     c
 }
 
+fn two_threads(mut c: PpoConfig) -> PpoConfig {
+    c.gradient_threads = 2;
+    c
+}
+
 fn demos(rng: &mut ChaCha8Rng) -> Demonstrations {
     let n = 1000;
     Demonstrations::new(
@@ -90,7 +98,13 @@ fn demos(rng: &mut ChaCha8Rng) -> Demonstrations {
 }
 
 /// One act + env + record step; returns whether an update ran.
-fn step(trainer: &mut Trainer, env: &mut FakeEnv, actions: &mut [usize], next: &mut Vec<f32>, rng: &mut ChaCha8Rng) -> bool {
+fn step(
+    trainer: &mut Trainer,
+    env: &mut FakeEnv,
+    actions: &mut [usize],
+    next: &mut Vec<f32>,
+    rng: &mut ChaCha8Rng,
+) -> bool {
     trainer.act(env.obs(), actions, rng).unwrap();
     env.step();
     next.clear();
@@ -113,6 +127,21 @@ fn bench_cycles(c: &mut Criterion) {
         ("3x128_b256_buf1024_e3", config(256), false),
         ("3x128_b1024_buf1024_e3", config(1024), false),
         ("racing_gail_icm_bc_b64", PpoConfig::racing(), true),
+        (
+            "3x128_b64_buf1024_e3_2threads",
+            two_threads(config(64)),
+            false,
+        ),
+        (
+            "3x128_b256_buf1024_e3_2threads",
+            two_threads(config(256)),
+            false,
+        ),
+        (
+            "3x128_b1024_buf1024_e3_2threads",
+            two_threads(config(1024)),
+            false,
+        ),
     ];
     for (name, cfg, with_demos) in cases {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -134,7 +163,10 @@ fn bench_cycles(c: &mut Criterion) {
 
 fn bench_update_only(c: &mut Criterion) {
     let mut group = c.benchmark_group("ppo_update");
-    for (name, cfg) in [("3x128_b64_buf1024_e3", config(64)), ("3x128_b256_buf1024_e3", config(256))] {
+    for (name, cfg) in [
+        ("3x128_b64_buf1024_e3", config(64)),
+        ("3x128_b256_buf1024_e3", config(256)),
+    ] {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let mut trainer = Trainer::new(cfg, spec(), None, &mut rng).unwrap();
         let mut env = FakeEnv::new(&mut rng);
@@ -172,12 +204,19 @@ fn bench_inference(c: &mut Criterion) {
     let mut logp = vec![0.0f32; AGENTS];
     group.bench_function("3x128_8_agents", |b| {
         b.iter(|| {
-            policy.act(env.obs(), &mut actions, Some(&mut logp), &mut rng).unwrap();
+            policy
+                .act(env.obs(), &mut actions, Some(&mut logp), &mut rng)
+                .unwrap();
             black_box(actions[0])
         })
     });
     group.finish();
 }
 
-criterion_group!(benches, bench_cycles, bench_update_only, bench_inference);
-criterion_main!(benches);
+mod group {
+    //! criterion's generated group function has no doc comment.
+    #![allow(missing_docs)]
+    use super::{bench_cycles, bench_inference, bench_update_only};
+    criterion::criterion_group!(benches, bench_cycles, bench_update_only, bench_inference);
+}
+criterion_main!(group::benches);
