@@ -44,6 +44,13 @@ pub enum SensorError {
         /// The parameter's name.
         name: &'static str,
     },
+    /// A [`SegmentGrid`](crate::SegmentGrid) would need too many cells (the map is too large for
+    /// the cell size).
+    #[error("segment grid would need {cells} cells (at most 2^24): use larger cells")]
+    GridTooLarge {
+        /// The cells the grid would need.
+        cells: usize,
+    },
     /// A caller's buffer has the wrong length.
     #[error("buffer `{name}` must hold {expected} values, got {actual}")]
     BufferLength {

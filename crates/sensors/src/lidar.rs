@@ -5,6 +5,7 @@ use rand::Rng;
 
 use crate::error::{SensorError, buffer, finite, interval, positive};
 use crate::raycast::RayCast2d;
+use crate::segment_grid::{Fan, SegmentGrid};
 use crate::sensor::{GaussianNoise, Sensor, UpdateClock};
 use crate::state::BodyState;
 
@@ -270,6 +271,36 @@ impl Lidar2d {
                 Some(distance) if distance >= range_min && distance <= range_max => distance,
                 _ => f64::INFINITY,
             };
+        }
+        Ok(())
+    }
+
+    /// One exact scan against a [`SegmentGrid`] map into `ranges`, organised per wall segment
+    /// instead of per beam: the same ranges as [`scan_into`](Self::scan_into) (within 1e-12 m),
+    /// several times faster for hundreds of beams (see BENCHMARKS.md). For few beams (the racing
+    /// study's 27) `scan_into` with the grid is the faster of the two.
+    pub fn scan_grid_into(
+        &self,
+        vehicle_pose: &Isometry3<f64>,
+        grid: &SegmentGrid,
+        ranges: &mut [f64],
+    ) -> Result<(), SensorError> {
+        buffer("ranges", self.config.beam_count, ranges.len())?;
+        let (origin, heading) = self.scan_origin(vehicle_pose);
+        let fan = Fan {
+            origin,
+            heading,
+            angle_min: self.config.angle_min,
+            angle_increment: self.config.angle_increment,
+            beams: &self.directions,
+            max_range: self.config.range_max,
+        };
+        grid.sweep(&fan, ranges);
+        let range_min = self.config.range_min;
+        for range in ranges.iter_mut() {
+            if *range < range_min {
+                *range = f64::INFINITY;
+            }
         }
         Ok(())
     }

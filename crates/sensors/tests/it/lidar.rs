@@ -1,7 +1,7 @@
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use av_sensors::{
-    BodyState, Boundary, Lidar2d, LidarConfig, LidarTruth, RayCast2d, Sensor, World2d,
+    BodyState, Boundary, Lidar2d, LidarConfig, LidarTruth, RayCast2d, SegmentGrid, Sensor, World2d,
 };
 use nalgebra::{Isometry2, Isometry3, Point2, Vector2, Vector3};
 use parry2d_f64::shape::{Ball, Cuboid};
@@ -71,10 +71,26 @@ fn box_room_matches_the_analytic_distances() {
     let lidar = ring(360, 0.0, 100.0);
     let polyline_room = box_room_polyline(a, b);
     let cuboid_room = Boundary(Cuboid::new(Vector2::new(a, b)));
+    let corners = [
+        Point2::new(-a, -b),
+        Point2::new(a, -b),
+        Point2::new(a, b),
+        Point2::new(-a, b),
+    ];
+    let grid_room = SegmentGrid::from_polylines([(&corners[..], true)], 0.7).unwrap();
     let mut ranges = vec![0.0; 360];
     for (px, py, yaw) in [(0.0, 0.0, 0.0), (1.3, -0.7, 0.4), (-3.1, 2.0, -2.0)] {
         let pose = BodyState::planar(px, py, yaw).pose;
-        for world in [&polyline_room as &dyn RayCast2d, &cuboid_room] {
+        let mut swept = vec![0.0; 360];
+        lidar.scan_grid_into(&pose, &grid_room, &mut swept).unwrap();
+        for (i, range) in swept.iter().enumerate() {
+            let expected = box_distance(px, py, a, b, yaw + lidar.config().beam_angle(i));
+            assert!(
+                (range - expected).abs() < 1e-6,
+                "beam {i}: {range} vs {expected}"
+            );
+        }
+        for world in [&polyline_room as &dyn RayCast2d, &cuboid_room, &grid_room] {
             lidar.scan_into(&pose, world, &mut ranges).unwrap();
             for (i, range) in ranges.iter().enumerate() {
                 let expected = box_distance(px, py, a, b, yaw + lidar.config().beam_angle(i));
@@ -212,7 +228,90 @@ fn a_wrong_buffer_length_is_an_error() {
     );
 }
 
+/// A closed wiggly loop (a crude track wall) with `n` vertices.
+fn wiggly_loop(n: usize, radius: f64, wiggle: f64) -> Vec<Point2<f64>> {
+    (0..n)
+        .map(|i| {
+            let phi = TAU * i as f64 / n as f64;
+            let r = radius + wiggle * (5.0 * phi).sin() + 0.3 * wiggle * (13.0 * phi).cos();
+            Point2::new(r * phi.cos(), r * phi.sin())
+        })
+        .collect()
+}
+
+#[test]
+fn segment_grid_outside_its_box_and_empty_grids_miss() {
+    let square = [Point2::new(0.0, 0.0), Point2::new(1.0, 0.0)];
+    let grid = SegmentGrid::from_polylines([(&square[..], false)], 0.5).unwrap();
+    // From far outside, towards the segment: still hits.
+    let hit = grid.cast_ray(Point2::new(0.5, -50.0), Vector2::new(0.0, 1.0), 100.0);
+    assert!((hit.unwrap() - 50.0).abs() < 1e-9);
+    // Away from it: misses; too short: misses.
+    assert_eq!(
+        grid.cast_ray(Point2::new(0.5, -50.0), Vector2::new(0.0, -1.0), 100.0),
+        None
+    );
+    assert_eq!(
+        grid.cast_ray(Point2::new(0.5, -50.0), Vector2::new(0.0, 1.0), 49.0),
+        None
+    );
+    let empty = SegmentGrid::new([], 1.0).unwrap();
+    assert_eq!(empty.cast_ray(Point2::origin(), Vector2::x(), 10.0), None);
+    assert!(SegmentGrid::new([], 0.0).is_err());
+    let huge = [Point2::new(0.0, 0.0), Point2::new(1e9, 1e9)];
+    assert!(SegmentGrid::from_polylines([(&huge[..], false)], 0.01).is_err());
+}
+
 proptest! {
+    #[test]
+    fn segment_grid_agrees_with_parry_polylines(
+        cell_size in 0.2f64..5.0,
+        x in -8.0f64..8.0, y in -8.0f64..8.0, angle in -PI..PI, max_range in 0.0f64..30.0,
+    ) {
+        let outer = wiggly_loop(400, 10.0, 1.0);
+        let inner = wiggly_loop(300, 6.0, 0.8);
+        let grid = SegmentGrid::from_polylines([(&outer[..], true), (&inner[..], true)], cell_size)
+            .unwrap();
+        let mut world = World2d::new();
+        world.add_polyline(outer.clone(), true);
+        world.add_polyline(inner.clone(), true);
+        let origin = Point2::new(x, y);
+        let direction = Vector2::new(angle.cos(), angle.sin());
+        let ours = grid.cast_ray(origin, direction, max_range);
+        let parry = world.cast_ray(origin, direction, max_range);
+        match (ours, parry) {
+            (Some(a), Some(b)) => prop_assert!((a - b).abs() < 1e-9, "{a} vs {b}"),
+            (None, None) => {}
+            // Grazing a vertex exactly at max_range may round either way.
+            (a, b) => prop_assert!(
+                (a.or(b).unwrap() - max_range).abs() < 1e-9,
+                "{a:?} vs {b:?}"
+            ),
+        }
+    }
+
+    #[test]
+    fn whole_scan_sweep_equals_ray_by_ray_casts(
+        cell_size in 0.3f64..3.0,
+        x in -9.0f64..9.0, y in -9.0f64..9.0, yaw in -7.0f64..7.0,
+        preset in 0usize..3,
+    ) {
+        let outer = wiggly_loop(400, 10.0, 1.0);
+        let inner = wiggly_loop(300, 6.0, 0.8);
+        let grid = SegmentGrid::from_polylines([(&outer[..], true), (&inner[..], true)], cell_size)
+            .unwrap();
+        let config = [LidarConfig::f1tenth(), LidarConfig::nigel(), LidarConfig::racing_27()][preset];
+        let lidar = Lidar2d::new(config).unwrap();
+        let pose = BodyState::planar(x, y, yaw).pose;
+        let mut by_ray = vec![0.0; lidar.beam_count()];
+        let mut swept = vec![0.0; lidar.beam_count()];
+        lidar.scan_into(&pose, &grid, &mut by_ray).unwrap();
+        lidar.scan_grid_into(&pose, &grid, &mut swept).unwrap();
+        for (i, (a, b)) in by_ray.iter().zip(&swept).enumerate() {
+            prop_assert!(a == b || (a - b).abs() < 1e-9, "beam {}: {} vs {}", i, a, b);
+        }
+    }
+
     #[test]
     fn scans_are_positive_or_infinite_for_finite_poses(
         x in -100.0f64..100.0, y in -100.0f64..100.0, yaw in -10.0f64..10.0,
