@@ -59,7 +59,7 @@
 //!   with its own optimiser at `strength × learning_rate`.
 //!
 //! Randomness always comes from the caller's `rng`; with the same seed a run is bit-identical, and a
-//! [checkpoint](checkpoint) restores it exactly (`ChaCha8Rng` state included).
+//! checkpoint (module `checkpoint`, `serde` feature) restores it exactly, `ChaCha8Rng` state included.
 //!
 //! Units: observations and rewards are whatever the environment defines; the crate adds none.
 //!

@@ -77,23 +77,28 @@ pub fn sigmoid(x: f32) -> f32 {
 }
 
 impl Activation {
-    /// Writes `f(pre)` into `out`.
-    fn apply(self, pre: &[f32], out: &mut [f32]) {
+    /// Writes `f(pre)` into `out`. For Swish, `pre` is then overwritten with `σ(pre)`, all that
+    /// the derivative needs besides `out` (saves recomputing the sigmoid in the backward pass).
+    fn apply(self, pre: &mut [f32], out: &mut [f32]) {
         match self {
             Activation::Identity => out.copy_from_slice(pre),
-            Activation::Relu => out.iter_mut().zip(pre).for_each(|(o, &x)| *o = x.max(0.0)),
+            Activation::Relu => out
+                .iter_mut()
+                .zip(pre.iter())
+                .for_each(|(o, &x)| *o = x.max(0.0)),
             Activation::Tanh => out
                 .iter_mut()
-                .zip(pre)
+                .zip(pre.iter())
                 .for_each(|(o, &x)| *o = fast_tanh(x)),
-            Activation::Swish => out
-                .iter_mut()
-                .zip(pre)
-                .for_each(|(o, &x)| *o = x * sigmoid(x)),
+            Activation::Swish => out.iter_mut().zip(pre).for_each(|(o, x)| {
+                let s = sigmoid(*x);
+                *o = *x * s;
+                *x = s;
+            }),
         }
     }
 
-    /// Multiplies `grad` by `f'(pre)` (`out = f(pre)` is given to save work).
+    /// Multiplies `grad` by `f'(pre)` given what [`Activation::apply`] left in `pre` and `out`.
     fn backward(self, pre: &[f32], out: &[f32], grad: &mut [f32]) {
         match self {
             Activation::Identity => {}
@@ -106,11 +111,11 @@ impl Activation {
                 .iter_mut()
                 .zip(out)
                 .for_each(|(g, &y)| *g *= 1.0 - y * y),
-            // d/dx x·σ(x) = σ(x)·(1 + x·(1 − σ(x))).
-            Activation::Swish => grad.iter_mut().zip(pre).for_each(|(g, &x)| {
-                let s = sigmoid(x);
-                *g *= s * (1.0 + x * (1.0 - s));
-            }),
+            // d/dx x·σ(x) = σ + x·σ·(1 − σ) = σ + y·(1 − σ), with σ stored in `pre`.
+            Activation::Swish => grad
+                .iter_mut()
+                .zip(pre.iter().zip(out))
+                .for_each(|(g, (&s, &y))| *g *= s + y * (1.0 - s)),
         }
     }
 }
@@ -311,8 +316,10 @@ impl Mlp {
         &self.grads
     }
 
-    /// Pre-activations of layer `layer` from the last forward pass (`batch × width`).
-    pub fn pre_activations(&self, layer: usize) -> &[f32] {
+    /// Pre-activations of layer `layer` from the last forward pass (`batch × width`); for Swish
+    /// layers the buffer holds `σ(pre)` instead.
+    #[cfg(test)]
+    fn pre_activations(&self, layer: usize) -> &[f32] {
         let n = self.batch * self.sizes[layer + 1];
         &self.pres[layer][..n]
     }
@@ -372,10 +379,9 @@ impl Network for Mlp {
                 pre,
             );
             let act = self.activation_of(l);
-            let (lo, hi) = self.acts.split_at_mut(l + 1);
-            let _ = lo;
-            grow(&mut hi[0], batch * o);
-            act.apply(&self.pres[l][..batch * o], &mut hi[0][..batch * o]);
+            let out = &mut self.acts[l + 1];
+            grow(out, batch * o);
+            act.apply(&mut self.pres[l][..batch * o], &mut out[..batch * o]);
         }
         let last = self.sizes.len() - 1;
         &self.acts[last][..batch * self.sizes[last]]
@@ -540,17 +546,19 @@ impl Adam {
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2 = 1.0 - self.beta2.powi(t);
         let step = lr / bc1;
-        let bc2_sqrt = bc2.sqrt();
+        let inv_bc2_sqrt = 1.0 / bc2.sqrt();
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(&mut self.m)
-            .zip(&mut self.v)
-        {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step * *m / (v.sqrt() / bc2_sqrt + eps);
+        // Equal-length slices and plain indexing let the loop vectorise (sqrt and div included).
+        let n = params.len().min(grads.len()).min(self.m.len());
+        let (p, g) = (&mut params[..n], &grads[..n]);
+        let (m, v) = (&mut self.m[..n], &mut self.v[..n]);
+        for i in 0..n {
+            let gi = g[i];
+            let mi = b1 * m[i] + (1.0 - b1) * gi;
+            let vi = b2 * v[i] + (1.0 - b2) * gi * gi;
+            m[i] = mi;
+            v[i] = vi;
+            p[i] -= step * mi / (vi.sqrt() * inv_bc2_sqrt + eps);
         }
     }
 
