@@ -67,26 +67,48 @@ fn dt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
 /// value is about 1e20.
 pub fn squared_edt(sources: &[bool], width: usize, height: usize) -> Vec<f64> {
     assert_eq!(sources.len(), width * height, "sources must cover the grid");
-    let mut grid: Vec<f64> = sources.iter().map(|&s| if s { 0.0 } else { FAR }).collect();
-    let n = width.max(height);
-    let mut f = vec![0.0; n];
-    let mut d = vec![0.0; n];
-    let mut v = vec![0usize; n];
-    let mut z = vec![0.0; n + 1];
-    for c in 0..width {
-        for r in 0..height {
-            f[r] = grid[r * width + c];
-        }
-        dt_1d(&f[..height], &mut d[..height], &mut v, &mut z);
-        for r in 0..height {
-            grid[r * width + c] = d[r];
+    // Pass 1, along columns: on a binary input the 1D transform is the squared distance to the
+    // nearest source in the column, found by two sweeps over whole rows (cache-friendly).
+    const NONE: u32 = u32::MAX / 2;
+    let mut g = vec![NONE; width * height];
+    for r in 0..height {
+        for c in 0..width {
+            let i = r * width + c;
+            g[i] = if sources[i] {
+                0
+            } else if r > 0 {
+                (g[i - width] + 1).min(NONE)
+            } else {
+                NONE
+            };
         }
     }
+    for r in (0..height.saturating_sub(1)).rev() {
+        for c in 0..width {
+            let i = r * width + c;
+            g[i] = g[i].min(g[i + width] + 1);
+        }
+    }
+    let mut grid: Vec<f64> = g
+        .iter()
+        .map(|&d| {
+            if d >= NONE {
+                FAR
+            } else {
+                f64::from(d) * f64::from(d)
+            }
+        })
+        .collect();
+    // Pass 2, along rows: the Felzenszwalb-Huttenlocher lower envelope of parabolas.
+    let mut f = vec![0.0; width];
+    let mut d = vec![0.0; width];
+    let mut v = vec![0usize; width];
+    let mut z = vec![0.0; width + 1];
     for r in 0..height {
         let row = &mut grid[r * width..(r + 1) * width];
-        f[..width].copy_from_slice(row);
-        dt_1d(&f[..width], &mut d[..width], &mut v, &mut z);
-        row.copy_from_slice(&d[..width]);
+        f.copy_from_slice(row);
+        dt_1d(&f, &mut d, &mut v, &mut z);
+        row.copy_from_slice(&d);
     }
     grid
 }
