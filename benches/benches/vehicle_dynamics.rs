@@ -16,6 +16,7 @@ fn cornering_input() -> VehicleInput {
     VehicleInput {
         wheels: std::array::from_fn(|i| WheelInput {
             drive_torque: 0.05,
+            drive_damping: 0.0,
             brake_torque: 0.0,
             steer_angle: if i < 2 { 0.2 } else { 0.0 },
         }),

@@ -28,6 +28,24 @@ impl DriveLayout {
     }
 }
 
+/// How the drive reaches its top speed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum SpeedLimit {
+    /// An electric motor's back-EMF: the duty cycle `u` sets the motor's no-load speed, and the
+    /// torque falls linearly with the wheel's speed, `τ = τ_max·(u − r·ω / v_top)`, reaching zero at a
+    /// tread speed of `u·v_top`. The throttle then behaves like a PWM duty cycle on a DC motor: half
+    /// throttle settles at half the top speed. The speed-dependent part goes to the vehicle model as
+    /// [`drive_damping`](av_vehicle_dynamics::WheelInput::drive_damping), which integrates it
+    /// implicitly. The default.
+    #[default]
+    BackEmf,
+    /// The original's hard cut-off: `u·τ_max` below the top speed, nothing at or above it. With the
+    /// twins' torques (far above what the tires transmit) every throttle above a few per cent
+    /// accelerates the car alike, with the wheels spinning, until the cut-off.
+    CutOff,
+}
+
 /// Parameters of a [`DriveActuator`]. Build presets with [`DriveParams::f1tenth`],
 /// [`DriveParams::f1tenth_documented`] or [`DriveParams::nigel`]; check custom ones with
 /// [`DriveActuator::new`].
@@ -48,6 +66,11 @@ pub struct DriveParams {
     pub idle_brake_torque: f64,
     /// Which wheels are driven.
     pub layout: DriveLayout,
+    /// How the top speed is enforced.
+    pub speed_limit: SpeedLimit,
+    /// Radius of the driven wheels, m (> 0): turns `top_speed` into the motor's no-load wheel speed
+    /// for [`SpeedLimit::BackEmf`].
+    pub wheel_radius: f64,
 }
 
 impl DriveParams {
@@ -60,7 +83,9 @@ impl DriveParams {
     /// tires can transmit: with wheel radius 0.059 m and mass 3.906 kg, the largest useful torque per
     /// wheel is about μ_peak·(m·g/4)·r = 0.72 · 9.58 N · 0.059 m ≈ 0.41 N·m, so at either setting
     /// the car is traction-limited from standstill and its acceleration is set by the tire model, and
-    /// its speed by the 22.88 m/s top-speed cut-off. The torque value mainly sets how fast a wheel
+    /// its speed by the motor's back-EMF ([`SpeedLimit::BackEmf`]: throttle `u` settles at
+    /// `u · 22.88 m/s`; [`SpeedLimit::CutOff`] restores the original's hard cut-off). The torque
+    /// value mainly sets how fast a wheel
     /// spins up when it slips (ω̇ = τ/I_w, see [`free_wheel_acceleration`]); the lower of the two is
     /// the less stiff for the vehicle integrator, which is a second reason to prefer it.
     ///
@@ -73,6 +98,8 @@ impl DriveParams {
             time_constant: 0.0,
             idle_brake_torque: 85.6,
             layout: DriveLayout::AllWheel,
+            speed_limit: SpeedLimit::BackEmf,
+            wheel_radius: 0.0590,
         }
     }
 
@@ -98,6 +125,8 @@ impl DriveParams {
             time_constant: 0.0,
             idle_brake_torque: 2.352,
             layout: DriveLayout::RearWheel,
+            speed_limit: SpeedLimit::BackEmf,
+            wheel_radius: 0.0325,
         }
     }
 
@@ -107,6 +136,7 @@ impl DriveParams {
         positive("top_speed", self.top_speed)?;
         non_negative("time_constant", self.time_constant)?;
         non_negative("idle_brake_torque", self.idle_brake_torque)?;
+        positive("wheel_radius", self.wheel_radius)?;
         Ok(())
     }
 }
@@ -126,8 +156,12 @@ pub struct DriveCommand {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct DriveOutput {
-    /// Drive torque per wheel, N·m (positive drives forward; 0 on undriven wheels).
+    /// Drive torque per wheel at zero wheel speed, N·m (positive drives forward; 0 on undriven
+    /// wheels).
     pub drive_torque: [f64; 4],
+    /// Fall of the drive torque with wheel speed per wheel, N·m·s/rad (the back-EMF; 0 on undriven
+    /// wheels and with [`SpeedLimit::CutOff`]).
+    pub drive_damping: [f64; 4],
     /// Brake torque magnitude per wheel, N·m (>= 0).
     pub brake_torque: [f64; 4],
 }
@@ -150,8 +184,10 @@ pub fn free_wheel_acceleration(drive_torque: f64, wheel_inertia: f64) -> f64 {
 ///
 /// Each step:
 /// 1. the throttle is clamped to [-1, 1] (NaN counts as 0);
-/// 2. the target torque is `throttle · max_torque`, or 0 when the forward speed has reached
-///    `top_speed` in the direction the throttle pushes (a hard cut-off, as the original applies);
+/// 2. the target torque is `throttle · max_torque`; with [`SpeedLimit::CutOff`] it is 0 when the
+///    forward speed has reached `top_speed` in the direction the throttle pushes (the original's
+///    hard cut-off), with [`SpeedLimit::BackEmf`] the driven wheels also get the back-EMF damping
+///    `max_torque · wheel_radius / top_speed`, so the wheel torque is `τ − c·ω`;
 /// 3. the torque follows the target with the first-order lag τ̇ = (τ_target − τ)/T, integrated
 ///    exactly over the step: τ ← τ_target + (τ − τ_target)·e^(−dt/T);
 /// 4. the torque saturates at ±`max_torque` and goes to the driven wheels of the layout;
@@ -193,7 +229,7 @@ impl DriveActuator {
         };
         let pushing_past_top_speed = (throttle > 0.0 && speed >= self.params.top_speed)
             || (throttle < 0.0 && speed <= -self.params.top_speed);
-        if pushing_past_top_speed {
+        if pushing_past_top_speed && self.params.speed_limit == SpeedLimit::CutOff {
             0.0
         } else {
             throttle * self.params.max_torque
@@ -220,9 +256,16 @@ impl DriveActuator {
 
     fn output(&self, idle: bool) -> DriveOutput {
         let mut output = DriveOutput::default();
+        let damping = match self.params.speed_limit {
+            SpeedLimit::BackEmf => {
+                self.params.max_torque * self.params.wheel_radius / self.params.top_speed
+            }
+            SpeedLimit::CutOff => 0.0,
+        };
         for wheel in WheelId::ALL {
             if self.params.layout.drives(wheel) {
                 output.drive_torque[wheel.index()] = self.torque;
+                output.drive_damping[wheel.index()] = damping;
             }
             if idle {
                 output.brake_torque[wheel.index()] = self.params.idle_brake_torque;
@@ -304,7 +347,11 @@ mod tests {
 
     #[test]
     fn top_speed_cuts_the_torque_in_the_direction_of_motion_only() {
-        let drive = DriveActuator::new(DriveParams::f1tenth()).unwrap();
+        let drive = DriveActuator::new(DriveParams {
+            speed_limit: SpeedLimit::CutOff,
+            ..DriveParams::f1tenth()
+        })
+        .unwrap();
         let at = |throttle, forward_speed| {
             drive.target_torque(DriveCommand {
                 throttle,
@@ -315,6 +362,37 @@ mod tests {
         assert_eq!(at(1.0, 22.0), 85.6);
         assert_eq!(at(-1.0, 22.88), -85.6);
         assert_eq!(at(-1.0, -22.88), 0.0);
+    }
+
+    #[test]
+    fn back_emf_torque_reaches_zero_at_the_duty_cycles_share_of_top_speed() {
+        let mut drive = DriveActuator::new(DriveParams::f1tenth()).unwrap();
+        let out = drive.step(
+            DriveCommand {
+                throttle: 0.5,
+                forward_speed: 30.0,
+            },
+            0.01,
+        );
+        // No cut-off: the motor's own back-EMF limits the speed.
+        assert_eq!(out.drive_torque, [42.8; 4]);
+        let c = out.drive_damping[0];
+        assert!((c - 85.6 * 0.059 / 22.88).abs() < 1e-12);
+        // τ − c·ω = 0 at a tread speed of half the top speed.
+        let omega = 0.5 * 22.88 / 0.059;
+        assert!((out.drive_torque[0] - c * omega).abs() < 1e-9);
+        let nigel = DriveActuator::new(DriveParams::nigel()).unwrap().step(
+            DriveCommand {
+                throttle: 1.0,
+                forward_speed: 0.0,
+            },
+            0.01,
+        );
+        assert_eq!(
+            nigel.drive_damping[..2],
+            [0.0, 0.0],
+            "front wheels are not driven"
+        );
     }
 
     #[test]

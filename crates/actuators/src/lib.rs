@@ -54,7 +54,8 @@ mod steering;
 
 pub use actuator::{Actuator, IdealActuator, clamp_normalized};
 pub use drive::{
-    DriveActuator, DriveCommand, DriveLayout, DriveOutput, DriveParams, free_wheel_acceleration,
+    DriveActuator, DriveCommand, DriveLayout, DriveOutput, DriveParams, SpeedLimit,
+    free_wheel_acceleration,
 };
 pub use error::{CommandError, ParamError};
 pub use powertrain::{Powertrain, PowertrainCommand};

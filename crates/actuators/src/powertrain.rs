@@ -85,6 +85,7 @@ impl Powertrain {
             };
             input.wheels[i] = WheelInput {
                 drive_torque: drive.drive_torque[i],
+                drive_damping: drive.drive_damping[i],
                 brake_torque: drive.brake_torque[i],
                 steer_angle,
             };

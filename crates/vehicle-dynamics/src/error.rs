@@ -79,7 +79,7 @@ pub enum StepError {
     NonFiniteInput {
         /// Wheel index (0 = front-left, 1 = front-right, 2 = rear-left, 3 = rear-right).
         wheel: usize,
-        /// Which input: `drive_torque`, `brake_torque` or `steer_angle`.
+        /// Which input: `drive_torque`, `drive_damping`, `brake_torque` or `steer_angle`.
         field: &'static str,
         /// Its value.
         value: f64,

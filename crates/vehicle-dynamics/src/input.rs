@@ -46,11 +46,18 @@ impl WheelId {
 /// Sign conventions: a positive drive torque accelerates the wheel in the forward rolling direction;
 /// the brake torque is a magnitude (>= 0) that opposes the spin and can never reverse it; a positive
 /// steer angle turns the wheel to the left (counter-clockwise seen from above, about +z).
+///
+/// The torque the drive puts on the wheel is `drive_torque − drive_damping·ω`: an electric motor's
+/// torque falls linearly with its speed (back-EMF), and the vehicle model integrates that term
+/// implicitly, so a stiff motor is as stable as a weak one.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct WheelInput {
-    /// Drive torque about the wheel's axle, N·m (positive drives forward).
+    /// Drive torque about the wheel's axle at zero spin, N·m (positive drives forward).
     pub drive_torque: f64,
+    /// Fall of the drive torque with the wheel's spin, N·m·s/rad (>= 0; negative values are
+    /// treated as 0): the motor's back-EMF. 0 for a pure torque source.
+    pub drive_damping: f64,
     /// Brake torque magnitude, N·m (>= 0; negative values are treated as 0).
     pub brake_torque: f64,
     /// Steer angle of the wheel about the chassis z axis, rad (positive = left).

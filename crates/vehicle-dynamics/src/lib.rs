@@ -9,7 +9,7 @@
 //! // 0.2 N·m on each wheel and a slight left steer on the front pair, for two seconds at 100 Hz.
 //! let mut input = VehicleInput::default();
 //! for (i, wheel) in input.wheels.iter_mut().enumerate() {
-//!     *wheel = WheelInput { drive_torque: 0.2, brake_torque: 0.0, steer_angle: if i < 2 { 0.1 } else { 0.0 } };
+//!     *wheel = WheelInput { drive_torque: 0.2, steer_angle: if i < 2 { 0.1 } else { 0.0 }, ..WheelInput::default() };
 //! }
 //! for _ in 0..200 {
 //!     car.step(&input, 0.01)?;

@@ -32,7 +32,7 @@ pub(crate) fn validate_step(input: &VehicleInput, dt: f64) -> Result<(), StepErr
     let sum: f64 = input
         .wheels
         .iter()
-        .map(|w| w.drive_torque + w.brake_torque + w.steer_angle)
+        .map(|w| w.drive_torque + w.drive_damping + w.brake_torque + w.steer_angle)
         .sum();
     if sum.is_finite() {
         return Ok(());
@@ -40,6 +40,7 @@ pub(crate) fn validate_step(input: &VehicleInput, dt: f64) -> Result<(), StepErr
     for (wheel, w) in input.wheels.iter().enumerate() {
         for (field, value) in [
             ("drive_torque", w.drive_torque),
+            ("drive_damping", w.drive_damping),
             ("brake_torque", w.brake_torque),
             ("steer_angle", w.steer_angle),
         ] {

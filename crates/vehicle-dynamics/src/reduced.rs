@@ -7,12 +7,25 @@ use crate::error::{ParamsError, check};
 use crate::model::validate_step;
 use crate::{Pose2, StepError, VehicleInput, VehicleModel, VehicleState};
 
-/// Longitudinal acceleration that the per-wheel torques give a rigid car of mass `mass` on wheels of
-/// radius `radius` moving at `speed`, and the braking deceleration magnitude, m/s².
-fn torque_acceleration(input: &VehicleInput, mass: f64, radius: f64) -> (f64, f64) {
+/// What the per-wheel torques do to a rigid car of mass `mass` on wheels of radius `radius`
+/// rolling without slip: acceleration at zero speed (m/s²), the motors' speed damping (1/s, so that
+/// the drive acceleration at speed `v` is `drive − damping·v`) and the braking deceleration
+/// magnitude (m/s²).
+struct TorqueAcceleration {
+    drive: f64,
+    damping: f64,
+    brake: f64,
+}
+
+fn torque_acceleration(input: &VehicleInput, mass: f64, radius: f64) -> TorqueAcceleration {
     let drive: f64 = input.wheels.iter().map(|w| w.drive_torque).sum();
+    let damping: f64 = input.wheels.iter().map(|w| w.drive_damping.max(0.0)).sum();
     let brake: f64 = input.wheels.iter().map(|w| w.brake_torque.max(0.0)).sum();
-    (drive / (radius * mass), brake / (radius * mass))
+    TorqueAcceleration {
+        drive: drive / (radius * mass),
+        damping: damping / (radius * radius * mass),
+        brake: brake / (radius * mass),
+    }
 }
 
 /// Applies a braking deceleration `brake` (>= 0) over `dt` to `speed` without reversing it.
@@ -153,9 +166,14 @@ impl VehicleModel for KinematicBicycle {
         validate_step(input, dt)?;
         let p = self.params;
         let before = self.velocity();
-        let (drive, brake) = torque_acceleration(input, p.mass, p.wheel_radius);
+        let torque = torque_acceleration(input, p.mass, p.wheel_radius);
         let v0 = self.speed;
-        let v1 = apply_brake(v0 + drive * dt, brake, dt);
+        // The motors' damping implicitly, then the brake, which cannot reverse the car.
+        let v1 = apply_brake(
+            (v0 + torque.drive * dt) / (1.0 + torque.damping * dt),
+            torque.brake,
+            dt,
+        );
         let curvature = input.front_steer().tan() / p.wheelbase;
         // Distance along the arc with the speed changing linearly over the step.
         let distance = 0.5 * (v0 + v1) * dt;
@@ -285,7 +303,7 @@ const RK4_STEP: f64 = 0.01;
 /// Inputs: the mean front steer angle of the [`VehicleInput`] is the steering target, reached at
 /// the steering-rate limit (f1tenth_gym's controller is bang-bang at `sv_max`; here the rate is
 /// `clamp((δ_cmd − δ)/dt, sv_min, sv_max)`, which reaches the target without chattering); the
-/// wheel torques give the acceleration `Στ / (r·m)` and the brake torques a deceleration that
+/// wheel torques give the acceleration `Σ(τ − c·v/r) / (r·m)` and the brake torques a deceleration that
 /// cannot reverse the car; the speed is clamped to `[v_min, v_max]` after each RK4 step.
 /// [`VehicleModel::state`] reports the vehicle frame at the rear axle,
 /// `lr` behind the centre of gravity.
@@ -386,10 +404,10 @@ impl SingleTrack {
 
     /// The time derivative of the state (f1tenth_gym's `vehicle_dynamics_st`), with the constant
     /// factors `μ·m/(I·l)` and `μ/l` hoisted and each angle's sine and cosine taken once.
-    fn derivative(&self, x: &[f64; 7], steer_rate: f64, accel: f64) -> [f64; 7] {
+    fn derivative(&self, x: &[f64; 7], steer_rate: f64, torque: &TorqueAcceleration) -> [f64; 7] {
         let p = &self.params;
         let sv = self.constrain_steering(x[2], steer_rate);
-        let a = self.constrain_acceleration(x[3], accel);
+        let a = self.constrain_acceleration(x[3], torque.drive - torque.damping * x[3]);
         let lwb = p.lf + p.lr;
         let (delta, v, yaw_rate, beta) = (x[2], x[3], x[5], x[6]);
         if v.abs() < KINEMATIC_BELOW {
@@ -455,23 +473,23 @@ impl VehicleModel for SingleTrack {
         validate_step(input, dt)?;
         let before = self.rear_axle_velocity();
         let p = self.params;
-        let (drive, brake) = torque_acceleration(input, p.m, p.wheel_radius);
+        let torque = torque_acceleration(input, p.m, p.wheel_radius);
         let target = input.front_steer();
         let substeps = (dt / RK4_STEP).ceil().max(1.0);
         let h = dt / substeps;
         for _ in 0..substeps as usize {
             let steer_rate = (target - self.x[2]) / h;
             let x0 = self.x;
-            let k1 = self.derivative(&x0, steer_rate, drive);
-            let k2 = self.derivative(&axpy(&x0, 0.5 * h, &k1), steer_rate, drive);
-            let k3 = self.derivative(&axpy(&x0, 0.5 * h, &k2), steer_rate, drive);
-            let k4 = self.derivative(&axpy(&x0, h, &k3), steer_rate, drive);
+            let k1 = self.derivative(&x0, steer_rate, &torque);
+            let k2 = self.derivative(&axpy(&x0, 0.5 * h, &k1), steer_rate, &torque);
+            let k3 = self.derivative(&axpy(&x0, 0.5 * h, &k2), steer_rate, &torque);
+            let k4 = self.derivative(&axpy(&x0, h, &k3), steer_rate, &torque);
             for k in 0..7 {
                 self.x[k] = x0[k] + h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
             }
             // The constraint acts on the RK4 stages; clamping the result keeps RK4 from
             // overshooting the limits by a stage's worth of acceleration.
-            self.x[3] = apply_brake(self.x[3], brake, h).clamp(p.v_min, p.v_max);
+            self.x[3] = apply_brake(self.x[3], torque.brake, h).clamp(p.v_min, p.v_max);
             self.wheel_angle += h * self.x[3] / p.wheel_radius;
         }
         // Bounded angles keep the trigonometry fast and accurate over long runs.

@@ -454,7 +454,8 @@ impl<G: Ground> Vehicle<G> {
                     let j_long = twist_jacobian(&e_long, &contact_arm);
                     let j_lat = twist_jacobian(&e_lat, &contact_arm);
 
-                    let coupling = 1.0 + h * wp.radius * wp.radius * k_long * inv_i;
+                    let motor = h * command.drive_damping.max(0.0) * inv_i;
+                    let coupling = 1.0 + h * wp.radius * wp.radius * k_long * inv_i + motor;
                     let mut spin_free = state.spin + h * command.drive_torque * inv_i;
                     let predicted_spin =
                         (spin_free + h * wp.radius * k_long * inv_i * v_long) / coupling;
@@ -464,9 +465,11 @@ impl<G: Ground> Vehicle<G> {
                         a.syger(h * k_long, &j_long, &j_long, 1.0);
                     } else {
                         spin_free -= brake.copysign(predicted_spin);
-                        let k = k_long / coupling;
+                        // Eliminating the spin leaves the tire in series with the wheel's inertia
+                        // and motor: the effective longitudinal damping is k·(1 + m)/D.
+                        let k = k_long * (1.0 + motor) / coupling;
                         a.syger(h * k, &j_long, &j_long, 1.0);
-                        b += j_long * (h * k * wp.radius * spin_free);
+                        b += j_long * (h * k * wp.radius * spin_free / (1.0 + motor));
                     }
                     a.syger(h * k_lat, &j_lat, &j_lat, 1.0);
                     t.j_long = j_long;
@@ -509,7 +512,8 @@ impl<G: Ground> Vehicle<G> {
                 state.slip = Slip::default();
                 state.force = TireForce::default();
                 let brake = h * command.brake_torque.max(0.0) * inv_i;
-                let spun = state.spin + h * command.drive_torque * inv_i;
+                let motor = h * command.drive_damping.max(0.0) * inv_i;
+                let spun = (state.spin + h * command.drive_torque * inv_i) / (1.0 + motor);
                 state.spin = if spun.abs() <= brake {
                     0.0
                 } else {
@@ -539,10 +543,7 @@ impl<G: Ground> Vehicle<G> {
             } else {
                 let spin = (t.spin_free + h * wp.radius * t.k_long / d.spin_inertia[i] * v_long)
                     / t.spin_coupling;
-                (
-                    spin,
-                    t.k_long / t.spin_coupling * (wp.radius * t.spin_free - v_long),
-                )
+                (spin, t.k_long * (wp.radius * spin - v_long))
             };
             let normal_rate = t.j_normal.dot(&twist) / t.cosine;
             state.suspension_velocity = normal_rate;

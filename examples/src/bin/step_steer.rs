@@ -118,6 +118,7 @@ fn run() -> Result<(), Box<dyn Error>> {
             let input = VehicleInput {
                 wheels: std::array::from_fn(|i| WheelInput {
                     drive_torque: torque / 4.0,
+                    drive_damping: 0.0,
                     brake_torque: 0.0,
                     steer_angle: angles[i],
                 }),

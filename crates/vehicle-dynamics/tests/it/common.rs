@@ -21,6 +21,7 @@ pub fn input(params: &VehicleParams, torque: f64, brake: f64, delta: f64) -> Veh
     VehicleInput {
         wheels: std::array::from_fn(|i| WheelInput {
             drive_torque: torque / 4.0,
+            drive_damping: 0.0,
             brake_torque: brake,
             steer_angle: steer[i],
         }),

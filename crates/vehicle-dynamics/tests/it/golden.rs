@@ -23,6 +23,7 @@ fn run(params: VehicleParams, seed: u64) -> [f64; 6] {
             input = VehicleInput {
                 wheels: std::array::from_fn(|i| WheelInput {
                     drive_torque: torque,
+                    drive_damping: 0.0,
                     brake_torque: brake,
                     steer_angle: if i < 2 { steer } else { 0.0 },
                 }),

@@ -141,3 +141,33 @@ fn stable_at_large_steps() {
         }
     }
 }
+
+/// A motor with back-EMF (`τ = τ₀ − c·ω`, here the paper's 85.6 N·m F1TENTH motor at half duty) is
+/// integrated implicitly: the wheels lock onto the no-load speed without oscillating, and the car
+/// settles at it.
+#[test]
+fn back_emf_motor_settles_at_its_no_load_speed() {
+    let params = VehicleParams::f1tenth();
+    let radius = params.wheels[0].radius;
+    let (max_torque, top_speed, duty) = (85.6, 22.88, 0.5);
+    let mut command = input(&params, 0.0, 0.0, 0.0);
+    for w in &mut command.wheels {
+        w.drive_torque = duty * max_torque;
+        w.drive_damping = max_torque * radius / top_speed;
+    }
+    let no_load = duty * top_speed;
+    let mut car = Vehicle::new(params).unwrap();
+    for _ in 0..600 {
+        car.step(&command, 0.01).unwrap();
+        let tread = car.wheels()[0].spin * radius;
+        assert!(
+            tread <= no_load * 1.001,
+            "tread speed {tread} overshoots {no_load}"
+        );
+    }
+    let speed = car.state().forward_speed();
+    assert!(
+        (speed - no_load).abs() < 0.02 * no_load,
+        "speed {speed}, no-load {no_load}"
+    );
+}

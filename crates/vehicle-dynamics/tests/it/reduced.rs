@@ -10,6 +10,7 @@ fn steer_and_torque(delta: f64, torque: f64) -> VehicleInput {
     VehicleInput {
         wheels: std::array::from_fn(|i| WheelInput {
             drive_torque: torque / 4.0,
+            drive_damping: 0.0,
             brake_torque: 0.0,
             steer_angle: if i < 2 { delta } else { 0.0 },
         }),
