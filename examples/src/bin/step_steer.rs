@@ -48,7 +48,7 @@ fn parse_options() -> Result<Options, String> {
             options.speed
         ));
     }
-    if options.steer.abs() > 0.5236 {
+    if options.steer.abs() > std::f64::consts::FRAC_PI_6 {
         return Err(format!(
             "--steer must be within ±0.5236 rad, got {}",
             options.steer
