@@ -390,6 +390,32 @@ mod tests {
         assert_eq!(c.next_gate(&cp), 1);
     }
 
+    proptest::proptest! {
+        /// Whatever the driving, forwards and backwards, the count equals the gates lying between
+        /// the start and where the car is now along the unwrapped track: nothing to game.
+        #[test]
+        fn gates_passed_is_a_function_of_position(steps in proptest::collection::vec(-0.6f64..1.0, 1..400)) {
+            let path = circle();
+            let cp = Checkpoints::evenly_spaced(&path, 19, &Open, 0.0, 1.0).unwrap();
+            let l = path.length();
+            let mut counter = LapCounter::new();
+            let mut u = -0.5;
+            for ds in steps {
+                let next = u + ds;
+                counter.update(&cp, path.point_at(u), path.point_at(next));
+                u = next;
+                let expected = if u < 0.0 {
+                    0
+                } else {
+                    let laps = (u / l).floor();
+                    let within = u - laps * l;
+                    19 * laps as u64 + cp.gates().iter().filter(|g| g.s <= within).count() as u64
+                };
+                proptest::prop_assert_eq!(counter.gates_passed(), expected, "at u = {}", u);
+            }
+        }
+    }
+
     #[test]
     fn grid_is_behind_the_line_and_staggered() {
         let path = circle();

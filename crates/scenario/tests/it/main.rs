@@ -4,4 +4,6 @@ mod common;
 mod intersection;
 mod loader;
 mod porto;
+#[cfg(feature = "render")]
+mod render;
 mod tracks;

@@ -1,7 +1,8 @@
 //! Every f1tenth_racetracks track in ../shared/tracks: region, walls, centerline, ray casts, laps.
 
 use av_scenario::{
-    CenterlineOptions, ClosedPath, LapCounter, Pose2, RayCast2d, Track, derive_centerline,
+    CenterlineOptions, ClosedPath, LapCounter, RayCast2d, Track, derive_centerline,
+    read_raceline_csv,
 };
 use nalgebra::Vector2;
 
@@ -129,8 +130,15 @@ fn check(name: &str) {
     // Same direction: the derived loop starts where the CSV starts and runs the same way.
     assert!(derived.tangent_at(0.0).dot(&c.tangent_at(0.0)) > 0.9);
 
-    // The raceline's own arc length agrees with its polyline.
+    // The raceline's own arc length (its last row repeats the first) agrees with its polyline.
     let raceline = track.raceline().expect("raceline");
+    let rows = read_raceline_csv(dir.join(name).join(format!("{name}_raceline.csv"))).unwrap();
+    let s_last = rows.last().unwrap().s;
+    assert!(
+        (raceline.length() - s_last).abs() / s_last < 0.01,
+        "{name}: raceline {} m vs s {s_last} m",
+        raceline.length()
+    );
     assert!(raceline.length() < c.length());
 
     // Polyline and distance-field ray casts agree within one cell.
@@ -178,7 +186,6 @@ fn check(name: &str) {
         100.0 * frac,
         agreement.max_hit_offset,
     );
-    let _ = Pose2::new(0.0, 0.0, 0.0);
 }
 
 #[test]
