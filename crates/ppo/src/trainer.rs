@@ -7,7 +7,7 @@ use crate::gail::{Gail, GailStats};
 use crate::heads::{ActionBranches, SurrogateStats, clipped_surrogate, cross_entropy, value_loss};
 use crate::nn::{Adam, Mlp, MlpError, Network, clip_global_norm};
 use crate::policy::{ObsNormalizer, Policy, ShapeError};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 
 /// The shape of the agents a trainer learns from: all agents of one policy.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -169,6 +169,7 @@ struct Work {
     gail_expert: Vec<f32>,
     demo_raw: Vec<f32>,
     demo_perm: Vec<usize>,
+    demo_actions: Vec<usize>,
 }
 
 /// A PPO trainer for one policy, fed from flat per-agent buffers.
@@ -668,6 +669,24 @@ impl Trainer {
                 gather_rows(&w.returns, s_count, idx, &mut w.mb_ret);
                 gather_rows(&w.values, s_count, idx, &mut w.mb_oldv);
 
+                let aux = self.gail.is_some() || self.curiosity.is_some();
+                if aux {
+                    gather_rows(&w.norm_next, d, idx, &mut w.mb_next);
+                }
+                // GAIL's inputs are prepared here, so that the discriminator and curiosity updates
+                // can run beside the PPO step; they draw from their own generator, seeded from
+                // the caller's, so the result does not depend on the scheduling.
+                let mut aux_rng = None;
+                if let (Some(g), Some(demos)) = (&self.gail, &self.demos) {
+                    g.build_inputs(&w.mb_obs, &w.mb_actions, &mut w.gail_policy);
+                    sample_demos(demos, batch, rng, &mut w.demo_perm);
+                    gather_rows(demos.observations(), d, &w.demo_perm, &mut w.demo_raw);
+                    w.tmp.resize(w.demo_raw.len(), 0.0);
+                    self.policy.normalize_into(&w.demo_raw, &mut w.tmp);
+                    gather_rows(demos.actions(), nb, &w.demo_perm, &mut w.demo_actions);
+                    g.build_inputs(&w.tmp, &w.demo_actions, &mut w.gail_expert);
+                    aux_rng = Some(rand_chacha::ChaCha8Rng::seed_from_u64(rng.random()));
+                }
                 let mb = Minibatch {
                     obs: &w.mb_obs,
                     actions: &w.mb_actions,
@@ -684,92 +703,49 @@ impl Trainer {
                     obs_dim: d,
                     heads: s_count,
                 };
-                let (st, vl) = if self.config.gradient_threads >= 2 && batch >= 2 {
-                    let replica = w.replica.get_or_insert_with(|| Replica {
-                        actor: self.policy.actor().clone(),
-                        critic: self.critic.clone(),
-                        scratch: GradScratch::default(),
-                    });
-                    replica
-                        .actor
-                        .parameters_and_gradients()
-                        .0
-                        .copy_from_slice(self.policy.actor().params());
-                    replica
-                        .critic
-                        .parameters_and_gradients()
-                        .0
-                        .copy_from_slice(self.critic.params());
-                    let h = batch / 2;
-                    let (first, second) = mb.split(h, &settings);
-                    let actor = self.policy.actor_mut();
-                    let critic = &mut self.critic;
-                    let main_scratch = &mut w.grad_scratch;
-                    let ((sa, va), (sb, vb)) = join(
-                        || gradients(actor, critic, &settings, &first, main_scratch),
-                        || {
-                            gradients(
-                                &mut replica.actor,
-                                &mut replica.critic,
-                                &settings,
-                                &second,
-                                &mut replica.scratch,
-                            )
-                        },
-                    );
-                    let (wa, wb) = (h as f32 / batch as f32, (batch - h) as f32 / batch as f32);
-                    merge_grads(self.policy.actor_mut(), &replica.actor, wa, wb);
-                    merge_grads(&mut self.critic, &replica.critic, wa, wb);
-                    let st = SurrogateStats {
-                        policy_loss: wa * sa.policy_loss + wb * sb.policy_loss,
-                        entropy: wa * sa.entropy + wb * sb.entropy,
-                        approx_kl: wa * sa.approx_kl + wb * sb.approx_kl,
-                        clip_fraction: wa * sa.clip_fraction + wb * sb.clip_fraction,
-                    };
-                    (st, wa * va + wb * vb)
-                } else {
-                    gradients(
-                        self.policy.actor_mut(),
-                        &mut self.critic,
-                        &settings,
-                        &mb,
-                        &mut w.grad_scratch,
-                    )
+                let step = PpoStep {
+                    threads: self.config.gradient_threads,
+                    max_grad_norm: self.config.max_grad_norm,
+                    lr,
                 };
-                if let Some(max) = self.config.max_grad_norm {
-                    clip_pair(self.policy.actor_mut(), &mut self.critic, max);
-                }
-                self.actor_opt.step_network(self.policy.actor_mut(), lr);
-                self.critic_opt.step_network(&mut self.critic, lr);
-
+                let actor = self.policy.actor_mut();
+                let critic = &mut self.critic;
+                let (actor_opt, critic_opt) = (&mut self.actor_opt, &mut self.critic_opt);
+                let (replica, scratch) = (&mut w.replica, &mut w.grad_scratch);
+                let (gail, curiosity) = (&mut self.gail, &mut self.curiosity);
+                let (gail_expert, gail_policy) = (&w.gail_expert, &w.gail_policy);
+                let (mb_obs, mb_next, mb_actions) = (&w.mb_obs, &w.mb_next, &w.mb_actions);
+                let ((st, vl), (gs, cs)) = join(
+                    || {
+                        ppo_step(
+                            actor, critic, actor_opt, critic_opt, replica, scratch, &settings, &mb,
+                            &step,
+                        )
+                    },
+                    || {
+                        let gs = match (gail.as_mut(), aux_rng.as_mut()) {
+                            (Some(g), Some(r)) => Some(g.update(gail_expert, gail_policy, r)),
+                            _ => None,
+                        };
+                        let cs = curiosity
+                            .as_mut()
+                            .map(|c| c.update(mb_obs, mb_next, mb_actions));
+                        (gs, cs)
+                    },
+                );
                 metrics.policy_loss += st.policy_loss;
                 metrics.entropy += st.entropy;
                 metrics.approx_kl += st.approx_kl;
                 metrics.clip_fraction += st.clip_fraction;
                 metrics.value_loss += vl;
                 minibatches += 1;
-
-                if self.gail.is_some() || self.curiosity.is_some() {
-                    gather_rows(&w.norm_next, d, idx, &mut w.mb_next);
-                }
-                if let (Some(g), Some(demos)) = (&mut self.gail, &self.demos) {
-                    g.build_inputs(&w.mb_obs, &w.mb_actions, &mut w.gail_policy);
-                    sample_demos(demos, batch, rng, &mut w.demo_perm);
-                    gather_rows(demos.observations(), d, &w.demo_perm, &mut w.demo_raw);
-                    w.tmp.resize(w.demo_raw.len(), 0.0);
-                    self.policy.normalize_into(&w.demo_raw, &mut w.tmp);
-                    gather_rows(demos.actions(), nb, &w.demo_perm, &mut w.mb_actions);
-                    g.build_inputs(&w.tmp, &w.mb_actions, &mut w.gail_expert);
-                    let gs = g.update(&w.gail_expert, &w.gail_policy, rng);
+                if let Some(gs) = gs {
                     gail_acc.loss += gs.loss;
                     gail_acc.gradient_penalty += gs.gradient_penalty;
                     gail_acc.expert_estimate += gs.expert_estimate;
                     gail_acc.policy_estimate += gs.policy_estimate;
-                    // Restore the minibatch's own actions for curiosity.
-                    gather_rows(&self.rollout.actions, nb, idx, &mut w.mb_actions);
                 }
-                if let Some(c) = &mut self.curiosity {
-                    let cs = c.update(&w.mb_obs, &w.mb_next, &w.mb_actions);
+                if let Some(cs) = cs {
                     cur_acc.forward_loss += cs.forward_loss;
                     cur_acc.inverse_loss += cs.inverse_loss;
                 }
@@ -938,6 +914,79 @@ struct Replica {
     actor: Mlp,
     critic: Mlp,
     scratch: GradScratch,
+}
+
+/// Step settings of [`ppo_step`].
+struct PpoStep {
+    threads: usize,
+    max_grad_norm: Option<f32>,
+    lr: f32,
+}
+
+/// One PPO minibatch step: the loss gradient (split over two halves if `threads == 2`), optional
+/// global-norm clipping and the two Adam updates.
+#[allow(clippy::too_many_arguments)]
+fn ppo_step(
+    actor: &mut Mlp,
+    critic: &mut Mlp,
+    actor_opt: &mut Adam,
+    critic_opt: &mut Adam,
+    replica: &mut Option<Replica>,
+    scratch: &mut GradScratch,
+    settings: &LossSettings<'_>,
+    mb: &Minibatch<'_>,
+    step: &PpoStep,
+) -> (SurrogateStats, f32) {
+    let batch = mb.rows();
+    let (st, vl) = if step.threads >= 2 && batch >= 2 {
+        let replica = replica.get_or_insert_with(|| Replica {
+            actor: actor.clone(),
+            critic: critic.clone(),
+            scratch: GradScratch::default(),
+        });
+        replica
+            .actor
+            .parameters_and_gradients()
+            .0
+            .copy_from_slice(actor.params());
+        replica
+            .critic
+            .parameters_and_gradients()
+            .0
+            .copy_from_slice(critic.params());
+        let h = batch / 2;
+        let (first, second) = mb.split(h, settings);
+        let ((sa, va), (sb, vb)) = {
+            let (actor_ref, critic_ref) = (&mut *actor, &mut *critic);
+            let Replica {
+                actor: ra,
+                critic: rc,
+                scratch: rs,
+            } = replica;
+            join(
+                || gradients(actor_ref, critic_ref, settings, &first, scratch),
+                || gradients(ra, rc, settings, &second, rs),
+            )
+        };
+        let (wa, wb) = (h as f32 / batch as f32, (batch - h) as f32 / batch as f32);
+        merge_grads(actor, &replica.actor, wa, wb);
+        merge_grads(critic, &replica.critic, wa, wb);
+        let st = SurrogateStats {
+            policy_loss: wa * sa.policy_loss + wb * sb.policy_loss,
+            entropy: wa * sa.entropy + wb * sb.entropy,
+            approx_kl: wa * sa.approx_kl + wb * sb.approx_kl,
+            clip_fraction: wa * sa.clip_fraction + wb * sb.clip_fraction,
+        };
+        (st, wa * va + wb * vb)
+    } else {
+        gradients(actor, critic, settings, mb, scratch)
+    };
+    if let Some(max) = step.max_grad_norm {
+        clip_pair(actor, critic, max);
+    }
+    actor_opt.step_network(actor, step.lr);
+    critic_opt.step_network(critic, step.lr);
+    (st, vl)
 }
 
 /// Zeroes and fills the actor's and critic's gradients of the PPO loss

@@ -162,9 +162,10 @@ fn gail_reward_rises_as_the_policy_imitates() {
     assert!(late > low * 1.5, "reward low {low}, late {late}");
 }
 
-fn run_racing_like(seed: u64, steps: u64) -> Trainer {
+fn run_racing_like(seed: u64, steps: u64, threads: usize) -> Trainer {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut config = small(PpoConfig::racing());
+    config.gradient_threads = threads;
     config.reward_signals.gail.as_mut().unwrap().encoding_size = 16;
     config
         .reward_signals
@@ -183,10 +184,6 @@ fn run_racing_like(seed: u64, steps: u64) -> Trainer {
 
 #[test]
 fn seeded_runs_are_bit_identical() {
-    let a = run_racing_like(7, 64 * 3 + 10);
-    let b = run_racing_like(7, 64 * 3 + 10);
-    let c = run_racing_like(8, 64 * 3 + 10);
-    assert_eq!(a.updates(), 3);
     let bits = |t: &Trainer| -> Vec<u32> {
         let mut v: Vec<u32> = t
             .policy()
@@ -206,8 +203,15 @@ fn seeded_runs_are_bit_identical() {
         );
         v
     };
-    assert_eq!(bits(&a), bits(&b));
-    assert_ne!(bits(&a), bits(&c));
+    // With the split minibatch (parallel with the `parallel` feature) as well as without.
+    for threads in [1, 2] {
+        let a = run_racing_like(7, 64 * 3 + 10, threads);
+        let b = run_racing_like(7, 64 * 3 + 10, threads);
+        let c = run_racing_like(8, 64 * 3 + 10, threads);
+        assert_eq!(a.updates(), 3);
+        assert_eq!(bits(&a), bits(&b));
+        assert_ne!(bits(&a), bits(&c));
+    }
 }
 
 #[test]
