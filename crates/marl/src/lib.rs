@@ -38,6 +38,8 @@
 mod car;
 mod env;
 mod error;
+mod pursuit;
+mod racing;
 mod reference;
 mod runner;
 mod space;
@@ -45,6 +47,11 @@ mod space;
 pub use car::{Car, CarConfig, CarReadings, body_state};
 pub use env::{Actions, EnvSpec, EpisodeStats, Info, ParallelEnv, StepOutput};
 pub use error::{ActionError, RunnerError};
+pub use pursuit::{PurePursuit, PurePursuitConfig, PursuitCommand, PursuitError};
+pub use racing::{
+    RaceCar, RacingConfig, RacingEnv, RacingError, RacingRewards, STEER_LEVELS, THROTTLE_LEVELS,
+    TrackSource, wall_grid,
+};
 pub use reference::MatchingEnv;
 pub use runner::{PolicyBatch, VecRunner, copy_seed};
 pub use space::Space;

@@ -1,0 +1,1136 @@
+//! The racing environment: F1TENTH cars head to head on a race track (the paper's "Competitive
+//! Multi-Agent Scenario").
+//!
+//! # Observation
+//!
+//! o_t^i = [v_t^i, m_t^i] ∈ R^{1 + beams} (R^28 by default), `f32`:
+//!
+//! * `v` — the car's forward speed as its rear-wheel encoders estimate it
+//!   ([`CarReadings::speed`](crate::CarReadings::speed), m/s), not the true speed;
+//! * `m` — the LIDAR ranges, m: 27 beams evenly over −135°..+135° (13 per side and one straight
+//!   ahead), to 10 m, a miss reading 10 m (PARAMETERS.md, "racing in the code"). Beams are cast
+//!   from the F1TENTH LIDAR mount (0.2733, 0, 0.096) m against the track walls **and the other
+//!   cars' footprint boxes** (0.50 × 0.27 m), not against the ego car. Unlike the Hokuyo preset,
+//!   there is no range floor: a wall 3 cm away reads 3 cm (the original's Unity ray casts had none,
+//!   and a policy should not see a wall it is touching as open space).
+//!
+//! The LIDAR scans at 40 Hz on the physics clock ([`UpdateClock`] phase, so at 0.01 s physics steps
+//! it fires at t = 0, 0.03, 0.05, 0.08, 0.10, …) and the observation holds its last scan between
+//! scans; a car that restarts scans at once.
+//!
+//! # Action
+//!
+//! `MultiDiscrete([3, 3])`: throttle index into [`THROTTLE_LEVELS`] = {0.1, 0.5, 1.0} and steer
+//! index into [`STEER_LEVELS`] = {−1, 0, 1} (positive steers left), held through
+//! [`Car::drive`] for `decision_period / physics_dt` physics steps (0.02 s / 0.01 s = 2).
+//! [`RacingEnv::step_controls`] takes continuous (throttle, steer) instead, for scripted drivers.
+//!
+//! # Reward
+//!
+//! Per decision, with the default [`RacingRewards`]:
+//!
+//! r_t = 0.01·(gates passed) + 0.1·(laps completed) + 0.7·(new best laps) − 1·[collision]
+//!       + 0.01·v_t·[no collision]
+//!
+//! All terms that occur in the same step **add**: a step that passes gate A, completes a lap and
+//! sets a best lap earns 0.01 + 0.1 + 0.7 + 0.01·v. The speed term is the "otherwise" of the paper:
+//! it is paid on every step that does not end in a collision; a collision step pays −1 plus any gate
+//! or lap earned in that step. (The original's Unity code set the reward with overwrite semantics,
+//! so a checkpoint passed on the same step as the speed reward was lost; ours is not.)
+//!
+//! * Gates are the track's 19 checkpoints A..S ([`Checkpoints`](av_scenario::Checkpoints)),
+//!   counted in order by the scenario crate's [`LapCounter`]; gate A (the start/finish line) counts
+//!   every time it is passed, including the first crossing after the start.
+//! * Lap counting cannot be gamed: a gate pays only when the car's in-order gate count exceeds its
+//!   highest so far in the episode, so backing over a gate and passing it again, driving backwards
+//!   round the track or cutting the infield pays nothing, and a lap pays once.
+//! * A lap is timed from the car's crossing of gate A to its next in-order crossing, to the physics
+//!   step (0.01 s). A **new best lap** beats every earlier lap of that car since the last
+//!   [`ParallelEnv::reset`] (across its episodes); the first lap is a new best.
+//! * v_t is the encoder speed estimate of the observation, m/s.
+//!
+//! # Episodes
+//!
+//! * A collision with a wall or another car (the scenario crate's [`CollisionWorld`], checked
+//!   after every physics step) ends the car's episode (`terminated`); a car that collides is held
+//!   still for the rest of that decision. Both cars of a car–car collision terminate.
+//! * The per-episode time limit (`time_limit_s`, 60 s = 3000 decisions by default) truncates.
+//! * With `one_lap_episodes` (the original's setting), completing a lap also terminates.
+//! * **Respawn.** After a collision or a truncation the car restarts at rest in its own start-grid
+//!   slot, behind the line, with a fresh lap counter; if another car's footprint is within 0.8 m of
+//!   that slot, the next slots further back on the grid (same phase shift, alternating sides) are
+//!   tried in turn. After a one-lap termination the car is **not** moved: it is on the line, where
+//!   its next lap starts, and its next episode continues from there (a flying lap).
+//!
+//! # Metrics
+//!
+//! When a car's episode ends, its [`EpisodeStats::metrics`] hold `laps`, `checkpoints` (gates
+//! passed in order), `last_lap_s` and `best_lap_s` (of the episode, only if a lap was completed),
+//! `collision`, `collision_wall`, `collision_opponent` (0 or 1), `position` (1 = leading, by race
+//! distance), `overtakes` (times the car went from behind another car to ahead of it, neither
+//! having just restarted) and `distance_m` (along the centerline, net).
+//!
+//! Race distance is the arc length driven along the centerline since the car's episode began, from
+//! its start slot's (negative) arc length; a restarted car falls back in the order.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use av_scenario::{
+    Collision, CollisionWorld, Footprint, LapCounter, Pose2 as TrackPose, ProgressTracker,
+    StartGrid, Track, TrackError,
+};
+use av_sensors::{Lidar2d, LidarConfig, RayCast2d, SegmentGrid, SensorError, UpdateClock};
+use av_vehicle_dynamics::Pose2;
+use nalgebra::{Isometry3, Point2, Vector2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::{
+    ActionError, Actions, Car, CarConfig, EnvSpec, EpisodeStats, Info, ParallelEnv, Space,
+    StepOutput,
+};
+
+/// Throttle of each index of the action's first branch (the paper's {0.1, 0.5, 1.0}).
+pub const THROTTLE_LEVELS: [f64; 3] = [0.1, 0.5, 1.0];
+/// Normalised steer of each index of the action's second branch (positive = left).
+pub const STEER_LEVELS: [f64; 3] = [-1.0, 0.0, 1.0];
+
+/// Where the track comes from.
+#[derive(Debug, Clone, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum TrackSource {
+    /// The embedded Porto map with its derived centerline (the paper's track).
+    #[default]
+    Porto,
+    /// An f1tenth_racetracks folder: `dir/NAME_map.yaml`, `dir/NAME_centerline.csv` (and
+    /// `NAME_raceline.csv` if present), as [`Track::load_f1tenth`] reads it.
+    F1tenth {
+        /// The folder.
+        dir: PathBuf,
+        /// The track's name.
+        name: String,
+    },
+}
+
+impl TrackSource {
+    /// Loads the track.
+    ///
+    /// # Errors
+    /// The scenario crate's [`TrackError`].
+    pub fn load(&self) -> Result<Track, TrackError> {
+        match self {
+            TrackSource::Porto => Track::porto(),
+            TrackSource::F1tenth { dir, name } => Track::load_f1tenth(dir, name),
+        }
+    }
+}
+
+/// Reward terms (see the [module docs](self) for how they combine).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct RacingRewards {
+    /// Per checkpoint gate passed (paper: +0.01).
+    pub checkpoint: f64,
+    /// Per lap completed (paper: +0.1).
+    pub lap: f64,
+    /// For a lap faster than every earlier one (paper: +0.7).
+    pub best_lap: f64,
+    /// On a collision with a wall or another car (paper: −1).
+    pub collision: f64,
+    /// Per m/s of speed on every step without a collision (paper: 0.01·v).
+    pub speed: f64,
+}
+
+impl Default for RacingRewards {
+    /// The paper's values.
+    fn default() -> Self {
+        Self {
+            checkpoint: 0.01,
+            lap: 0.1,
+            best_lap: 0.7,
+            collision: -1.0,
+            speed: 0.01,
+        }
+    }
+}
+
+/// Configuration of a [`RacingEnv`].
+#[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct RacingConfig {
+    /// The track (Porto by default).
+    pub track: TrackSource,
+    /// Number of cars, each with its own policy (2).
+    pub cars: usize,
+    /// Physics step, s (0.01, the F1TENTH preset's).
+    pub physics_dt: f64,
+    /// Time between decisions, s (0.02: 50 Hz); a whole number of physics steps.
+    pub decision_period: f64,
+    /// LIDAR scan rate, Hz (40, the Hokuyo UST-10LX twin's; PARAMETERS.md).
+    pub lidar_rate_hz: f64,
+    /// LIDAR beams, evenly over the field of view, both ends included (27).
+    pub lidar_beams: usize,
+    /// LIDAR field of view, degrees, centred ahead (270).
+    pub lidar_fov_deg: f64,
+    /// LIDAR range, m; a miss reads this (10).
+    pub lidar_range: f64,
+    /// Episode time limit, s: an episode this long is truncated (60).
+    pub time_limit_s: f64,
+    /// End a car's episode when it completes a lap (the original's one-lap episodes; off).
+    pub one_lap_episodes: bool,
+    /// Reward terms (the paper's).
+    pub rewards: RacingRewards,
+    /// Arc length of the first grid slot, m (negative: behind the line; −0.5).
+    pub grid_first_s: f64,
+    /// Phase shift between grid slots along the centerline, m (1.0: two car lengths).
+    pub grid_spacing: f64,
+    /// Lateral offset of the slots, m, alternating left and right (0.3).
+    pub grid_lateral_offset: f64,
+}
+
+impl Default for RacingConfig {
+    fn default() -> Self {
+        let grid = StartGrid::default();
+        Self {
+            track: TrackSource::Porto,
+            cars: 2,
+            physics_dt: 0.01,
+            decision_period: 0.02,
+            lidar_rate_hz: 40.0,
+            lidar_beams: 27,
+            lidar_fov_deg: 270.0,
+            lidar_range: 10.0,
+            time_limit_s: 60.0,
+            one_lap_episodes: false,
+            rewards: RacingRewards::default(),
+            grid_first_s: grid.first_s,
+            grid_spacing: grid.spacing,
+            grid_lateral_offset: grid.lateral_offset,
+        }
+    }
+}
+
+impl RacingConfig {
+    /// The start grid these settings describe.
+    pub fn start_grid(&self) -> StartGrid {
+        StartGrid {
+            first_s: self.grid_first_s,
+            spacing: self.grid_spacing,
+            lateral_offset: self.grid_lateral_offset,
+        }
+    }
+
+    /// Physics steps per decision.
+    fn substeps(&self) -> usize {
+        (self.decision_period / self.physics_dt).round() as usize
+    }
+
+    /// Checks every setting.
+    ///
+    /// # Errors
+    /// [`RacingError::Config`] naming the first bad setting.
+    pub fn validate(&self) -> Result<(), RacingError> {
+        let bad = |field: &'static str, reason: String| Err(RacingError::Config { field, reason });
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if self.cars == 0 {
+            return bad("cars", "at least one car is needed".into());
+        }
+        for (field, value) in [
+            ("physics_dt", self.physics_dt),
+            ("decision_period", self.decision_period),
+            ("lidar_rate_hz", self.lidar_rate_hz),
+            ("lidar_fov_deg", self.lidar_fov_deg),
+            ("lidar_range", self.lidar_range),
+            ("time_limit_s", self.time_limit_s),
+            ("grid_spacing", self.grid_spacing),
+        ] {
+            if !positive(value) {
+                return bad(field, format!("must be positive and finite, got {value}"));
+            }
+        }
+        let k = self.substeps();
+        if k == 0 || (k as f64 * self.physics_dt - self.decision_period).abs() > 1e-9 {
+            return bad(
+                "decision_period",
+                format!(
+                    "{} s is not a whole number of physics steps of {} s",
+                    self.decision_period, self.physics_dt
+                ),
+            );
+        }
+        if self.lidar_beams == 0 {
+            return bad("lidar_beams", "at least one beam is needed".into());
+        }
+        if self.lidar_fov_deg > 360.0 {
+            return bad(
+                "lidar_fov_deg",
+                format!("at most 360, got {}", self.lidar_fov_deg),
+            );
+        }
+        for (field, value) in [
+            ("grid_first_s", self.grid_first_s),
+            ("grid_lateral_offset", self.grid_lateral_offset),
+        ] {
+            if !value.is_finite() {
+                return bad(field, format!("must be finite, got {value}"));
+            }
+        }
+        let r = self.rewards;
+        for (field, value) in [
+            ("rewards.checkpoint", r.checkpoint),
+            ("rewards.lap", r.lap),
+            ("rewards.best_lap", r.best_lap),
+            ("rewards.collision", r.collision),
+            ("rewards.speed", r.speed),
+        ] {
+            if !value.is_finite() {
+                return bad(field, format!("must be finite, got {value}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why a [`RacingEnv`] could not be built.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RacingError {
+    /// A setting is out of range.
+    #[error("racing config: {field}: {reason}")]
+    Config {
+        /// The setting.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The track could not be loaded.
+    #[error("racing track: {0}")]
+    Track(#[from] TrackError),
+    /// The LIDAR or the wall grid could not be built.
+    #[error("racing LIDAR: {0}")]
+    Sensor(#[from] SensorError),
+    /// The car's parameters are invalid.
+    #[error("racing car: {0}")]
+    Car(String),
+}
+
+/// One racing car: the simulated car, its LIDAR scan and its race.
+#[derive(Debug, Clone)]
+pub struct RaceCar {
+    car: Car,
+    ranges: Vec<f64>,
+    lidar_clock: UpdateClock,
+    laps: LapCounter,
+    /// Highest in-order gate count of this lap counter: what pays.
+    best_passed: u64,
+    progress: ProgressTracker,
+    start_s: f64,
+    lap_start: Option<f64>,
+    last_lap: Option<f64>,
+    best_lap: Option<f64>,
+    lap_times: Vec<f64>,
+    collided_wall: bool,
+    collided_car: bool,
+    episode: EpisodeCounters,
+    step: StepEvents,
+    restarted: bool,
+}
+
+/// Per-episode tallies.
+#[derive(Debug, Clone, Copy, Default)]
+struct EpisodeCounters {
+    steps: u32,
+    reward: f64,
+    gates: u64,
+    laps: u32,
+    last_lap: Option<f64>,
+    best_lap: Option<f64>,
+    overtakes: u32,
+}
+
+/// What happened to a car during one decision.
+#[derive(Debug, Clone, Copy, Default)]
+struct StepEvents {
+    gates: u32,
+    laps: u32,
+    best_laps: u32,
+}
+
+impl RaceCar {
+    /// The simulated car (vehicle, actuators, sensors).
+    pub fn car(&self) -> &Car {
+        &self.car
+    }
+
+    /// The held LIDAR scan, m (infinity for a miss).
+    pub fn scan(&self) -> &[f64] {
+        &self.ranges
+    }
+
+    /// The lap counter of the current episode (in-order gates).
+    pub fn lap_counter(&self) -> &LapCounter {
+        &self.laps
+    }
+
+    /// Laps completed since the last reset (all episodes).
+    pub fn lap_times(&self) -> &[f64] {
+        &self.lap_times
+    }
+
+    /// The last lap time, s, since the last reset.
+    pub fn last_lap_s(&self) -> Option<f64> {
+        self.last_lap
+    }
+
+    /// The best lap time, s, since the last reset.
+    pub fn best_lap_s(&self) -> Option<f64> {
+        self.best_lap
+    }
+
+    /// Race distance, m: the start slot's arc length plus the arc length driven along the
+    /// centerline in this episode.
+    pub fn race_distance(&self) -> f64 {
+        self.start_s + self.progress.total()
+    }
+
+    /// Steps in the current episode.
+    pub fn episode_steps(&self) -> u32 {
+        self.episode.steps
+    }
+}
+
+/// A box another car's LIDAR can hit: centre, heading and half extents.
+#[derive(Debug, Clone, Copy, Default)]
+struct CarBox {
+    center: Point2<f64>,
+    axis: Vector2<f64>,
+    half_length: f64,
+    half_width: f64,
+}
+
+impl CarBox {
+    fn of(footprint: &Footprint, pose: &TrackPose) -> Self {
+        let axis = pose.heading();
+        Self {
+            center: pose.position() + axis * footprint.center_offset(),
+            axis,
+            half_length: 0.5 * footprint.length(),
+            half_width: 0.5 * footprint.width(),
+        }
+    }
+
+    /// Slab test in the box frame; a ray starting inside reads 0.
+    fn cast(&self, origin: Point2<f64>, direction: Vector2<f64>, max_range: f64) -> Option<f64> {
+        let rel = origin - self.center;
+        let normal = Vector2::new(-self.axis.y, self.axis.x);
+        let (o, d) = (
+            [rel.dot(&self.axis), rel.dot(&normal)],
+            [direction.dot(&self.axis), direction.dot(&normal)],
+        );
+        let half = [self.half_length, self.half_width];
+        let (mut enter, mut exit) = (0.0f64, max_range);
+        for k in 0..2 {
+            if d[k].abs() < 1e-15 {
+                if o[k].abs() > half[k] {
+                    return None;
+                }
+            } else {
+                let inv = 1.0 / d[k];
+                let (a, b) = ((-half[k] - o[k]) * inv, (half[k] - o[k]) * inv);
+                let (a, b) = if a < b { (a, b) } else { (b, a) };
+                enter = enter.max(a);
+                exit = exit.min(b);
+                if enter > exit {
+                    return None;
+                }
+            }
+        }
+        Some(enter)
+    }
+}
+
+/// The world one car's LIDAR sees: the walls and every other car.
+struct LidarView<'a> {
+    walls: &'a SegmentGrid,
+    boxes: &'a [CarBox],
+    ego: usize,
+}
+
+impl RayCast2d for LidarView<'_> {
+    fn cast_ray(
+        &self,
+        origin: Point2<f64>,
+        direction: Vector2<f64>,
+        max_range: f64,
+    ) -> Option<f64> {
+        let mut best = self.walls.cast_ray(origin, direction, max_range);
+        for (j, b) in self.boxes.iter().enumerate() {
+            if j == self.ego {
+                continue;
+            }
+            if let Some(d) = b.cast(origin, direction, best.unwrap_or(max_range))
+                && best.is_none_or(|w| d < w)
+            {
+                best = Some(d);
+            }
+        }
+        best
+    }
+}
+
+/// The racing environment (see the [module docs](self)): `cars` F1TENTH cars, car `i` being agent
+/// `car_i` with policy `i`.
+///
+/// ```
+/// use av_marl::{ParallelEnv, RacingConfig, RacingEnv};
+///
+/// let mut env = RacingEnv::new(RacingConfig::default())?;
+/// assert_eq!(env.spec().obs_dim(), 28);
+/// let mut obs = vec![0.0; 2 * 28];
+/// env.reset(1, &mut obs);
+/// assert!(obs[1..28].iter().all(|&r| r > 0.0 && r <= 10.0));
+/// # Ok::<(), av_marl::RacingError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct RacingEnv {
+    config: RacingConfig,
+    track: Arc<Track>,
+    walls: Arc<SegmentGrid>,
+    collisions: CollisionWorld,
+    footprint: Footprint,
+    lidar: Lidar2d,
+    spec: EnvSpec,
+    cars: Vec<RaceCar>,
+    slots: Vec<TrackPose>,
+    rng: ChaCha8Rng,
+    time: f64,
+    substeps: usize,
+    time_limit_steps: u32,
+    /// `ahead[i * n + j]`: car i was ahead of car j after the last step.
+    ahead: Vec<bool>,
+    poses: Vec<TrackPose>,
+    footprints: Vec<Footprint>,
+    boxes: Vec<CarBox>,
+    contacts: Vec<Collision>,
+    frozen: Vec<bool>,
+    respawn: Vec<bool>,
+    controls: Vec<[f64; 2]>,
+}
+
+/// How close, m, another car's footprint centre may be to a respawn slot's.
+const RESPAWN_CLEARANCE: f64 = 0.8;
+
+impl RacingEnv {
+    /// Loads the configured track and builds the environment.
+    ///
+    /// # Errors
+    /// [`RacingError`] for a bad setting or a track that cannot be loaded.
+    pub fn new(config: RacingConfig) -> Result<Self, RacingError> {
+        config.validate()?;
+        let track = Arc::new(config.track.load()?);
+        Self::with_track(config, track)
+    }
+
+    /// Builds the environment on an already loaded track (the `track` setting is ignored), so that
+    /// many copies share one track.
+    ///
+    /// # Errors
+    /// [`RacingError`] for a bad setting.
+    pub fn with_track(config: RacingConfig, track: Arc<Track>) -> Result<Self, RacingError> {
+        let walls = Arc::new(wall_grid(&track)?);
+        Self::with_parts(config, track, walls, CarConfig::f1tenth())
+    }
+
+    /// Builds the environment from a loaded track, its wall grid (see [`wall_grid`]) and the
+    /// cars' parts: the cheapest way to make many copies.
+    ///
+    /// # Errors
+    /// [`RacingError`] for a bad setting or invalid car parameters.
+    pub fn with_parts(
+        config: RacingConfig,
+        track: Arc<Track>,
+        walls: Arc<SegmentGrid>,
+        car: CarConfig,
+    ) -> Result<Self, RacingError> {
+        config.validate()?;
+        let n = config.cars;
+        let half_fov = 0.5 * config.lidar_fov_deg.to_radians();
+        let lidar = Lidar2d::new(LidarConfig::evenly_spaced(
+            -half_fov,
+            half_fov,
+            config.lidar_beams,
+            0.0,
+            config.lidar_range,
+            config.lidar_rate_hz,
+            Isometry3::translation(0.2733, 0.0, 0.096),
+        )?)?;
+        let template = Car::new(car).map_err(RacingError::Car)?;
+        let lidar_clock = UpdateClock::new(config.lidar_rate_hz)?;
+        let slots = track.start_poses(&config.start_grid(), n);
+        let cars = slots
+            .iter()
+            .map(|slot| RaceCar {
+                car: template.clone(),
+                ranges: vec![f64::INFINITY; config.lidar_beams],
+                lidar_clock,
+                laps: LapCounter::new(),
+                best_passed: 0,
+                progress: ProgressTracker::new(track.centerline(), slot.position()),
+                start_s: 0.0,
+                lap_start: None,
+                last_lap: None,
+                best_lap: None,
+                lap_times: Vec::new(),
+                collided_wall: false,
+                collided_car: false,
+                episode: EpisodeCounters::default(),
+                step: StepEvents::default(),
+                restarted: false,
+            })
+            .collect();
+        let beams = config.lidar_beams;
+        let mut low = vec![0.0f32; 1 + beams];
+        low[0] = f32::NEG_INFINITY;
+        let mut high = vec![config.lidar_range as f32; 1 + beams];
+        high[0] = f32::INFINITY;
+        let spec = EnvSpec {
+            agents: (0..n).map(|i| format!("car_{i}")).collect(),
+            policies: (0..n).collect(),
+            observation_space: Space::Box { low, high },
+            action_space: Space::MultiDiscrete(vec![THROTTLE_LEVELS.len(), STEER_LEVELS.len()]),
+        };
+        let footprint = Footprint::f1tenth();
+        let mut env = Self {
+            substeps: config.substeps(),
+            time_limit_steps: (config.time_limit_s / config.decision_period).round().max(1.0)
+                as u32,
+            collisions: CollisionWorld::new(track.walls().clone()),
+            footprint,
+            lidar,
+            spec,
+            cars,
+            slots,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            time: 0.0,
+            ahead: vec![false; n * n],
+            poses: vec![TrackPose::new(0.0, 0.0, 0.0); n],
+            footprints: vec![footprint; n],
+            boxes: vec![CarBox::default(); n],
+            contacts: Vec::new(),
+            frozen: vec![false; n],
+            respawn: vec![false; n],
+            controls: vec![[0.0; 2]; n],
+            config,
+            track,
+            walls,
+        };
+        env.restart_all(0);
+        Ok(env)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RacingConfig {
+        &self.config
+    }
+
+    /// The track.
+    pub fn track(&self) -> &Track {
+        &self.track
+    }
+
+    /// The track, shareable with other copies.
+    pub fn shared_track(&self) -> &Arc<Track> {
+        &self.track
+    }
+
+    /// The cars, in agent order.
+    pub fn cars(&self) -> &[RaceCar] {
+        &self.cars
+    }
+
+    /// Simulated time since the last reset, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The start-grid slots, in car order.
+    pub fn start_slots(&self) -> &[TrackPose] {
+        &self.slots
+    }
+
+    /// The footprint every car has.
+    pub fn footprint(&self) -> &Footprint {
+        &self.footprint
+    }
+
+    /// The race order, 1-based, of car `i` by race distance (ties go to the lower index).
+    pub fn position(&self, i: usize) -> usize {
+        let d = self.cars[i].race_distance();
+        1 + self
+            .cars
+            .iter()
+            .enumerate()
+            .filter(|&(j, c)| {
+                let e = c.race_distance();
+                e > d || (e == d && j < i)
+            })
+            .count()
+    }
+
+    /// Puts car `i` at `pose` with forward `speed`, m/s, and lap counter `laps`, starting a
+    /// fresh episode for it without reporting the old one (for hand-built scenes and tests), and
+    /// takes a LIDAR scan. Build `laps` with [`LapCounter::new`] (behind the line) or
+    /// [`LapCounter::at_progress`]; if it has passed gate A, the current lap is timed from now.
+    /// Its race distance starts from the pose's arc length (negative within half a lap behind the
+    /// line if no gate is passed).
+    ///
+    /// # Panics
+    /// If `i` is not a car index.
+    pub fn place_car(&mut self, i: usize, pose: TrackPose, speed: f64, laps: LapCounter) {
+        let s = self.track.frenet(pose.position()).s;
+        let length = self.track.lap_length();
+        let signed = if laps.gates_passed() == 0 && s > 0.5 * length {
+            s - length
+        } else {
+            s
+        };
+        self.restart_car(i, pose, speed, signed);
+        let car = &mut self.cars[i];
+        car.laps = laps;
+        car.best_passed = laps.gates_passed();
+        car.lap_start = (laps.gates_passed() > 0).then_some(self.time);
+        self.refresh_boxes();
+        self.scan(i);
+        self.reset_order();
+    }
+
+    /// Writes car `i`'s observation into `row` (`obs_dim` long).
+    ///
+    /// # Panics
+    /// If `i` is not a car index or `row` is too short.
+    pub fn write_observation(&self, i: usize, row: &mut [f32]) {
+        let car = &self.cars[i];
+        row[0] = car.car.readings().speed as f32;
+        let range = self.config.lidar_range;
+        for (o, &r) in row[1..].iter_mut().zip(&car.ranges) {
+            *o = r.min(range) as f32;
+        }
+    }
+
+    /// Steps with continuous controls, one `[throttle, steer]` per car (normalised, clamped to
+    /// [−1, 1]), for scripted drivers; everything else is as [`ParallelEnv::step`].
+    ///
+    /// # Errors
+    /// [`ActionError::WrongCount`] or [`ActionError::NotFinite`]; the environment is then unchanged.
+    pub fn step_controls(
+        &mut self,
+        controls: &[[f64; 2]],
+        out: StepOutput<'_>,
+    ) -> Result<(), ActionError> {
+        let n = self.cars.len();
+        if controls.len() != n {
+            return Err(ActionError::WrongCount {
+                kind: "continuous",
+                agents: n,
+                expected: 2 * n,
+                got: 2 * controls.len(),
+            });
+        }
+        for (agent, c) in controls.iter().enumerate() {
+            for (index, &value) in c.iter().enumerate() {
+                if !value.is_finite() {
+                    return Err(ActionError::NotFinite {
+                        agent,
+                        index,
+                        value: value as f32,
+                    });
+                }
+            }
+        }
+        for (slot, c) in self.controls.iter_mut().zip(controls) {
+            *slot = [c[0].clamp(-1.0, 1.0), c[1].clamp(-1.0, 1.0)];
+        }
+        self.advance(out);
+        Ok(())
+    }
+
+    fn restart_all(&mut self, seed: u64) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.time = 0.0;
+        for i in 0..self.cars.len() {
+            let s = self.config.grid_first_s - i as f64 * self.config.grid_spacing;
+            self.restart_car(i, self.slots[i], 0.0, s);
+            let car = &mut self.cars[i];
+            car.lap_times.clear();
+            car.last_lap = None;
+            car.best_lap = None;
+        }
+        self.refresh_boxes();
+        for i in 0..self.cars.len() {
+            self.scan(i);
+        }
+        self.reset_order();
+    }
+
+    /// A fresh episode for car `i` at `pose`, whose arc length (signed, negative behind the line)
+    /// is `start_s`. Does not scan.
+    fn restart_car(&mut self, i: usize, pose: TrackPose, speed: f64, start_s: f64) {
+        let centerline = self.track.centerline();
+        let car = &mut self.cars[i];
+        car.car
+            .reset(Pose2::new(pose.x, pose.y, pose.yaw), speed, &mut self.rng);
+        car.laps = LapCounter::new();
+        car.best_passed = 0;
+        car.progress = ProgressTracker::new(centerline, pose.position());
+        car.start_s = start_s;
+        car.lap_start = None;
+        car.collided_wall = false;
+        car.collided_car = false;
+        car.episode = EpisodeCounters::default();
+        car.lidar_clock.reset();
+        car.restarted = true;
+    }
+
+    fn refresh_boxes(&mut self) {
+        for (i, car) in self.cars.iter().enumerate() {
+            let p = car.car.pose();
+            self.poses[i] = TrackPose::new(p.x, p.y, p.yaw);
+            self.boxes[i] = CarBox::of(&self.footprint, &self.poses[i]);
+        }
+    }
+
+    /// Scans car `i`'s LIDAR now against the walls and the cars' current boxes.
+    fn scan(&mut self, i: usize) {
+        let car = &mut self.cars[i];
+        car.lidar_clock.tick(0.0);
+        let view = LidarView {
+            walls: &self.walls,
+            boxes: &self.boxes,
+            ego: i,
+        };
+        // The buffer has one entry per beam by construction: the scan cannot fail.
+        let _ = self
+            .lidar
+            .scan_into(&car.car.state().pose, &view, &mut car.ranges);
+    }
+
+    fn reset_order(&mut self) {
+        let n = self.cars.len();
+        for i in 0..n {
+            for j in 0..n {
+                self.ahead[i * n + j] =
+                    i != j && self.cars[i].race_distance() > self.cars[j].race_distance();
+            }
+        }
+        for car in &mut self.cars {
+            car.restarted = false;
+        }
+    }
+
+    /// Counts overtakes since the last order and records the new one.
+    fn update_order(&mut self) {
+        let n = self.cars.len();
+        for i in 0..n {
+            for j in 0..n {
+                if i == j {
+                    continue;
+                }
+                let now = self.cars[i].race_distance() > self.cars[j].race_distance();
+                let fresh = self.cars[i].restarted || self.cars[j].restarted;
+                if now && !self.ahead[i * n + j] && !fresh {
+                    self.cars[i].episode.overtakes += 1;
+                }
+                self.ahead[i * n + j] = now;
+            }
+        }
+        for car in &mut self.cars {
+            car.restarted = false;
+        }
+    }
+
+    /// Lap bookkeeping for car `i` moving `from → to` at time `t` (end of the physics step).
+    fn count_gates(&mut self, i: usize, from: Point2<f64>, to: Point2<f64>, t: f64) {
+        let checkpoints = self.track.checkpoints();
+        let car = &mut self.cars[i];
+        car.laps.update(checkpoints, from, to);
+        let passed = car.laps.gates_passed();
+        if passed <= car.best_passed {
+            return;
+        }
+        car.best_passed = passed;
+        car.step.gates += 1;
+        car.episode.gates += 1;
+        // Gate A is passed at counts 1, n + 1, 2n + 1, …
+        if (passed - 1) % checkpoints.len() as u64 == 0 {
+            if passed > 1
+                && let Some(start) = car.lap_start
+            {
+                let lap = t - start;
+                car.step.laps += 1;
+                car.episode.laps += 1;
+                car.last_lap = Some(lap);
+                car.episode.last_lap = Some(lap);
+                car.episode.best_lap = Some(car.episode.best_lap.map_or(lap, |b| b.min(lap)));
+                if car.best_lap.is_none_or(|b| lap < b) {
+                    car.best_lap = Some(lap);
+                    car.step.best_laps += 1;
+                }
+                car.lap_times.push(lap);
+            }
+            car.lap_start = Some(t);
+        }
+    }
+
+    fn advance(&mut self, out: StepOutput<'_>) {
+        let n = self.cars.len();
+        let d = self.spec.obs_dim();
+        let dt = self.config.physics_dt;
+        self.frozen.fill(false);
+        for car in &mut self.cars {
+            car.step = StepEvents::default();
+        }
+        for _ in 0..self.substeps {
+            let t = self.time + dt;
+            for i in 0..n {
+                if self.frozen[i] {
+                    continue;
+                }
+                let from = self.poses[i].position();
+                let [throttle, steer] = self.controls[i];
+                self.cars[i].car.drive(throttle, steer, dt, 1, &mut self.rng);
+                let p = self.cars[i].car.pose();
+                self.poses[i] = TrackPose::new(p.x, p.y, p.yaw);
+                self.boxes[i] = CarBox::of(&self.footprint, &self.poses[i]);
+                self.count_gates(i, from, self.poses[i].position(), t);
+            }
+            self.time = t;
+            self.collisions
+                .check(&self.footprints, &self.poses, &mut self.contacts);
+            for c in &self.contacts {
+                match *c {
+                    Collision::Wall { car, .. } => {
+                        self.cars[car].collided_wall = true;
+                        self.frozen[car] = true;
+                    }
+                    Collision::Car { a, b, .. } => {
+                        for k in [a, b] {
+                            self.cars[k].collided_car = true;
+                            self.frozen[k] = true;
+                        }
+                    }
+                }
+            }
+            for i in 0..n {
+                if self.cars[i].lidar_clock.tick(dt) {
+                    let car = &mut self.cars[i];
+                    let view = LidarView {
+                        walls: &self.walls,
+                        boxes: &self.boxes,
+                        ego: i,
+                    };
+                    let _ = self.lidar.scan_into(
+                        &car.car.state().pose,
+                        &view,
+                        &mut car.ranges,
+                    );
+                }
+            }
+        }
+        let centerline = self.track.centerline();
+        for i in 0..n {
+            let p = self.poses[i].position();
+            self.cars[i].progress.update(centerline, p);
+        }
+        self.update_order();
+        let rewards = self.config.rewards;
+        for i in 0..n {
+            let position = self.position(i) as f64;
+            let car = &mut self.cars[i];
+            let collided = car.collided_wall || car.collided_car;
+            let speed = car.car.readings().speed;
+            let mut reward = rewards.checkpoint * f64::from(car.step.gates)
+                + rewards.lap * f64::from(car.step.laps)
+                + rewards.best_lap * f64::from(car.step.best_laps);
+            if collided {
+                reward += rewards.collision;
+            } else {
+                reward += rewards.speed * speed;
+            }
+            car.episode.steps += 1;
+            car.episode.reward += reward;
+            let terminated = collided || (self.config.one_lap_episodes && car.step.laps > 0);
+            let truncated = !terminated && car.episode.steps >= self.time_limit_steps;
+            out.rewards[i] = reward as f32;
+            out.terminated[i] = terminated;
+            out.truncated[i] = truncated;
+            out.infos[i] = Info::default();
+            if terminated || truncated {
+                let e = car.episode;
+                let mut metrics = vec![
+                    ("laps".to_string(), f64::from(e.laps)),
+                    ("checkpoints".to_string(), e.gates as f64),
+                ];
+                if let Some(l) = e.last_lap {
+                    metrics.push(("last_lap_s".to_string(), l));
+                }
+                if let Some(b) = e.best_lap {
+                    metrics.push(("best_lap_s".to_string(), b));
+                }
+                let flag = |b: bool| if b { 1.0 } else { 0.0 };
+                metrics.extend([
+                    ("collision".to_string(), flag(collided)),
+                    ("collision_wall".to_string(), flag(car.collided_wall)),
+                    ("collision_opponent".to_string(), flag(car.collided_car)),
+                    ("position".to_string(), position),
+                    ("overtakes".to_string(), f64::from(e.overtakes)),
+                    ("distance_m".to_string(), car.progress.total()),
+                ]);
+                out.infos[i].episode = Some(EpisodeStats {
+                    length: e.steps,
+                    total_reward: e.reward,
+                    truncated,
+                    metrics,
+                });
+                self.write_observation(i, &mut out.final_observations[i * d..(i + 1) * d]);
+                self.respawn[i] = collided || truncated;
+                if !self.respawn[i] {
+                    // One-lap episode over: continue in place with a fresh episode.
+                    self.cars[i].episode = EpisodeCounters::default();
+                }
+            } else {
+                self.respawn[i] = false;
+            }
+        }
+        for i in 0..n {
+            if self.respawn[i] {
+                let (pose, s) = self.respawn_slot(i);
+                self.restart_car(i, pose, 0.0, s);
+                let p = self.cars[i].car.pose();
+                self.poses[i] = TrackPose::new(p.x, p.y, p.yaw);
+                self.boxes[i] = CarBox::of(&self.footprint, &self.poses[i]);
+            }
+        }
+        for i in 0..n {
+            if self.respawn[i] {
+                self.scan(i);
+            }
+        }
+        // Restarted cars take their new place in the order without counting as overtaken.
+        self.update_order();
+        for i in 0..n {
+            self.write_observation(i, &mut out.observations[i * d..(i + 1) * d]);
+        }
+    }
+
+    /// The first grid slot, from car `i`'s own backwards, that no other car is near.
+    fn respawn_slot(&self, i: usize) -> (TrackPose, f64) {
+        let n = self.cars.len();
+        let grid = self.config.start_grid();
+        let centerline = self.track.centerline();
+        let clear = |pose: &TrackPose| {
+            let b = CarBox::of(&self.footprint, pose);
+            (0..n).all(|j| j == i || (self.boxes[j].center - b.center).norm() > RESPAWN_CLEARANCE)
+        };
+        for k in 0..(2 * n + 4) {
+            let slot = i + k * n.max(2);
+            let s = grid.first_s - slot as f64 * grid.spacing;
+            let d = if slot % 2 == 0 {
+                grid.lateral_offset
+            } else {
+                -grid.lateral_offset
+            };
+            let pose = if k == 0 {
+                self.slots[i]
+            } else {
+                centerline.pose_at(s, d)
+            };
+            if clear(&pose) {
+                return (pose, s);
+            }
+        }
+        (self.slots[i], grid.first_s - i as f64 * grid.spacing)
+    }
+}
+
+/// The track's walls as a [`SegmentGrid`] with 1 m cells (what the LIDAR casts against).
+///
+/// # Errors
+/// [`SensorError`] if the walls hold non-finite points or the grid would be too large.
+pub fn wall_grid(track: &Track) -> Result<SegmentGrid, SensorError> {
+    let loops: Vec<&[Point2<f64>]> = track
+        .walls()
+        .polylines()
+        .iter()
+        .map(|p| p.vertices())
+        .collect();
+    SegmentGrid::from_polylines(loops.iter().map(|l| (*l, true)), 1.0)
+}
+
+impl ParallelEnv for RacingEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64, observations: &mut [f32]) {
+        self.restart_all(seed);
+        let d = self.spec.obs_dim();
+        for i in 0..self.cars.len() {
+            self.write_observation(i, &mut observations[i * d..(i + 1) * d]);
+        }
+    }
+
+    fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {
+        actions.validate(&self.spec)?;
+        for (i, c) in self.controls.iter_mut().enumerate() {
+            let row = actions.discrete_row(i, 2);
+            *c = [THROTTLE_LEVELS[row[0]], STEER_LEVELS[row[1]]];
+        }
+        self.advance(out);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_cast_hits_faces_and_reads_zero_inside() {
+        let b = CarBox {
+            center: Point2::new(2.0, 0.0),
+            axis: Vector2::new(1.0, 0.0),
+            half_length: 0.25,
+            half_width: 0.135,
+        };
+        let hit = b.cast(Point2::origin(), Vector2::new(1.0, 0.0), 10.0);
+        assert!((hit.unwrap() - 1.75).abs() < 1e-12);
+        assert!(b.cast(Point2::origin(), Vector2::new(0.0, 1.0), 10.0).is_none());
+        assert!(b.cast(Point2::origin(), Vector2::new(1.0, 0.0), 1.0).is_none());
+        assert_eq!(
+            b.cast(Point2::new(2.0, 0.0), Vector2::new(0.0, 1.0), 10.0),
+            Some(0.0)
+        );
+    }
+
+    #[test]
+    fn bad_settings_are_named() {
+        let mut c = RacingConfig {
+            decision_period: 0.025,
+            ..RacingConfig::default()
+        };
+        assert!(matches!(
+            c.validate(),
+            Err(RacingError::Config {
+                field: "decision_period",
+                ..
+            })
+        ));
+        c.decision_period = 0.02;
+        c.cars = 0;
+        assert!(matches!(
+            c.validate(),
+            Err(RacingError::Config { field: "cars", .. })
+        ));
+    }
+}

@@ -1,0 +1,194 @@
+//! The racing environment: observations against a hand-built scene, rewards per event, determinism
+//! across thread counts, and pure-pursuit laps of Porto and the shared tracks.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use av_marl::{
+    Actions, Info, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv,
+    StepOutput, VecRunner,
+};
+use av_scenario::{
+    CenterlinePoint, LapCounter, OccupancyGrid, Pose2, Track, TrackOptions, gate_name,
+};
+use nalgebra::{Point2, Vector2};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Caller-owned step buffers for one environment.
+struct Buffers {
+    obs: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    final_obs: Vec<f32>,
+    infos: Vec<Info>,
+}
+
+impl Buffers {
+    fn new(env: &RacingEnv) -> Self {
+        let (n, d) = (env.spec().n_agents(), env.spec().obs_dim());
+        Self {
+            obs: vec![0.0; n * d],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_obs: vec![0.0; n * d],
+            infos: vec![Info::default(); n],
+        }
+    }
+
+    fn out(&mut self) -> StepOutput<'_> {
+        StepOutput {
+            observations: &mut self.obs,
+            rewards: &mut self.rewards,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            final_observations: &mut self.final_obs,
+            infos: &mut self.infos,
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// A hand-built track: a 30 m × 12 m rectangle with an island 26 m × 8 m, so the lower straight is a
+// 2 m corridor between y = 0 and y = 2, walls on cell edges (exact).
+
+const OUTER: (f64, f64, f64, f64) = (0.0, 30.0, 0.0, 12.0);
+const ISLAND: (f64, f64, f64, f64) = (2.0, 28.0, 2.0, 10.0);
+
+fn rectangle_track() -> Arc<Track> {
+    let res = 0.05;
+    let origin = [-1.0, -1.0, 0.0];
+    let (w, h) = (640usize, 280usize);
+    let inside = |x: f64, y: f64, r: (f64, f64, f64, f64)| x > r.0 && x < r.1 && y > r.2 && y < r.3;
+    let mut data = Vec::with_capacity(w * h);
+    for row in 0..h {
+        for col in 0..w {
+            let x = origin[0] + (col as f64 + 0.5) * res;
+            let y = origin[1] + (row as f64 + 0.5) * res;
+            let free = inside(x, y, OUTER) && !inside(x, y, ISLAND);
+            data.push(if free { 0 } else { 100 });
+        }
+    }
+    let grid = OccupancyGrid::from_values(w, h, res, origin, data).unwrap();
+    // The centerline: the rectangle through the corridors' middles, counter-clockwise from (15, 1).
+    let corners = [(29.0, 1.0), (29.0, 11.0), (1.0, 11.0), (1.0, 1.0), (15.0, 1.0)];
+    let mut points = Vec::new();
+    let mut at: Point2<f64> = Point2::new(15.0, 1.0);
+    for (x, y) in corners {
+        let to: Point2<f64> = Point2::new(x, y);
+        let steps = ((to - at).norm() / 0.1).round() as usize;
+        for k in 0..steps {
+            points.push(at + (to - at) * (k as f64 / steps as f64));
+        }
+        at = to;
+    }
+    let centerline: Vec<CenterlinePoint> = points
+        .into_iter()
+        .map(|position| CenterlinePoint {
+            position,
+            width_right: 1.0,
+            width_left: 1.0,
+        })
+        .collect();
+    Arc::new(
+        Track::from_map_and_centerline("rectangle", grid, &centerline, &TrackOptions::default())
+            .unwrap(),
+    )
+}
+
+/// The wall segments of the rectangle track.
+fn wall_segments() -> Vec<(Point2<f64>, Point2<f64>)> {
+    let mut out = Vec::new();
+    for (x0, x1, y0, y1) in [OUTER, ISLAND] {
+        let c = [
+            Point2::new(x0, y0),
+            Point2::new(x1, y0),
+            Point2::new(x1, y1),
+            Point2::new(x0, y1),
+        ];
+        for k in 0..4 {
+            out.push((c[k], c[(k + 1) % 4]));
+        }
+    }
+    out
+}
+
+fn ray_segment(o: Point2<f64>, d: Vector2<f64>, a: Point2<f64>, b: Point2<f64>) -> Option<f64> {
+    let cross = |u: Vector2<f64>, v: Vector2<f64>| u.x * v.y - u.y * v.x;
+    let s = b - a;
+    let denom = cross(d, s);
+    if denom.abs() < 1e-15 {
+        return None;
+    }
+    let t = cross(a - o, s) / denom;
+    let u = cross(a - o, d) / denom;
+    (t >= 0.0 && (0.0..=1.0).contains(&u)).then_some(t)
+}
+
+/// The four sides of a car's 0.50 × 0.27 m footprint at `pose` (rear overhang 0.08 m).
+fn car_segments(pose: Pose2) -> Vec<(Point2<f64>, Point2<f64>)> {
+    let c = [(-0.08, -0.135), (0.42, -0.135), (0.42, 0.135), (-0.08, 0.135)]
+        .map(|(x, y)| pose.transform_point(Point2::new(x, y)));
+    (0..4).map(|k| (c[k], c[(k + 1) % 4])).collect()
+}
+
+fn env_on(track: &Arc<Track>, cars: usize) -> RacingEnv {
+    let config = RacingConfig {
+        cars,
+        ..RacingConfig::default()
+    };
+    RacingEnv::with_track(config, track.clone()).unwrap()
+}
+
+#[test]
+fn observation_matches_a_hand_built_scene() {
+    let track = rectangle_track();
+    let mut env = env_on(&track, 2);
+    let mut obs = vec![0.0; 56];
+    env.reset(3, &mut obs);
+    // Ego on the lower straight facing +x, 0.7 m above the lower wall; the opponent 4 m ahead in
+    // the same lane, so the beam straight ahead hits its rear bumper.
+    let ego = Pose2::new(10.0, 0.7, 0.0);
+    let opponent = Pose2::new(14.0, 0.7, 0.0);
+    env.place_car(1, opponent, 0.0, LapCounter::new());
+    env.place_car(0, ego, 2.5, LapCounter::new());
+    let mut row = vec![0.0f32; 28];
+    env.write_observation(0, &mut row);
+
+    assert_eq!(row[0], 2.5, "speed is the encoder estimate the car was reset to");
+    let lidar = ego.transform_point(Point2::new(0.2733, 0.0));
+    let mut segments = wall_segments();
+    segments.extend(car_segments(opponent));
+    let mut hits_opponent = 0;
+    for k in 0..27 {
+        let angle = (-135f64).to_radians() + k as f64 * 270f64.to_radians() / 26.0;
+        let direction = Vector2::new(angle.cos(), angle.sin());
+        let expected = segments
+            .iter()
+            .filter_map(|&(a, b)| ray_segment(lidar, direction, a, b))
+            .fold(10.0f64, f64::min);
+        let opponent_hit = car_segments(opponent)
+            .iter()
+            .filter_map(|&(a, b)| ray_segment(lidar, direction, a, b))
+            .any(|t| (t - expected).abs() < 1e-9);
+        hits_opponent += usize::from(opponent_hit && expected < 10.0);
+        let got = f64::from(row[1 + k]);
+        assert!(
+            (got - expected).abs() < 1e-5,
+            "beam {k} ({:.2}°): {got} vs {expected}",
+            angle.to_degrees()
+        );
+    }
+    // Hand checks of a few beams: straight ahead to the opponent's rear bumper at x = 13.92,
+    // the last beam (135°) to the island at 1.3 / sin 45°, the first (−135°) to the lower wall.
+    assert!((f64::from(row[14]) - (13.92 - 10.2733)).abs() < 1e-5);
+    assert!((f64::from(row[27]) - 1.3 / 45f64.to_radians().sin()).abs() < 1e-5);
+    assert!((f64::from(row[1]) - 0.7 / 45f64.to_radians().sin()).abs() < 1e-5);
+    assert_eq!(hits_opponent, 1, "only the centre beam sees the opponent");
+    // The opponent sees the ego car behind it (its rear beams hit the ego's nose region or walls),
+    // and its ranges never include itself.
+    env.write_observation(1, &mut row);
+    assert!(row[1..].iter().all(|&r| r > 0.05 && r <= 10.0));
+}
