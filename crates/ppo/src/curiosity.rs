@@ -159,6 +159,10 @@ impl Curiosity {
 
     /// The unscaled intrinsic reward `½‖f(φ(s), a) − φ(s')‖²` of `n` transitions into `out`
     /// (observations normalised as the policy sees them).
+    ///
+    /// # Panics
+    /// If the buffers' lengths disagree (`n × obs_dim` observations, `n × branches` actions, `n`
+    /// outputs) or an action is out of range; the trainer calls it with validated buffers.
     pub fn reward(&mut self, obs: &[f32], next_obs: &[f32], actions: &[usize], out: &mut [f32]) {
         let n = self.forward_pass(obs, next_obs, actions);
         let e = self.settings.encoding_size;

@@ -120,6 +120,10 @@ impl Gail {
     }
 
     /// Builds discriminator inputs from `n` (normalised) observation rows and their actions into `out`.
+    ///
+    /// # Panics
+    /// If `actions` has fewer than `n × branches` entries or an action is out of range. This and
+    /// the other methods here are building blocks the trainer calls with validated buffers.
     pub fn build_inputs(&self, obs: &[f32], actions: &[usize], out: &mut Vec<f32>) {
         let d = self.obs_dim;
         let n = obs.len() / d.max(1);

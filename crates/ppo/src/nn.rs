@@ -17,10 +17,16 @@ use rand_distr::{Distribution, StandardNormal};
 pub trait Network {
     /// Computes the outputs of `batch` input rows (`input.len() == batch * input_dim`) and keeps
     /// what [`Network::backward`] needs. Returns `batch * output_dim` values, row-major.
+    ///
+    /// # Panics
+    /// If `input.len() != batch * input_dim` (a programming error, like an out-of-range index).
     fn forward(&mut self, input: &[f32], batch: usize) -> &[f32];
 
     /// Back-propagates `grad_output` (∂loss/∂output of the last forward, same shape as its output),
     /// **adds** ∂loss/∂θ into the gradient buffer and returns ∂loss/∂input (`batch * input_dim`).
+    ///
+    /// # Panics
+    /// If `grad_output` does not have the shape of the last forward's output.
     fn backward(&mut self, grad_output: &[f32]) -> &[f32];
 
     /// The flat parameter vector and its gradient accumulator (same length).
