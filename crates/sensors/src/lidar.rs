@@ -182,7 +182,7 @@ pub struct LidarTruth<'a, W: ?Sized> {
 ///
 /// The LIDAR frame is ^wT_l = ^wT_v · ^vT_l; the scan plane is the world's ground plane through the
 /// LIDAR origin, with the LIDAR's heading the yaw of its x axis (a tilted mount scans as if level).
-/// Then, as the paper writes it, ranges[i] = d_i if the ray hits at distance d_i <= r_max and
+/// Then, as the paper writes it, `ranges[i]` = d_i if the ray hits at distance d_i <= r_max and
 /// d_i >= r_min, and infinity otherwise.
 ///
 /// Beam directions are precomputed as (cos θ_i, sin θ_i) and rotated by the LIDAR heading at each
