@@ -218,6 +218,7 @@ pub struct BehavioralCloningSettings {
     /// Strength, 0.5 (racing study). As in ML-Agents it scales BC's learning rate relative to the policy's.
     pub strength: f32,
     /// Steps over which the strength decays linearly to zero; 0 keeps it constant (ML-Agents' default).
+    #[cfg_attr(feature = "serde", serde(deserialize_with = "steps_from_number"))]
     pub steps: u64,
     /// Minibatch size; 0 means the PPO `batch_size` (the racing study used the PPO batch settings).
     pub batch_size: usize,
@@ -255,7 +256,9 @@ pub struct PpoConfig {
     pub reward_signals: RewardSignals,
     /// Behavioural cloning, if enabled (needs demonstrations).
     pub behavioral_cloning: Option<BehavioralCloningSettings>,
-    /// Agent-steps over which the schedules decay, 1e6.
+    /// Agent-steps over which the schedules decay, 1e6. Accepts `1.0e6`-style floats, as
+    /// ML-Agents YAML files write it.
+    #[cfg_attr(feature = "serde", serde(deserialize_with = "steps_from_number"))]
     pub max_steps: u64,
     /// Steps after which an agent's trajectory is cut and bootstrapped from the value estimate, 128.
     pub time_horizon: usize,
@@ -401,6 +404,20 @@ impl PpoConfig {
     }
 }
 
+/// Reads a step count written as an integer or as an integral float (`5.0e5`).
+#[cfg(feature = "serde")]
+fn steps_from_number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    use serde::Deserialize;
+    let v = f64::deserialize(d)?;
+    if v >= 0.0 && v.fract() == 0.0 && v <= 9_007_199_254_740_992.0 {
+        Ok(v as u64)
+    } else {
+        Err(serde::de::Error::custom(format!(
+            "step count {v} is not a non-negative integer"
+        )))
+    }
+}
+
 /// A configuration value that cannot be used.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("config key `{key}` {why}")]
@@ -448,11 +465,12 @@ mod tests {
     #[test]
     fn ml_agents_keys_deserialise() {
         let json = r#"{"trainer_type":"ppo","hyperparameters":{"batch_size":128,"lambd":0.95},
-            "network_settings":{"hidden_units":64},"max_steps":5000,
+            "network_settings":{"hidden_units":64},"max_steps":5.0e3,
             "reward_signals":{"extrinsic":{"gamma":0.9},"gail":{"strength":0.1}}}"#;
         let c: PpoConfig = serde_json::from_str(json).unwrap();
         assert_eq!(c.hyperparameters.batch_size, 128);
         assert_eq!(c.hyperparameters.buffer_size, 1024);
+        assert_eq!(c.max_steps, 5000);
         assert_eq!(c.network_settings.hidden_units, 64);
         assert_eq!(c.reward_signals.gail.as_ref().unwrap().strength, 0.1);
         assert_eq!(c.signal_gammas(), vec![0.9, 0.99]);
