@@ -43,6 +43,24 @@ pub struct StepResult<'a> {
     pub final_obs: &'a [f32],
 }
 
+impl<'a> StepResult<'a> {
+    /// The rows of agents `agents` (for a trainer that owns only those agents; several policies
+    /// side by side each take their own range).
+    ///
+    /// # Panics
+    /// If the range exceeds the buffers.
+    pub fn agents(&self, agents: std::ops::Range<usize>, obs_dim: usize) -> StepResult<'a> {
+        let rows = agents.start * obs_dim..agents.end * obs_dim;
+        StepResult {
+            rewards: &self.rewards[agents.clone()],
+            terminated: &self.terminated[agents.clone()],
+            truncated: &self.truncated[agents],
+            next_obs: &self.next_obs[rows.clone()],
+            final_obs: &self.final_obs[rows],
+        }
+    }
+}
+
 /// Typed record of one PPO update.
 #[derive(Debug, Clone, Default, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]

@@ -249,23 +249,13 @@ fn two_policies_train_side_by_side_on_their_own_agents() {
         a.act(&obs[..2 * K], aa, &mut rng).unwrap();
         b.act(&obs[2 * K..], ab, &mut rng).unwrap();
         env.step(&actions, &mut out, &mut rng);
-        fn slice<'a>(
-            out: &'a StepBuffers,
-            lo: usize,
-            hi: usize,
-            rewards: &'a [f32],
-        ) -> av_ppo::StepResult<'a> {
-            av_ppo::StepResult {
-                rewards,
-                terminated: &out.terminated[lo..hi],
-                truncated: &out.truncated[lo..hi],
-                next_obs: &out.obs[lo * K..hi * K],
-                final_obs: &out.final_obs[lo * K..hi * K],
-            }
-        }
-        a.record(slice(&out, 0, 2, &out.rewards[0..2]), &mut rng)
-            .unwrap();
-        b.record(slice(&out, 2, 4, &zeros), &mut rng).unwrap();
+        let step = out.as_step_result();
+        a.record(step.agents(0..2, K), &mut rng).unwrap();
+        let b_step = av_ppo::StepResult {
+            rewards: &zeros,
+            ..step.agents(2..4, K)
+        };
+        b.record(b_step, &mut rng).unwrap();
         obs.copy_from_slice(&out.obs);
     }
     let (sa, sb) = (sampled_agreement(&mut a, 1), sampled_agreement(&mut b, 1));
