@@ -74,9 +74,11 @@ impl VehicleState {
         self.pose.rotation.inverse() * self.linear_velocity
     }
 
-    /// Heading: the yaw angle of the vehicle frame, rad in (−π, π].
+    /// Heading: the yaw angle of the vehicle frame (the z-y-x Euler yaw), rad in (−π, π].
     pub fn yaw(&self) -> f64 {
-        self.pose.rotation.euler_angles().2
+        // The yaw of `euler_angles()` with one atan2 instead of three.
+        let q = self.pose.rotation.quaternion();
+        (2.0 * (q.w * q.k + q.i * q.j)).atan2(1.0 - 2.0 * (q.j * q.j + q.k * q.k))
     }
 
     /// The planar pose (x, y, yaw) of the vehicle frame.
