@@ -75,27 +75,34 @@ fn cross(a: Vector2<f64>, b: Vector2<f64>) -> f64 {
 }
 
 impl Gate {
-    /// Whether the motion `from → to` crosses this gate, and which way.
+    /// Which side of the gate's line `p` is on: `true` at or past it (in the direction of travel).
+    fn is_past(&self, p: Point2<f64>) -> bool {
+        // The gate runs right → left, i.e. along the left normal, so points ahead have a negative
+        // cross product with it.
+        cross(self.left - self.right, p - self.right) <= 0.0
+    }
+
+    /// Whether the motion `from → to` crosses this gate, and which way. A point exactly on the
+    /// gate counts as past it, so a motion ending on the gate and the next one starting there
+    /// cross it exactly once.
     pub fn crossing(&self, from: Point2<f64>, to: Point2<f64>) -> Option<Crossing> {
-        let r = to - from;
-        let s = self.left - self.right;
-        let denom = cross(r, s);
-        if denom == 0.0 {
+        let (a, b) = (self.is_past(from), self.is_past(to));
+        if a == b {
             return None;
         }
-        let q = self.right - from;
-        let t = cross(q, s) / denom;
-        let u = cross(q, r) / denom;
-        // Half-open in t: a car stopping exactly on the gate crosses once, not twice.
-        if t > 0.0 && t <= 1.0 && (0.0..=1.0).contains(&u) {
-            Some(if r.dot(&self.tangent) >= 0.0 {
-                Crossing::Forward
-            } else {
-                Crossing::Backward
-            })
-        } else {
-            None
+        let s = self.left - self.right;
+        let (ca, cb) = (cross(s, from - self.right), cross(s, to - self.right));
+        let t = if ca == cb { 0.0 } else { ca / (ca - cb) };
+        let hit = from + (to - from) * t.clamp(0.0, 1.0);
+        let u = (hit - self.right).dot(&s) / s.norm_squared();
+        if !(0.0..=1.0).contains(&u) {
+            return None;
         }
+        Some(if b {
+            Crossing::Forward
+        } else {
+            Crossing::Backward
+        })
     }
 }
 

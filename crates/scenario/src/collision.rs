@@ -333,6 +333,38 @@ mod tests {
     }
 
     #[test]
+    fn car_car_contact_matches_the_generic_query() {
+        let mut world = CollisionWorld::new(square_walls());
+        let f = Footprint::new(0.4, 0.2, 0.1).unwrap();
+        // Side by side, 0.15 m apart centre to centre: 0.05 m overlap along y.
+        let poses = [Pose2::new(2.0, 2.0, 0.0), Pose2::new(2.0, 2.15, 0.0)];
+        let mut out = Vec::new();
+        world.check(&[f, f], &poses, &mut out);
+        let Some(Collision::Car {
+            a: 0,
+            b: 1,
+            contact,
+        }) = out.first().copied()
+        else {
+            panic!("{out:?}")
+        };
+        assert!((contact.depth - 0.05).abs() < 1e-9, "{contact:?}");
+        assert!((contact.normal - Vector2::new(0.0, 1.0)).norm() < 1e-9);
+        // Rotated by 90° about its reference point, car 1 pokes its nose into car 0.
+        let poses = [
+            Pose2::new(2.0, 2.0, 0.0),
+            Pose2::new(2.1, 2.35, -std::f64::consts::FRAC_PI_2),
+        ];
+        world.check(&[f, f], &poses, &mut out);
+        let Some(Collision::Car { contact, .. }) = out.first().copied() else {
+            panic!("{out:?}")
+        };
+        // Car 1's nose reaches y = 2.35 - 0.3 = 2.05, car 0's side is at y = 2.1.
+        assert!((contact.depth - 0.05).abs() < 1e-6, "{contact:?}");
+        assert!((contact.normal - Vector2::new(0.0, 1.0)).norm() < 1e-6);
+    }
+
+    #[test]
     fn car_contacts_match_brute_force() {
         let mut world = CollisionWorld::new(square_walls());
         let f = Footprint::nigel();

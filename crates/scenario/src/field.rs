@@ -13,7 +13,7 @@
 //! outside of the map is a wall.
 //!
 //! Ray casts march along the ray by the field's value (f1tenth_gym's `scan_simulator` method),
-//! then bisect the sign change to sub-millimetre precision.
+//! then refine the sign change (regula falsi) to sub-micrometre precision.
 
 use av_sensors::RayCast2d;
 use nalgebra::{Point2, Vector2};
@@ -224,7 +224,7 @@ impl DistanceField {
 impl RayCast2d for DistanceField {
     /// Sphere tracing on the field: steps of `max(sdf/√2, res/5)` (√2 bounds the slope of the
     /// bilinear interpolant, so no crossing is stepped over unless a wall is thinner than a fifth
-    /// of a cell), then bisection of the sign change.
+    /// of a cell), then regula falsi (Illinois) on the sign change.
     fn cast_ray(
         &self,
         origin: Point2<f64>,
@@ -244,7 +244,7 @@ impl RayCast2d for DistanceField {
         if max_range <= 0.0 {
             return None;
         }
-        let mut prev = 0.0;
+        let mut prev;
         let mut t = 0.0;
         let mut d = d0;
         loop {
@@ -253,20 +253,38 @@ impl RayCast2d for DistanceField {
             if next <= t {
                 return None;
             }
-            prev = t.max(prev);
+            prev = (t, d);
             t = next;
             d = at(t);
             if d <= 0.0 {
-                let (mut lo, mut hi) = (prev, t);
-                for _ in 0..30 {
-                    let mid = 0.5 * (lo + hi);
-                    if at(mid) > 0.0 {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                    if hi - lo < 1e-6 {
+                // Illinois regula falsi on the bracket [prev, t]: the field is nearly linear there.
+                let (mut lo, mut flo) = prev;
+                let (mut hi, mut fhi) = (t, d);
+                let mut side = 0i8;
+                for _ in 0..40 {
+                    if hi - lo < 1e-7 {
                         break;
+                    }
+                    let mut m = (lo * fhi - hi * flo) / (fhi - flo);
+                    if !(m > lo && m < hi) {
+                        m = 0.5 * (lo + hi);
+                    }
+                    let fm = at(m);
+                    if fm.abs() < 1e-9 {
+                        return Some(m);
+                    }
+                    if fm > 0.0 {
+                        (lo, flo) = (m, fm);
+                        if side == 1 {
+                            fhi *= 0.5;
+                        }
+                        side = 1;
+                    } else {
+                        (hi, fhi) = (m, fm);
+                        if side == -1 {
+                            flo *= 0.5;
+                        }
+                        side = -1;
                     }
                 }
                 return Some(hi);
