@@ -399,6 +399,7 @@ impl SegmentGrid {
 }
 
 impl RayCast2d for SegmentGrid {
+    #[inline]
     fn cast_ray(
         &self,
         origin: Point2<f64>,
@@ -468,23 +469,19 @@ impl RayCast2d for SegmentGrid {
             );
             for (segment_start, along) in &self.cell_segments[start..end] {
                 // Ray o + t·d against segment a + s·e: t = ((a − o) × e) / (d × e) and
-                // s = ((a − o) × d) / (d × e), tested without dividing until a hit is certain.
+                // s = ((a − o) × d) / (d × e). The conditions combine without short-circuits and
+                // a select updates `best`: a scan's rays hit and miss segments in no pattern a
+                // branch predictor could learn, and mispredictions cost more than the arithmetic.
                 let denominator = direction.perp(along);
                 let to_start = segment_start - origin;
-                let sign = denominator.signum();
-                let scale = denominator.abs();
-                let t_scaled = sign * to_start.perp(along);
-                let s_scaled = sign * to_start.perp(&direction);
+                let t = to_start.perp(along) / denominator;
+                let s = to_start.perp(&direction) / denominator;
                 const EDGE: f64 = 1e-12;
-                if scale > 0.0
-                    && t_scaled >= 0.0
-                    && t_scaled <= best * scale
-                    && s_scaled >= -EDGE * scale
-                    && s_scaled <= (1.0 + EDGE) * scale
-                {
-                    best = t_scaled / scale;
-                    found = true;
-                }
+                // `&` on bools, not `contains` (which short-circuits): no branches here.
+                #[allow(clippy::manual_range_contains)]
+                let hit = (t >= 0.0) & (t <= best) & (s >= -EDGE) & (s <= 1.0 + EDGE);
+                best = if hit { t } else { best };
+                found |= hit;
             }
             let cell_exit = next_x.min(next_y);
             // Every hit nearer than the cell exit lies in a cell already visited.
