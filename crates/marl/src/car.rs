@@ -123,7 +123,8 @@ impl Car {
     }
 
     /// Holds `throttle` and `steer` (normalised, clamped to [-1, 1]) for `steps` physics steps of
-    /// `dt` seconds, updating the sensors after each.
+    /// `dt` seconds. The encoders count every physics step (their speed estimate averages over
+    /// readings); the IMU and the IPS are read once, at the end, which is when a decision uses them.
     pub fn drive<R: Rng + ?Sized>(
         &mut self,
         throttle: f64,
@@ -141,24 +142,35 @@ impl Car {
             let input = self.powertrain.step(self.command, dt);
             // Inputs from the actuators are finite and dt is positive: the step cannot fail.
             let _ = self.vehicle.step(&input, dt);
-            self.sense(dt, rng);
+            self.count_ticks(dt, rng);
         }
+        self.locate(dt * steps as f64, rng);
     }
 
     fn sense<R: Rng + ?Sized>(&mut self, dt: f64, rng: &mut R) {
-        let state = self.vehicle.state();
-        let body = body_state(&state);
+        self.count_ticks(dt, rng);
+        self.locate(dt, rng);
+    }
+
+    /// Reads the IPS and the IMU.
+    fn locate<R: Rng + ?Sized>(&mut self, dt: f64, rng: &mut R) {
+        let body = body_state(&self.vehicle.state());
         if let Some(p) = self.ips.update(dt, &body, rng) {
             self.readings.position = [p.x, p.y, p.z];
         }
         if let Some(r) = self.imu.update(dt, &body, rng) {
             self.readings.yaw = r.euler.yaw;
         }
+    }
+
+    /// Reads the rear encoders.
+    fn count_ticks<R: Rng + ?Sized>(&mut self, dt: f64, rng: &mut R) {
+        let angles = self.vehicle.state().wheel_angle;
         let radius = self.vehicle.params().wheels[WheelId::RearLeft.index()].radius;
         let mut speed = 0.0;
         let mut fresh = false;
         for (encoder, wheel) in self.encoders.iter_mut().zip(ENCODER_WHEELS) {
-            if let Some(r) = encoder.update(dt, &state.wheel_angle[wheel.index()], rng) {
+            if let Some(r) = encoder.update(dt, &angles[wheel.index()], rng) {
                 speed += 0.5 * r.angular_speed * radius;
                 fresh = true;
             }

@@ -38,6 +38,7 @@
 mod car;
 mod env;
 mod error;
+mod intersection;
 mod pursuit;
 mod racing;
 mod reference;
@@ -47,6 +48,10 @@ mod space;
 pub use car::{Car, CarConfig, CarReadings, body_state};
 pub use env::{Actions, EnvSpec, EpisodeStats, Info, ParallelEnv, StepOutput};
 pub use error::{ActionError, RunnerError};
+pub use intersection::{
+    IntersectionEnv, IntersectionEnvConfig, IntersectionEnvError, IntersectionMode, Outcome,
+    PeerDriver, ThrottleMode, pure_pursuit_steer,
+};
 pub use pursuit::{PurePursuit, PurePursuitConfig, PursuitCommand, PursuitError};
 pub use racing::{
     RaceCar, RacingConfig, RacingEnv, RacingError, RacingRewards, STEER_LEVELS, THROTTLE_LEVELS,

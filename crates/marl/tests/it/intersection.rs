@@ -1,0 +1,300 @@
+//! The intersection environment: observations against a hand-built scene, every reward event,
+//! determinism across thread counts, and a scripted ego that follows its route.
+
+use av_marl::{
+    Actions, Info, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv,
+    StepOutput, ThrottleMode, VecRunner, pure_pursuit_steer,
+};
+use av_vehicle_dynamics::Pose2;
+use nalgebra::Point2;
+use std::f64::consts::{FRAC_PI_2, PI};
+
+/// Flat step buffers for `n` agents of `d` observations.
+struct Buffers {
+    obs: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    final_obs: Vec<f32>,
+    infos: Vec<Info>,
+}
+
+impl Buffers {
+    fn new(env: &IntersectionEnv) -> Self {
+        let (n, d) = (env.spec().n_agents(), env.spec().obs_dim());
+        Self {
+            obs: vec![0.0; n * d],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_obs: vec![0.0; n * d],
+            infos: vec![Info::default(); n],
+        }
+    }
+
+    fn step(&mut self, env: &mut IntersectionEnv, actions: &[usize]) {
+        env.step(
+            Actions::discrete(actions),
+            StepOutput {
+                observations: &mut self.obs,
+                rewards: &mut self.rewards,
+                terminated: &mut self.terminated,
+                truncated: &mut self.truncated,
+                final_observations: &mut self.final_obs,
+                infos: &mut self.infos,
+            },
+        )
+        .unwrap();
+    }
+
+    fn metric(&self, agent: usize, name: &str) -> f64 {
+        self.infos[agent]
+            .episode
+            .as_ref()
+            .unwrap()
+            .metric(name)
+            .unwrap()
+    }
+}
+
+/// Steering index (0, 1, 2 for −1, 0, +1) that pure pursuit along the car's route asks for.
+fn follow_route(env: &IntersectionEnv, i: usize) -> usize {
+    let pose = env.cars().nth(i).unwrap().pose();
+    let route = env.route(i);
+    let here = Point2::new(pose.x, pose.y);
+    let nearest = route
+        .poses
+        .iter()
+        .enumerate()
+        .min_by(|a, b| {
+            (a.1.position() - here)
+                .norm()
+                .total_cmp(&(b.1.position() - here).norm())
+        })
+        .map_or(0, |(k, _)| k);
+    let target = route.poses[nearest..]
+        .iter()
+        .find(|p| (p.position() - here).norm() > 0.25)
+        .or(route.poses.last())
+        .unwrap()
+        .position();
+    let steer = pure_pursuit_steer(&pose, target, 0.1415) / 30f64.to_radians();
+    if steer > 0.15 {
+        2
+    } else if steer < -0.15 {
+        0
+    } else {
+        1
+    }
+}
+
+fn multi_agent() -> IntersectionEnv {
+    let mut env = IntersectionEnv::new(IntersectionEnvConfig::default()).unwrap();
+    let mut obs = vec![0.0; 4 * 14];
+    env.reset(3, &mut obs);
+    env
+}
+
+/// The paper's observation, element by element, for a scene placed by hand: the ego heading north,
+/// one peer west-bound ahead and to the right, the others elsewhere.
+#[test]
+fn observation_matches_a_hand_built_scene() {
+    let mut env = multi_agent();
+    assert_eq!(env.spec().obs_dim(), 14, "2 + 4(N − 1) for N = 4");
+    let scene = [
+        Pose2::new(0.2, -1.0, FRAC_PI_2),
+        Pose2::new(1.0, -0.2, PI),
+        Pose2::new(-0.6, 1.5, -FRAC_PI_2),
+        Pose2::new(-1.8, -0.2, 0.0),
+    ];
+    for (i, pose) in scene.iter().enumerate() {
+        env.place_car(i, *pose);
+    }
+    let mut row = vec![0.0f32; 14];
+    env.observe(0, &mut row);
+    // In the ego's frame (x north, y west): world (dx, dy) becomes (dy, −dx).
+    let ego = scene[0];
+    let to_ego = |x: f64, y: f64| (y - ego.y, -(x - ego.x));
+    let goal = env.route(0).goal.center;
+    let mut expected = vec![];
+    let (gx, gy) = to_ego(goal.x, goal.y);
+    expected.extend([gx, gy]);
+    for peer in &scene[1..] {
+        let (px, py) = to_ego(peer.x, peer.y);
+        expected.extend([px, py]);
+    }
+    // Yaw relative to the ego, wrapped to (−π, π]: π − π/2, −π/2 − π/2 = −π, 0 − π/2.
+    expected.extend([FRAC_PI_2, PI, -FRAC_PI_2]);
+    // Speeds of cars at rest.
+    expected.extend([0.0, 0.0, 0.0]);
+    for (k, (got, want)) in row.iter().zip(&expected).enumerate() {
+        assert!(
+            (f64::from(*got) - want).abs() < 1e-5,
+            "element {k}: got {got}, expected {want} (row {row:?})"
+        );
+    }
+}
+
+#[test]
+fn reaching_the_goal_pays_one_and_ends_the_episode() {
+    let mut env = multi_agent();
+    let goal = env.route(1).goal;
+    env.place_car(1, Pose2::new(goal.center.x, goal.center.y, goal.yaw));
+    let mut b = Buffers::new(&env);
+    b.step(&mut env, &[1, 1, 1, 1]);
+    assert_eq!(b.rewards[1], 1.0);
+    assert!(b.terminated[1] && !b.truncated[1]);
+    assert_eq!(b.metric(1, "success"), 1.0);
+    // Independent reset: car 1 is back at its spawn, the others go on.
+    let spawn = env.route(1).spawn;
+    let now = env.cars().nth(1).unwrap().pose();
+    assert!((now.x - spawn.x).abs() < 1e-6 && (now.y - spawn.y).abs() < 1e-6);
+    assert!(!b.terminated[0] && b.infos[0].episode.is_none());
+}
+
+#[test]
+fn a_collision_costs_both_cars_their_distance_to_goal() {
+    let mut env = multi_agent();
+    // Cars 0 and 3 on top of each other in the middle of the conflict zone.
+    env.place_car(0, Pose2::new(0.0, 0.0, FRAC_PI_2));
+    env.place_car(3, Pose2::new(0.05, 0.05, 0.0));
+    let mut b = Buffers::new(&env);
+    b.step(&mut env, &[1, 1, 1, 1]);
+    for car in [0, 3] {
+        assert!(b.terminated[car]);
+        assert_eq!(b.metric(car, "collision"), 1.0);
+        let final_goal = [b.final_obs[car * 14], b.final_obs[car * 14 + 1]];
+        let distance = f64::from(final_goal[0]).hypot(f64::from(final_goal[1]));
+        assert!(
+            (f64::from(b.rewards[car]) + 0.425 * distance).abs() < 0.01,
+            "car {car}: reward {} vs −0.425·{distance}",
+            b.rewards[car]
+        );
+    }
+    assert!(!b.terminated[1] && !b.terminated[2]);
+}
+
+#[test]
+fn lane_violation_and_road_edge_end_the_episode_with_the_penalty() {
+    let mut env = multi_agent();
+    let spawn = env.route(0).spawn;
+    // Car 0 (south arm, inner lane) straddling the centre line; car 1 against the curb of its arm.
+    env.place_car(0, Pose2::new(0.0, spawn.y + 0.5, FRAC_PI_2));
+    let spawn1 = env.route(1).spawn;
+    let edge = env.intersection().config().lane_width * 2.0;
+    env.place_car(1, Pose2::new(spawn1.x - 0.5, -edge + 0.05, PI));
+    let mut b = Buffers::new(&env);
+    b.step(&mut env, &[1, 1, 1, 1]);
+    assert_eq!(b.metric(0, "lane_violation"), 1.0);
+    assert!(b.rewards[0] < 0.0);
+    assert_eq!(b.metric(1, "road_edge"), 1.0);
+    assert!(b.rewards[1] < 0.0);
+}
+
+#[test]
+fn the_time_limit_truncates_without_reward_and_shaping_adds() {
+    let config = IntersectionEnvConfig {
+        time_limit: 0.08,
+        dense_shaping: true,
+        ..IntersectionEnvConfig::default()
+    };
+    let mut env = IntersectionEnv::new(config).unwrap();
+    let mut b = Buffers::new(&env);
+    env.reset(0, &mut b.obs);
+    b.step(&mut env, &[1, 1, 1, 1]);
+    assert!(
+        b.rewards.iter().all(|&r| r > 0.0),
+        "shaping pays while driving: {:?}",
+        b.rewards
+    );
+    b.step(&mut env, &[1, 1, 1, 1]);
+    for car in 0..4 {
+        assert!(b.truncated[car] && !b.terminated[car], "car {car}");
+        assert_eq!(b.metric(car, "timeout"), 1.0);
+        let d = f64::from(b.final_obs[car * 14]).hypot(f64::from(b.final_obs[car * 14 + 1]));
+        let shaping = 0.01 / (0.001 + d);
+        assert!((f64::from(b.rewards[car]) - shaping).abs() < 0.05 * shaping);
+    }
+}
+
+#[test]
+fn bad_actions_are_refused() {
+    let mut env = multi_agent();
+    let mut b = Buffers::new(&env);
+    let result = env.step(
+        Actions::discrete(&[1, 1, 3, 1]),
+        StepOutput {
+            observations: &mut b.obs,
+            rewards: &mut b.rewards,
+            terminated: &mut b.terminated,
+            truncated: &mut b.truncated,
+            final_observations: &mut b.final_obs,
+            infos: &mut b.infos,
+        },
+    );
+    assert!(result.is_err());
+    let two_branch = IntersectionEnv::new(IntersectionEnvConfig {
+        throttle: ThrottleMode::TwoBranch,
+        ..IntersectionEnvConfig::default()
+    })
+    .unwrap();
+    assert_eq!(two_branch.spec().discrete_width(), 2);
+}
+
+/// Same seed, same trajectories, bit for bit, with one and two threads.
+#[test]
+fn same_seed_same_trajectories_for_one_and_two_threads() {
+    let run = |threads: usize| {
+        let envs = (0..3)
+            .map(|_| IntersectionEnv::new(IntersectionEnvConfig::default()).unwrap())
+            .collect();
+        let mut runner = VecRunner::new(envs, threads).unwrap();
+        runner.reset(11);
+        let mut trace = Vec::new();
+        for step in 0..150 {
+            let batch = runner.policy_mut(0);
+            for (k, a) in batch.discrete_actions.iter_mut().enumerate() {
+                *a = (k * 7 + step * 3) % 3;
+            }
+            runner.step().unwrap();
+            let b = runner.policy(0);
+            trace.push((
+                b.observations.clone(),
+                b.rewards.clone(),
+                b.terminated.clone(),
+            ));
+        }
+        trace
+    };
+    assert_eq!(run(1), run(2));
+}
+
+/// In single-agent mode an ego that follows its route with pure pursuit always arrives: the
+/// heuristic peers yield to it, so the task is solvable, and all cars reset together.
+#[test]
+fn single_agent_scripted_ego_arrives() {
+    let config = IntersectionEnvConfig {
+        mode: IntersectionMode::SingleAgent,
+        ..IntersectionEnvConfig::default()
+    };
+    let mut env = IntersectionEnv::new(config).unwrap();
+    assert_eq!(env.spec().n_agents(), 1);
+    let mut b = Buffers::new(&env);
+    env.reset(5, &mut b.obs);
+    let (mut episodes, mut successes) = (0, 0);
+    while episodes < 20 {
+        let action = follow_route(&env, 0);
+        b.step(&mut env, &[action]);
+        if let Some(stats) = &b.infos[0].episode {
+            episodes += 1;
+            successes += usize::from(stats.metric("success") == Some(1.0));
+            for i in 0..4 {
+                let spawn = env.route(i).spawn;
+                let now = env.cars().nth(i).unwrap().pose();
+                assert!((now.x - spawn.x).abs() < 1e-6, "car {i} reset with the ego");
+            }
+        }
+    }
+    println!("scripted ego: {successes}/{episodes} arrived");
+    assert!(successes >= 19, "{successes}/{episodes}");
+}
