@@ -382,6 +382,37 @@ impl PpoConfig {
                 );
             }
         }
+        let strength_ok = |x: f32| x.is_finite() && x >= 0.0;
+        if !strength_ok(self.reward_signals.extrinsic.strength) {
+            return bad(
+                "reward_signals.extrinsic.strength",
+                "must be non-negative and finite",
+            );
+        }
+        if let Some(g) = &self.reward_signals.gail
+            && (!strength_ok(g.strength) || !strength_ok(g.gradient_penalty_weight))
+        {
+            return bad(
+                "reward_signals.gail",
+                "strength and gradient_penalty_weight must be non-negative and finite",
+            );
+        }
+        if let Some(c) = &self.reward_signals.curiosity
+            && !strength_ok(c.strength)
+        {
+            return bad(
+                "reward_signals.curiosity.strength",
+                "must be non-negative and finite",
+            );
+        }
+        if let Some(b) = &self.behavioral_cloning
+            && !strength_ok(b.strength)
+        {
+            return bad(
+                "behavioral_cloning.strength",
+                "must be non-negative and finite",
+            );
+        }
         if let Some(m) = self.max_grad_norm
             && (m.is_nan() || m <= 0.0)
         {
