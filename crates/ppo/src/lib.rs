@@ -66,7 +66,6 @@
 //! # Features
 //! - `serde` (default): serde derives, JSON checkpoints, policy export and demonstration files.
 //! - `parallel`: with `gradient_threads = 2`, the two halves of each minibatch run on rayon's pool.
-//! - `threading`: lets matrixmultiply split large products over threads (`MATMUL_NUM_THREADS`).
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 // Numeric kernels index several parallel buffers with one counter; iterators would obscure that.
