@@ -13,7 +13,7 @@ use av_scenario::{
     CollisionWorld, DistanceField, DrivableRegion, Footprint, LoadOptions, MapMetadata,
     OccupancyGrid, RayCast2d, StartGrid, Track, WallOptions, Walls,
 };
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_main};
 use nalgebra::{Point2, Vector2};
 
 struct BigMap {
@@ -184,5 +184,10 @@ fn collisions(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, map_loading, queries, collisions);
-criterion_main!(benches);
+mod group {
+    //! criterion's generated group function has no doc comment.
+    #![allow(missing_docs)]
+    use super::{collisions, map_loading, queries};
+    criterion::criterion_group!(benches, map_loading, queries, collisions);
+}
+criterion_main!(group::benches);
