@@ -52,8 +52,10 @@ pub struct PurePursuitConfig {
     pub lookahead_max: f64,
     /// Lookahead per m/s of measured speed, s (0.25).
     pub lookahead_time: f64,
-    /// Usable friction coefficient μ of the speed profile (0.6: below the tire's lateral peak of
-    /// 1.0, PARAMETERS.md, to leave margin for load transfer and tracking error).
+    /// Usable friction coefficient μ of the speed profile (0.3: well below the tire's lateral peak
+    /// of 1.0, PARAMETERS.md; the all-wheel-drive twin's tires also carry drive and brake slip and
+    /// the steering is rate-limited, and at 0.6 the car runs wide in Porto's tightest bend, at 0.4
+    /// in Monza's 0.8 m chicane).
     pub friction: f64,
     /// Acceleration limit along the line, m/s² (4).
     pub max_accel: f64,
@@ -63,15 +65,19 @@ pub struct PurePursuitConfig {
     pub max_speed: f64,
     /// Multiplies the whole profile (1; below 1 for slower, safer laps).
     pub speed_scale: f64,
-    /// Throttle per m/s of speed error (0.5).
+    /// Throttle per m/s of speed error (0.02). The measured speed is the rear encoders': on the
+    /// back-EMF drive the wheels follow the throttle almost at once (u·v_top), so the loop gain is
+    /// about `speed_gain·top_speed` and must stay below 1 (0.46 here) or the loop oscillates; the
+    /// tire slip then pulls the car to the wheels' speed.
     pub speed_gain: f64,
     /// Speed a throttle of 1 is taken to hold, m/s, for the feedforward (22.88, the F1TENTH drive's
     /// top speed).
     pub top_speed: f64,
     /// Resampling step of the line, m (0.1).
     pub spacing: f64,
-    /// Arc length over which curvature is measured, m (1.0): Menger curvature of the points this
-    /// far either side, so the cell staircase of a derived centerline does not show.
+    /// Arc length over which curvature is measured, m (0.5): Menger curvature of the points this
+    /// far either side, so the cell staircase of a derived centerline does not show while a 0.8 m
+    /// bend still does.
     pub curvature_window: f64,
     /// Constant lateral offset of the followed line from the given path, m, positive left (0).
     pub line_offset: f64,
@@ -95,15 +101,15 @@ impl Default for PurePursuitConfig {
             lookahead_min: 0.7,
             lookahead_max: 2.5,
             lookahead_time: 0.25,
-            friction: 0.6,
+            friction: 0.3,
             max_accel: 4.0,
             max_brake: 4.0,
             max_speed: 8.0,
             speed_scale: 1.0,
-            speed_gain: 0.5,
+            speed_gain: 0.02,
             top_speed: 22.88,
             spacing: 0.1,
-            curvature_window: 1.0,
+            curvature_window: 0.5,
             line_offset: 0.0,
             corner_offset: 0.0,
             apex_delay: 0.0,
@@ -185,7 +191,7 @@ impl PursuitCommand {
 /// // On the circle, heading along it: steer left, and the corner speed is √(μ·g·r).
 /// let command = driver.control(&Pose2::new(5.0, 0.0, std::f64::consts::FRAC_PI_2), 3.0);
 /// assert!(command.steer > 0.0);
-/// assert!((command.target_speed - (0.6f64 * 9.81 * 5.0).sqrt()).abs() < 0.1);
+/// assert!((command.target_speed - (0.3f64 * 9.81 * 5.0).sqrt()).abs() < 0.1);
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 #[derive(Debug, Clone)]
@@ -323,12 +329,16 @@ impl PurePursuit {
                 }
                 // Lost (moved far): search globally.
                 if dist(best) > 4.0 {
-                    (0..n).min_by(|&a, &b| dist(a).total_cmp(&dist(b))).unwrap_or(0)
+                    (0..n)
+                        .min_by(|&a, &b| dist(a).total_cmp(&dist(b)))
+                        .unwrap_or(0)
                 } else {
                     best
                 }
             }
-            None => (0..n).min_by(|&a, &b| dist(a).total_cmp(&dist(b))).unwrap_or(0),
+            None => (0..n)
+                .min_by(|&a, &b| dist(a).total_cmp(&dist(b)))
+                .unwrap_or(0),
         };
         self.hint = Some(best);
         best
@@ -355,7 +365,8 @@ impl PurePursuit {
         let delta = (2.0 * c.wheelbase * alpha.sin() / distance).atan();
         let steer = (delta / c.max_steer).clamp(-1.0, 1.0);
         let target_speed = self.speed[i];
-        let throttle = (target_speed / c.top_speed + c.speed_gain * (target_speed - v)).clamp(-1.0, 1.0);
+        let throttle =
+            (target_speed / c.top_speed + c.speed_gain * (target_speed - v)).clamp(-1.0, 1.0);
         PursuitCommand {
             throttle,
             steer,
@@ -464,7 +475,7 @@ mod tests {
     #[test]
     fn profile_is_friction_limited_and_continuous() {
         let d = PurePursuit::new(&circle(4.0), PurePursuitConfig::default()).unwrap();
-        let expected = (0.6 * G * 4.0f64).sqrt();
+        let expected = (0.3 * G * 4.0f64).sqrt();
         for &v in d.speed_profile() {
             assert!((v - expected).abs() < 0.05, "{v} vs {expected}");
         }

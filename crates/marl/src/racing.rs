@@ -47,7 +47,9 @@
 //! * A lap is timed from the car's crossing of gate A to its next in-order crossing, to the physics
 //!   step (0.01 s). A **new best lap** beats every earlier lap of that car since the last
 //!   [`ParallelEnv::reset`] (across its episodes); the first lap is a new best.
-//! * v_t is the encoder speed estimate of the observation, m/s.
+//! * v_t is the car's true forward speed, m/s (the body's, as the original read its rigid body's
+//!   velocity), not the encoder estimate of the observation: at full throttle the wheels spin well
+//!   ahead of the car, and wheel spin should not pay.
 //!
 //! # Episodes
 //!
@@ -603,8 +605,9 @@ impl RacingEnv {
         let footprint = Footprint::f1tenth();
         let mut env = Self {
             substeps: config.substeps(),
-            time_limit_steps: (config.time_limit_s / config.decision_period).round().max(1.0)
-                as u32,
+            time_limit_steps: (config.time_limit_s / config.decision_period)
+                .round()
+                .max(1.0) as u32,
             collisions: CollisionWorld::new(track.walls().clone()),
             footprint,
             lidar,
@@ -898,7 +901,9 @@ impl RacingEnv {
                 }
                 let from = self.poses[i].position();
                 let [throttle, steer] = self.controls[i];
-                self.cars[i].car.drive(throttle, steer, dt, 1, &mut self.rng);
+                self.cars[i]
+                    .car
+                    .drive(throttle, steer, dt, 1, &mut self.rng);
                 let p = self.cars[i].car.pose();
                 self.poses[i] = TrackPose::new(p.x, p.y, p.yaw);
                 self.boxes[i] = CarBox::of(&self.footprint, &self.poses[i]);
@@ -929,11 +934,9 @@ impl RacingEnv {
                         boxes: &self.boxes,
                         ego: i,
                     };
-                    let _ = self.lidar.scan_into(
-                        &car.car.state().pose,
-                        &view,
-                        &mut car.ranges,
-                    );
+                    let _ = self
+                        .lidar
+                        .scan_into(&car.car.state().pose, &view, &mut car.ranges);
                 }
             }
         }
@@ -948,7 +951,7 @@ impl RacingEnv {
             let position = self.position(i) as f64;
             let car = &mut self.cars[i];
             let collided = car.collided_wall || car.collided_car;
-            let speed = car.car.readings().speed;
+            let speed = car.car.state().forward_speed();
             let mut reward = rewards.checkpoint * f64::from(car.step.gates)
                 + rewards.lap * f64::from(car.step.laps)
                 + rewards.best_lap * f64::from(car.step.best_laps);
@@ -1105,8 +1108,14 @@ mod tests {
         };
         let hit = b.cast(Point2::origin(), Vector2::new(1.0, 0.0), 10.0);
         assert!((hit.unwrap() - 1.75).abs() < 1e-12);
-        assert!(b.cast(Point2::origin(), Vector2::new(0.0, 1.0), 10.0).is_none());
-        assert!(b.cast(Point2::origin(), Vector2::new(1.0, 0.0), 1.0).is_none());
+        assert!(
+            b.cast(Point2::origin(), Vector2::new(0.0, 1.0), 10.0)
+                .is_none()
+        );
+        assert!(
+            b.cast(Point2::origin(), Vector2::new(1.0, 0.0), 1.0)
+                .is_none()
+        );
         assert_eq!(
             b.cast(Point2::new(2.0, 0.0), Vector2::new(0.0, 1.0), 10.0),
             Some(0.0)

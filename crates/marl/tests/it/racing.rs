@@ -192,3 +192,115 @@ fn observation_matches_a_hand_built_scene() {
     env.write_observation(1, &mut row);
     assert!(row[1..].iter().all(|&r| r > 0.05 && r <= 10.0));
 }
+
+/// Drives car 0 (alone) with pure pursuit on `line` until `laps` laps are done or `max_s` of
+/// simulated time passes; returns the lap times and the number of collisions.
+fn pursuit_laps(
+    track: &Arc<Track>,
+    line: &av_scenario::ClosedPath,
+    config: PurePursuitConfig,
+    laps: usize,
+    max_s: f64,
+) -> (Vec<f64>, usize) {
+    let mut env = RacingEnv::with_track(
+        RacingConfig {
+            cars: 1,
+            time_limit_s: max_s + 1.0,
+            ..RacingConfig::default()
+        },
+        track.clone(),
+    )
+    .unwrap();
+    let mut driver = PurePursuit::new(line, config).unwrap();
+    let mut b = Buffers::new(&env);
+    env.reset(0, &mut b.obs);
+    let mut collisions = 0;
+    while env.time() < max_s && env.cars()[0].lap_times().len() < laps {
+        let car = env.cars()[0].car();
+        let p = car.pose();
+        let command = driver.control(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed);
+        env.step_controls(&[[command.throttle, command.steer]], b.out())
+            .unwrap();
+        if b.terminated[0] {
+            collisions += 1;
+            driver.reset();
+        }
+    }
+    (env.cars()[0].lap_times().to_vec(), collisions)
+}
+
+fn rounded(laps: &[f64]) -> Vec<f64> {
+    laps.iter().map(|l| (l * 100.0).round() / 100.0).collect()
+}
+
+#[test]
+fn pure_pursuit_laps_porto_without_collision() {
+    let track = Arc::new(Track::porto().unwrap());
+    let (laps, collisions) = pursuit_laps(
+        &track,
+        track.centerline(),
+        PurePursuitConfig::default(),
+        3,
+        60.0,
+    );
+    println!(
+        "Porto ({:.1} m): pure pursuit on the centerline, laps {:?} s",
+        track.lap_length(),
+        rounded(&laps)
+    );
+    assert_eq!(collisions, 0);
+    assert_eq!(laps.len(), 3);
+    // A flying lap of Porto's 31 m at the friction-limited profile (μ = 0.3) takes about 10 s.
+    assert!(laps[1] > 5.0 && laps[1] < 15.0, "{laps:?}");
+}
+
+/// The f1tenth_racetracks tracks in ../shared/tracks (skipped if the folder is missing).
+fn shared_tracks() -> Vec<(String, std::path::PathBuf)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/tracks");
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        println!("skipped: {} not found", dir.display());
+        return Vec::new();
+    };
+    let mut out: Vec<(String, std::path::PathBuf)> = entries
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            e.path()
+                .join(format!("{name}_centerline.csv"))
+                .exists()
+                .then(|| (name, e.path()))
+        })
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn pure_pursuit_laps_the_shared_tracks_without_collision() {
+    let tracks = shared_tracks();
+    if tracks.is_empty() {
+        println!("skipped: no f1tenth_racetracks tracks in ../shared/tracks");
+    }
+    for (name, dir) in tracks {
+        let track = Arc::new(Track::load_f1tenth(&dir, &name).unwrap());
+        // The centerline: the published racelines apex within a few centimetres of the wall's
+        // clearance for a 0.27 m wide car, and pure pursuit cuts corners.
+        let length = track.lap_length();
+        // One lap (the first crossing of A starts it), at no less than 1 m/s on average.
+        let (laps, collisions) = pursuit_laps(
+            &track,
+            track.centerline(),
+            PurePursuitConfig::default(),
+            1,
+            length + 10.0,
+        );
+        println!(
+            "{name} ({length:.0} m): pure pursuit on the centerline, lap {:?} s",
+            rounded(&laps)
+        );
+        assert_eq!(collisions, 0, "{name}");
+        assert_eq!(laps.len(), 1, "{name}");
+    }
+}
+
+
