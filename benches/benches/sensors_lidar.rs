@@ -63,8 +63,9 @@ enum Method {
     ParryPolylines,
     /// `Lidar2d::scan_into` against a `SegmentGrid` (a grid walk per beam).
     GridPerBeam,
-    /// `Lidar2d::scan_grid_into`: the whole scan swept per wall segment.
-    GridSweep,
+    /// `Lidar2d::scan_grid_into`: the scan swept per wall segment (from 100 beams; fewer beams
+    /// walk the grid per beam as `GridPerBeam`).
+    GridScan,
 }
 
 fn bench_lidar(c: &mut Criterion) {
@@ -98,7 +99,7 @@ fn bench_lidar(c: &mut Criterion) {
             for (method_name, method) in [
                 ("parry_polylines", Method::ParryPolylines),
                 ("grid_per_beam", Method::GridPerBeam),
-                ("grid_sweep", Method::GridSweep),
+                ("grid_scan_grid_into", Method::GridScan),
             ] {
                 let mut next = 0;
                 group.bench_function(format!("{method_name}/{name}"), |b| {
@@ -112,7 +113,7 @@ fn bench_lidar(c: &mut Criterion) {
                             Method::GridPerBeam => {
                                 lidar.scan_into(pose, black_box(&grid), &mut ranges)
                             }
-                            Method::GridSweep => {
+                            Method::GridScan => {
                                 lidar.scan_grid_into(pose, black_box(&grid), &mut ranges)
                             }
                         }

@@ -88,7 +88,7 @@ pub use error::SensorError;
 pub use feedback::FeedbackSensor;
 pub use imu::{EulerAngles, GRAVITY, Imu, ImuReading, YawRange, wrap_angle};
 pub use ips::Ips;
-pub use lidar::{Lidar2d, LidarConfig, LidarTruth};
+pub use lidar::{Lidar2d, LidarConfig, LidarTruth, SWEEP_MIN_BEAMS};
 pub use raycast::RayCast2d;
 pub use scene3d::{Hit3d, RayCast3d, Scene3d, SceneObject};
 pub use segment_grid::SegmentGrid;

@@ -9,6 +9,11 @@ use crate::segment_grid::{Fan, SegmentGrid};
 use crate::sensor::{GaussianNoise, Sensor, UpdateClock};
 use crate::state::BodyState;
 
+/// The beam count from which [`Lidar2d::scan_grid_into`] sweeps the scan per segment rather than
+/// walking the grid per beam: the crossover measured on the Austin track (BENCHMARKS.md), where a
+/// sweep costs about 7 µs plus 7 ns per beam and a walk about 90 ns per beam.
+pub const SWEEP_MIN_BEAMS: usize = 100;
+
 /// The geometry and timing of a 2D LIDAR.
 ///
 /// Beam i (0-based) points at θ_i = `angle_min` + i·`angle_increment` in the LIDAR frame (rad,
@@ -275,16 +280,20 @@ impl Lidar2d {
         Ok(())
     }
 
-    /// One exact scan against a [`SegmentGrid`] map into `ranges`, organised per wall segment
-    /// instead of per beam: the same ranges as [`scan_into`](Self::scan_into) (within 1e-12 m),
-    /// several times faster for hundreds of beams (see BENCHMARKS.md). For few beams (the racing
-    /// study's 27) `scan_into` with the grid is the faster of the two.
+    /// One exact scan against a [`SegmentGrid`] map into `ranges`, by the faster of two methods:
+    /// with at least [`SWEEP_MIN_BEAMS`] beams the scan is swept per wall segment (each segment
+    /// gathered once and intersected only with the beams inside the angle it subtends), with fewer
+    /// it walks the grid once per beam as [`scan_into`](Self::scan_into) does. Both give the same
+    /// ranges (within 1e-9 m, checked by a property test); see BENCHMARKS.md for the timings.
     pub fn scan_grid_into(
         &self,
         vehicle_pose: &Isometry3<f64>,
         grid: &SegmentGrid,
         ranges: &mut [f64],
     ) -> Result<(), SensorError> {
+        if self.config.beam_count < SWEEP_MIN_BEAMS {
+            return self.scan_into(vehicle_pose, grid, ranges);
+        }
         buffer("ranges", self.config.beam_count, ranges.len())?;
         let (origin, heading) = self.scan_origin(vehicle_pose);
         let fan = Fan {
