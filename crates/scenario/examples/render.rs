@@ -29,7 +29,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     // Porto: two F1TENTH cars on the start grid, their LIDAR rays, and a trail along the lap.
     let porto = Track::porto()?;
-    let mut canvas = Canvas::for_track(&porto, 40.0, 0.5);
+    let mut canvas = Canvas::for_track(&porto, 40.0, 1.0);
     let poses = porto.start_poses(&StartGrid::default(), 2);
     let c = porto.centerline();
     let trail: Vec<Point2<f64>> = (0..200)

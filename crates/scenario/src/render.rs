@@ -363,13 +363,38 @@ impl Canvas {
         }
     }
 
-    /// Checkpoint gates with their names.
+    /// Checkpoint gates with their names, written beyond the gate's outer end (the one farther
+    /// from the gates' centroid, usually outside the track); the start/finish gate is thicker.
     pub fn checkpoints(&mut self, checkpoints: &Checkpoints, color: Rgb) {
         let scale = ((self.pixels_per_metre * 0.12).round() as usize).clamp(1, 6);
-        for g in checkpoints.gates() {
-            self.line(g.right, g.left, 2.0, color);
-            let label = g.left + (g.left - g.center).normalize() * (4.0 / self.pixels_per_metre);
-            self.text(label, &g.name, scale, color);
+        let n = checkpoints.len().max(1) as f64;
+        let centroid = Point2::from(
+            checkpoints
+                .gates()
+                .iter()
+                .fold(Vector2::zeros(), |acc, g| acc + g.center.coords)
+                / n,
+        );
+        let glyph = Vector2::new(3.0, 5.0) * scale as f64 / self.pixels_per_metre;
+        for (i, g) in checkpoints.gates().iter().enumerate() {
+            self.line(g.right, g.left, if i == 0 { 4.0 } else { 2.0 }, color);
+            let outer = if (g.left - centroid).norm() > (g.right - centroid).norm() {
+                g.left
+            } else {
+                g.right
+            };
+            let dir = (outer - g.center)
+                .try_normalize(1e-12)
+                .unwrap_or_else(Vector2::x);
+            // The label's centre one glyph beyond the end; `text` takes the top-left corner.
+            let c = outer + dir.component_mul(&glyph).norm() * dir;
+            let width = glyph.x * g.name.len() as f64 + (g.name.len() as f64 - 1.0) * glyph.x / 3.0;
+            self.text(
+                Point2::new(c.x - 0.5 * width, c.y + 0.5 * glyph.y),
+                &g.name,
+                scale,
+                color,
+            );
         }
     }
 
