@@ -42,6 +42,9 @@ pub struct Curiosity {
     optimizers: [Adam; 3],
     #[cfg_attr(feature = "serde", serde(skip))]
     scratch: Scratch,
+    /// Copy of the networks for the second half of a split minibatch (no optimiser state).
+    #[cfg_attr(feature = "serde", serde(skip))]
+    replica: Option<Box<Curiosity>>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -116,6 +119,7 @@ impl Curiosity {
             inverse_model,
             optimizers,
             scratch: Scratch::default(),
+            replica: None,
         })
     }
 
@@ -256,10 +260,77 @@ impl Curiosity {
     }
 }
 
+impl Curiosity {
+    /// [`Curiosity::update`] with the gradient computed in `parts` (1 or 2) halves of the batch, in
+    /// parallel with the `parallel` feature, then merged (the same mean gradient up to rounding).
+    pub fn update_split(
+        &mut self,
+        obs: &[f32],
+        next_obs: &[f32],
+        actions: &[usize],
+        parts: usize,
+    ) -> CuriosityStats {
+        let (d, nb) = (self.obs_dim, self.branches.len());
+        let n = obs.len() / d.max(1);
+        if parts < 2 || n < 2 {
+            return self.update(obs, next_obs, actions);
+        }
+        let mut replica = self.replica.take().unwrap_or_else(|| {
+            Box::new(Curiosity {
+                settings: self.settings.clone(),
+                obs_dim: self.obs_dim,
+                branches: self.branches.clone(),
+                encoder: self.encoder.clone(),
+                forward_model: self.forward_model.clone(),
+                inverse_model: self.inverse_model.clone(),
+                optimizers: [Adam::new(0), Adam::new(0), Adam::new(0)],
+                scratch: Scratch::default(),
+                replica: None,
+            })
+        });
+        replica
+            .encoder
+            .parameters_and_gradients()
+            .0
+            .copy_from_slice(self.encoder.params());
+        replica
+            .forward_model
+            .parameters_and_gradients()
+            .0
+            .copy_from_slice(self.forward_model.params());
+        replica
+            .inverse_model
+            .parameters_and_gradients()
+            .0
+            .copy_from_slice(self.inverse_model.params());
+        let h = n / 2;
+        let (sa, sb) = {
+            let r = &mut *replica;
+            crate::par::join(
+                || self.loss_and_gradient(&obs[..h * d], &next_obs[..h * d], &actions[..h * nb]),
+                || r.loss_and_gradient(&obs[h * d..], &next_obs[h * d..], &actions[h * nb..]),
+            )
+        };
+        let (wa, wb) = (h as f32 / n as f32, (n - h) as f32 / n as f32);
+        crate::par::merge_grads(&mut self.encoder, &replica.encoder, wa, wb);
+        crate::par::merge_grads(&mut self.forward_model, &replica.forward_model, wa, wb);
+        crate::par::merge_grads(&mut self.inverse_model, &replica.inverse_model, wa, wb);
+        self.replica = Some(replica);
+        let lr = self.settings.learning_rate;
+        self.optimizers[0].step_network(&mut self.encoder, lr);
+        self.optimizers[1].step_network(&mut self.forward_model, lr);
+        self.optimizers[2].step_network(&mut self.inverse_model, lr);
+        CuriosityStats {
+            forward_loss: wa * sa.forward_loss + wb * sb.forward_loss,
+            inverse_loss: wa * sa.inverse_loss + wb * sb.inverse_loss,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
+    use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     fn total_loss(c: &mut Curiosity, o: &[f32], no: &[f32], a: &[usize]) -> f64 {
@@ -309,6 +380,37 @@ mod tests {
                     "net {net} param {k}: fd {fd} vs {g}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn split_update_matches_the_whole() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let settings = CuriositySettings {
+            encoding_size: 6,
+            ..CuriositySettings::default()
+        };
+        let br = ActionBranches::new(vec![3]).unwrap();
+        let mut a = Curiosity::with_model_width(settings, 3, br, 8, &mut rng).unwrap();
+        let mut b = a.clone();
+        let n = 5;
+        let o: Vec<f32> = (0..n * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let no: Vec<f32> = (0..n * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let act: Vec<usize> = (0..n).map(|_| rng.random_range(0..3)).collect();
+        let sa = a.update(&o, &no, &act);
+        let sb = b.update_split(&o, &no, &act, 2);
+        assert!((sa.forward_loss - sb.forward_loss).abs() < 1e-5);
+        assert!((sa.inverse_loss - sb.inverse_loss).abs() < 1e-5);
+        for (x, y) in a.encoder.params().iter().zip(b.encoder.params()) {
+            assert!((x - y).abs() < 1e-5);
+        }
+        for (x, y) in a
+            .inverse_model
+            .params()
+            .iter()
+            .zip(b.inverse_model.params())
+        {
+            assert!((x - y).abs() < 1e-5);
         }
     }
 

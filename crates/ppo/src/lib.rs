@@ -80,6 +80,7 @@ pub mod env;
 pub mod gail;
 pub mod heads;
 pub mod nn;
+mod par;
 pub mod policy;
 pub mod trainer;
 

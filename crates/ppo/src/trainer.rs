@@ -6,6 +6,7 @@ use crate::demo::{DemoError, Demonstrations};
 use crate::gail::{Gail, GailStats};
 use crate::heads::{ActionBranches, SurrogateStats, clipped_surrogate, cross_entropy, value_loss};
 use crate::nn::{Adam, Mlp, MlpError, Network, clip_global_norm};
+use crate::par::{join, merge_grads};
 use crate::policy::{ObsNormalizer, Policy, ShapeError};
 use rand::{Rng, SeedableRng};
 
@@ -1047,33 +1048,6 @@ fn gradients(
     sc.grad_values.iter_mut().for_each(|g| *g *= 0.5);
     critic.backward_params_only(&sc.grad_values);
     (st, vl)
-}
-
-/// `main.grad ← wa·main.grad + wb·other.grad`.
-fn merge_grads(main: &mut Mlp, other: &Mlp, wa: f32, wb: f32) {
-    let (_, g) = main.parameters_and_gradients();
-    for (x, &y) in g.iter_mut().zip(other.grads()) {
-        *x = wa * *x + wb * y;
-    }
-}
-
-/// Runs both closures, in parallel on rayon's pool with the `parallel` feature. The results do not
-/// depend on whether they ran in parallel.
-fn join<A, B, RA, RB>(a: A, b: B) -> (RA, RB)
-where
-    A: FnOnce() -> RA + Send,
-    B: FnOnce() -> RB + Send,
-    RA: Send,
-    RB: Send,
-{
-    #[cfg(feature = "parallel")]
-    {
-        rayon::join(a, b)
-    }
-    #[cfg(not(feature = "parallel"))]
-    {
-        (a(), b())
-    }
 }
 
 fn clip_pair(actor: &mut Mlp, critic: &mut Mlp, max: f32) {
