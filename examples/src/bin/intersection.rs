@@ -1,0 +1,244 @@
+//! The cooperative study: Nigels crossing a 4-lane 4-way intersection, trained with PPO and one
+//! shared policy.
+//!
+//! ```text
+//! intersection train [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE]
+//!                    [--envs M] [--threads T] [--dense-shaping]
+//! intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR]
+//! ```
+//!
+//! `train` uses the original's PPO settings (batch 64, buffer 1024, 3 epochs, 3 × 128 policy,
+//! 1M steps) unless `--config` gives an ML-Agents-style TOML or JSON trainer config; it writes
+//! `metrics.csv` (one row per update), `policy.json` (the policy alone) and `train.json` (wall
+//! clock and throughput) to the output folder. `eval` runs the greedy policy for N episodes and
+//! prints a JSON summary (also written to `eval.json`).
+
+use std::path::{Path, PathBuf};
+
+use av_examples::{Args, CliError, CsvLog, EpisodeWindow, Progress, act, policy_spec, record};
+use av_marl::{IntersectionEnv, IntersectionEnvConfig, IntersectionMode, VecRunner};
+use av_ppo::{Policy, PpoConfig, Trainer};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const USAGE: &str = "usage:
+  intersection train [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M] [--threads T] [--dense-shaping]
+  intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M]";
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let command = args.next();
+    let result = Args::parse(args).and_then(|args| match command.as_deref() {
+        Some("train") => train(&args),
+        Some("eval") => eval(&args),
+        Some("--help" | "-h" | "help") | None => {
+            println!("{USAGE}");
+            Ok(())
+        }
+        Some(other) => Err(CliError(format!("unknown command `{other}`\n{USAGE}"))),
+    });
+    if let Err(e) = result {
+        eprintln!("intersection: {e}");
+        std::process::exit(2);
+    }
+}
+
+fn mode(args: &Args) -> Result<IntersectionMode, CliError> {
+    match args.value("--mode")?.unwrap_or("multi") {
+        "single" => Ok(IntersectionMode::SingleAgent),
+        "multi" => Ok(IntersectionMode::MultiAgent),
+        other => Err(CliError(format!(
+            "`--mode` is `single` or `multi`, got `{other}`"
+        ))),
+    }
+}
+
+fn runner(
+    mode: IntersectionMode,
+    dense_shaping: bool,
+    copies: usize,
+    threads: usize,
+) -> Result<VecRunner<IntersectionEnv>, CliError> {
+    let config = IntersectionEnvConfig {
+        mode,
+        dense_shaping,
+        ..IntersectionEnvConfig::default()
+    };
+    let envs = (0..copies.max(1))
+        .map(|_| IntersectionEnv::new(config.clone()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(CliError::new)?;
+    VecRunner::new(envs, threads).map_err(CliError::new)
+}
+
+fn out_dir(args: &Args, default: &str) -> Result<PathBuf, CliError> {
+    let dir = PathBuf::from(args.value("--out")?.unwrap_or(default));
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+    Ok(dir)
+}
+
+fn load_config(path: &Path) -> Result<PpoConfig, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError(format!("cannot read {}: {e}", path.display())))?;
+    let config: PpoConfig = if path.extension().is_some_and(|e| e == "json") {
+        serde_json::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
+    } else {
+        toml::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
+    };
+    config
+        .validate()
+        .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+    Ok(config)
+}
+
+fn train(args: &Args) -> Result<(), CliError> {
+    args.only(&[
+        "--mode",
+        "--steps",
+        "--seed",
+        "--out",
+        "--config",
+        "--envs",
+        "--threads",
+        "--dense-shaping",
+    ])?;
+    let mode = mode(args)?;
+    let seed: u64 = args.parsed("--seed", 0)?;
+    let mut config = match args.value("--config")? {
+        Some(path) => load_config(Path::new(path))?,
+        None => PpoConfig::default(),
+    };
+    let steps: u64 = args.parsed("--steps", config.max_steps)?;
+    config.max_steps = steps;
+    // Single-agent copies carry one learner each, multi-agent copies four.
+    let default_copies = match mode {
+        IntersectionMode::SingleAgent => 16,
+        IntersectionMode::MultiAgent => 4,
+    };
+    let copies: usize = args.parsed("--envs", default_copies)?;
+    let threads: usize = args.parsed("--threads", 0)?;
+    let out = out_dir(args, "runs/intersection")?;
+
+    let mut runner = runner(mode, args.has("--dense-shaping"), copies, threads)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let spec = policy_spec(&runner, 0)?;
+    let mut trainer = Trainer::new(config, spec, None, &mut rng).map_err(CliError::new)?;
+    let mut csv = CsvLog::create(&out.join("metrics.csv"), false)?;
+    runner.reset(seed);
+    let mut progress = Progress::new(steps);
+    let mut window = EpisodeWindow::default();
+    let mut last = EpisodeWindow::default();
+    while trainer.steps() < steps {
+        act(&mut trainer, runner.policy_mut(0), &mut rng)?;
+        runner.step().map_err(CliError::new)?;
+        let batch = runner.policy(0);
+        for info in &batch.infos {
+            if let Some(stats) = &info.episode {
+                window.add(stats);
+            }
+        }
+        if let Some(metrics) = record(&mut trainer, batch, &mut rng)? {
+            csv.row(&metrics, progress.elapsed(), &window)?;
+            if window.episodes > 0 {
+                last = std::mem::take(&mut window);
+            }
+            let tail = format!(
+                "return {:.3} success {:.1}% entropy {:.3}",
+                last.mean_return().unwrap_or(0.0),
+                100.0 * last.mean("success").unwrap_or(0.0),
+                metrics.entropy
+            );
+            progress.report(trainer.steps(), &tail);
+        }
+    }
+    progress.finish();
+    let wall = progress.elapsed();
+    trainer
+        .policy()
+        .save(out.join("policy.json"))
+        .map_err(CliError::new)?;
+    let summary = serde_json::json!({
+        "mode": format!("{mode:?}"),
+        "steps": trainer.steps(),
+        "updates": trainer.updates(),
+        "wall_clock_s": wall,
+        "agent_steps_per_s": trainer.steps() as f64 / wall,
+        "seed": seed,
+        "env_copies": copies,
+    });
+    write_json(&out.join("train.json"), &summary)?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&summary).map_err(CliError::new)?
+    );
+    Ok(())
+}
+
+fn eval(args: &Args) -> Result<(), CliError> {
+    args.only(&[
+        "--policy",
+        "--mode",
+        "--episodes",
+        "--seed",
+        "--out",
+        "--envs",
+    ])?;
+    let path = args
+        .value("--policy")?
+        .ok_or_else(|| CliError("eval needs `--policy FILE`".into()))?;
+    let mut policy = Policy::load(path).map_err(|e| CliError(format!("{path}: {e}")))?;
+    let mode = mode(args)?;
+    let episodes: usize = args.parsed("--episodes", 1000)?;
+    let seed: u64 = args.parsed("--seed", 1)?;
+    let copies: usize = args.parsed("--envs", 8)?;
+    let mut runner = runner(mode, false, copies, 0)?;
+    if policy.obs_dim() != runner.spec().obs_dim() {
+        return Err(CliError(format!(
+            "{path}: the policy observes {} values, the intersection gives {}: is it a racing policy?",
+            policy.obs_dim(),
+            runner.spec().obs_dim()
+        )));
+    }
+    runner.reset(seed);
+    let mut window = EpisodeWindow::default();
+    while window.episodes < episodes {
+        let batch = runner.policy_mut(0);
+        let obs = std::mem::take(&mut batch.observations);
+        policy
+            .act_greedy(&obs, &mut batch.discrete_actions)
+            .map_err(CliError::new)?;
+        batch.observations = obs;
+        runner.step().map_err(CliError::new)?;
+        for info in &runner.policy(0).infos {
+            if let Some(stats) = &info.episode {
+                if window.episodes < episodes {
+                    window.add(stats);
+                }
+            }
+        }
+    }
+    let rate = |name: &str| window.mean(name).unwrap_or(0.0);
+    let summary = serde_json::json!({
+        "mode": format!("{mode:?}"),
+        "episodes": window.episodes,
+        "success_rate": rate("success"),
+        "collision_rate": rate("collision") + rate("road_edge"),
+        "lane_violation_rate": rate("lane_violation"),
+        "timeout_rate": rate("timeout"),
+        "mean_time_to_goal_s": rate("time_to_goal_s"),
+        "mean_return": window.mean_return(),
+    });
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&summary).map_err(CliError::new)?
+    );
+    let out = out_dir(args, "runs/intersection")?;
+    write_json(&out.join("eval.json"), &summary)
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
+    let text = serde_json::to_string_pretty(value).map_err(CliError::new)?;
+    std::fs::write(path, text)
+        .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))
+}

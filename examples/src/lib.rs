@@ -1,0 +1,312 @@
+//! Shared pieces of the study binaries: command-line parsing helpers, the training loop that
+//! connects `av-marl`'s vectorised runner to `av-ppo`'s trainers, progress reporting and CSV logs.
+
+use std::fmt::Write as _;
+use std::io::{IsTerminal, Write};
+use std::path::Path;
+use std::time::Instant;
+
+use av_marl::{EpisodeStats, ParallelEnv, PolicyBatch, VecRunner};
+use av_ppo::{StepResult, Trainer, UpdateMetrics};
+use rand::Rng;
+
+/// A command-line error: printed as one line, exit code 2.
+#[derive(Debug)]
+pub struct CliError(pub String);
+
+impl std::fmt::Display for CliError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for CliError {}
+
+impl CliError {
+    /// An error from anything printable.
+    pub fn new(message: impl std::fmt::Display) -> Self {
+        Self(message.to_string())
+    }
+}
+
+/// `--flag value` pairs and bare words, in order, from the command line after the subcommand.
+#[derive(Debug, Default)]
+pub struct Args {
+    pairs: Vec<(String, Option<String>)>,
+}
+
+impl Args {
+    /// Splits `args` into flags; a flag followed by another flag (or nothing) has no value.
+    pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Self, CliError> {
+        let mut pairs = Vec::new();
+        let mut args = args.into_iter().peekable();
+        while let Some(flag) = args.next() {
+            if !flag.starts_with("--") {
+                return Err(CliError(format!("unexpected argument `{flag}`")));
+            }
+            let value = match args.peek() {
+                Some(v) if !v.starts_with("--") => args.next(),
+                _ => None,
+            };
+            pairs.push((flag, value));
+        }
+        Ok(Self { pairs })
+    }
+
+    /// Fails on any flag not in `known`.
+    pub fn only(&self, known: &[&str]) -> Result<(), CliError> {
+        for (flag, _) in &self.pairs {
+            if !known.contains(&flag.as_str()) {
+                return Err(CliError(format!(
+                    "unknown option `{flag}` (known: {})",
+                    known.join(", ")
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether `flag` was given.
+    pub fn has(&self, flag: &str) -> bool {
+        self.pairs.iter().any(|(f, _)| f == flag)
+    }
+
+    /// The value of `flag`, if given.
+    pub fn value(&self, flag: &str) -> Result<Option<&str>, CliError> {
+        match self.pairs.iter().rev().find(|(f, _)| f == flag) {
+            None => Ok(None),
+            Some((_, Some(v))) => Ok(Some(v)),
+            Some((_, None)) => Err(CliError(format!("`{flag}` needs a value"))),
+        }
+    }
+
+    /// The value of `flag` parsed, or `default`.
+    pub fn parsed<T: std::str::FromStr>(&self, flag: &str, default: T) -> Result<T, CliError> {
+        match self.value(flag)? {
+            None => Ok(default),
+            Some(v) => v
+                .parse()
+                .map_err(|_| CliError(format!("`{flag}` expects a number, got `{v}`"))),
+        }
+    }
+}
+
+/// Episode outcomes gathered between two reports.
+#[derive(Debug, Clone, Default)]
+pub struct EpisodeWindow {
+    /// Episodes that ended.
+    pub episodes: usize,
+    /// Sum of their returns.
+    pub total_return: f64,
+    /// Sum of their lengths.
+    pub total_length: f64,
+    /// Sum of each metric, by name.
+    pub metrics: Vec<(String, f64)>,
+}
+
+impl EpisodeWindow {
+    /// Adds one finished episode.
+    pub fn add(&mut self, stats: &EpisodeStats) {
+        self.episodes += 1;
+        self.total_return += stats.total_reward;
+        self.total_length += f64::from(stats.length);
+        for (name, value) in &stats.metrics {
+            match self.metrics.iter_mut().find(|(n, _)| n == name) {
+                Some((_, sum)) => *sum += value,
+                None => self.metrics.push((name.clone(), *value)),
+            }
+        }
+    }
+
+    /// Mean of a metric over the episodes, if any episode reported it.
+    pub fn mean(&self, name: &str) -> Option<f64> {
+        let n = self.episodes.max(1) as f64;
+        self.metrics
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| v / n)
+    }
+
+    /// Mean return.
+    pub fn mean_return(&self) -> Option<f64> {
+        (self.episodes > 0).then(|| self.total_return / self.episodes as f64)
+    }
+
+    /// Mean episode length, decisions.
+    pub fn mean_length(&self) -> Option<f64> {
+        (self.episodes > 0).then(|| self.total_length / self.episodes as f64)
+    }
+}
+
+/// Progress on stdout: a one-line bar redrawn in place on a terminal, plain periodic lines
+/// otherwise (pipes, CI logs).
+#[derive(Debug)]
+pub struct Progress {
+    start: Instant,
+    total: u64,
+    terminal: bool,
+    last_line: Instant,
+}
+
+impl Progress {
+    /// Progress towards `total` agent-steps.
+    pub fn new(total: u64) -> Self {
+        Self {
+            start: Instant::now(),
+            total,
+            terminal: std::io::stdout().is_terminal(),
+            last_line: Instant::now(),
+        }
+    }
+
+    /// Seconds since the start.
+    pub fn elapsed(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Reports `steps` done, with a free-form tail (recent reward, success).
+    pub fn report(&mut self, steps: u64, tail: &str) {
+        let elapsed = self.elapsed().max(1e-9);
+        let rate = steps as f64 / elapsed;
+        let eta = (self.total.saturating_sub(steps)) as f64 / rate.max(1e-9);
+        let fraction = (steps as f64 / self.total.max(1) as f64).min(1.0);
+        if self.terminal {
+            let filled = (fraction * 30.0) as usize;
+            print!(
+                "\r[{}{}] {steps}/{} {rate:.0} steps/s ETA {eta:.0}s {tail}   ",
+                "#".repeat(filled),
+                "-".repeat(30 - filled),
+                self.total
+            );
+            let _ = std::io::stdout().flush();
+        } else if self.last_line.elapsed().as_secs_f64() >= 5.0 || steps >= self.total {
+            println!(
+                "steps {steps}/{} ({:.0}%) {rate:.0} steps/s ETA {eta:.0}s {tail}",
+                self.total,
+                100.0 * fraction
+            );
+            self.last_line = Instant::now();
+        }
+    }
+
+    /// Ends the bar's line.
+    pub fn finish(&self) {
+        if self.terminal {
+            println!();
+        }
+    }
+}
+
+/// A CSV file of one row per update.
+#[derive(Debug)]
+pub struct CsvLog {
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+/// The CSV columns of [`CsvLog`].
+pub const CSV_HEADER: &str = "update,steps,wall_s,policy_loss,value_loss,entropy,approx_kl,clip_fraction,explained_variance,learning_rate,beta,epsilon,extrinsic_reward,gail_reward,curiosity_reward,bc_loss,episodes,mean_return,mean_length,success_rate";
+
+impl CsvLog {
+    /// Creates (or truncates) `path` and writes the header, or appends when `append` (a resumed run).
+    pub fn create(path: &Path, append: bool) -> Result<Self, CliError> {
+        let exists = path.exists();
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(path)
+            .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))?;
+        let mut log = Self {
+            file: std::io::BufWriter::new(file),
+        };
+        if !(append && exists) {
+            writeln!(log.file, "{CSV_HEADER}").map_err(CliError::new)?;
+        }
+        Ok(log)
+    }
+
+    /// Appends one update.
+    pub fn row(
+        &mut self,
+        m: &UpdateMetrics,
+        wall: f64,
+        window: &EpisodeWindow,
+    ) -> Result<(), CliError> {
+        let opt = |v: Option<f32>| v.map_or(String::new(), |v| v.to_string());
+        let optd = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
+        let mut line = String::new();
+        let _ = write!(
+            line,
+            "{},{},{wall:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            m.update,
+            m.steps,
+            m.policy_loss,
+            m.value_loss,
+            m.entropy,
+            m.approx_kl,
+            m.clip_fraction,
+            m.explained_variance,
+            m.learning_rate,
+            m.beta,
+            m.epsilon,
+            m.extrinsic_reward,
+            opt(m.gail_reward),
+            opt(m.curiosity_reward),
+            opt(m.bc_loss),
+            window.episodes,
+            optd(window.mean_return()),
+            optd(window.mean_length()),
+            optd(window.mean("success")),
+        );
+        writeln!(self.file, "{line}").map_err(CliError::new)?;
+        self.file.flush().map_err(CliError::new)
+    }
+}
+
+/// One decision of policy `trainer` on `batch`: sample actions into the batch.
+pub fn act<R: Rng + ?Sized>(
+    trainer: &mut Trainer,
+    batch: &mut PolicyBatch,
+    rng: &mut R,
+) -> Result<(), CliError> {
+    let obs = std::mem::take(&mut batch.observations);
+    let result = trainer.act(&obs, &mut batch.discrete_actions, rng);
+    batch.observations = obs;
+    result.map_err(CliError::new)
+}
+
+/// Hands the outcome of the last step in `batch` to `trainer`; returns the update's metrics if the
+/// buffer filled.
+pub fn record<R: Rng + ?Sized>(
+    trainer: &mut Trainer,
+    batch: &PolicyBatch,
+    rng: &mut R,
+) -> Result<Option<UpdateMetrics>, CliError> {
+    trainer
+        .record(
+            StepResult {
+                rewards: &batch.rewards,
+                terminated: &batch.terminated,
+                truncated: &batch.truncated,
+                next_obs: &batch.observations,
+                final_obs: &batch.final_observations,
+            },
+            rng,
+        )
+        .map_err(CliError::new)
+}
+
+/// The `av_ppo` spec of one policy's rows in a runner.
+pub fn policy_spec<E: ParallelEnv + Send>(
+    runner: &VecRunner<E>,
+    policy: usize,
+) -> Result<av_ppo::EnvSpec, CliError> {
+    let spec = runner.spec();
+    Ok(av_ppo::EnvSpec {
+        obs_dim: spec.obs_dim(),
+        branches: av_ppo::heads::ActionBranches::new(spec.action_space.branches().to_vec())
+            .map_err(CliError::new)?,
+        n_agents: runner.policy(policy).len(),
+    })
+}
