@@ -4,6 +4,9 @@
 //! track files are GPL-3.0 and are read from /work/shared at run time, never copied; without them the
 //! bench prints a message and measures nothing.
 
+// `criterion_group!` generates an undocumented public function.
+#![allow(missing_docs)]
+
 use std::hint::black_box;
 use std::path::Path;
 

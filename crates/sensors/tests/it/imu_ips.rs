@@ -110,6 +110,24 @@ fn finite_state() -> impl Strategy<Value = BodyState> {
 
 proptest! {
     #[test]
+    fn feedback_is_finite_and_in_range_for_any_input(value in any::<f64>(), seed in any::<u64>()) {
+        let noise = GaussianNoise::new(0.1).unwrap();
+        let mut sensors = [
+            FeedbackSensor::throttle(),
+            FeedbackSensor::throttle().with_noise(noise),
+            FeedbackSensor::steering(0.5).unwrap().with_noise(noise),
+        ];
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        for sensor in &mut sensors {
+            let reading = sensor.update(0.01, &value, &mut rng).unwrap();
+            prop_assert!(reading.is_finite() && reading.abs() <= 1.0);
+        }
+        if value.is_finite() && value.abs() <= 1.0 {
+            prop_assert_eq!(sensors[0].measure(&value, &mut rng), value);
+        }
+    }
+
+    #[test]
     fn imu_and_ips_are_finite_for_finite_states(state in finite_state(), nigel in any::<bool>()) {
         let imu = if nigel { Imu::nigel() } else { Imu::f1tenth() };
         let reading = imu.exact(&state);
