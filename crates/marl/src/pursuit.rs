@@ -515,13 +515,17 @@ mod tests {
         // Outside the circle heading tangentially: steer left (towards the centre).
         let left = d.control(&Pose2::new(5.5, 0.0, std::f64::consts::FRAC_PI_2), 2.0);
         assert!(left.steer > 0.0);
-        // Inside, heading outwards-ish: steer right.
+        // Inside, heading into the circle: steer right (back out to the line).
         d.reset();
-        let right = d.control(&Pose2::new(4.0, 0.0, 1.2), 2.0);
-        assert!(right.steer < left.steer);
-        // Too fast: negative throttle; too slow: positive.
-        assert!(d.control(&Pose2::new(5.0, 0.0, 1.57), 10.0).throttle < 0.0);
-        assert!(d.control(&Pose2::new(5.0, 0.0, 1.57), 0.0).throttle > 0.0);
+        let right = d.control(&Pose2::new(4.5, 0.0, std::f64::consts::FRAC_PI_2 + 0.5), 2.0);
+        assert!(right.steer < 0.0);
+        // Too fast: less than the feedforward; too slow: more; on target: the feedforward.
+        let pose = Pose2::new(5.0, 0.0, 1.57);
+        let on = d.control(&pose, 0.0).target_speed;
+        let feedforward = on / 22.88;
+        assert!(d.control(&pose, 10.0).throttle < feedforward);
+        assert!(d.control(&pose, 0.0).throttle > feedforward);
+        assert!((d.control(&pose, on).throttle - feedforward).abs() < 1e-12);
     }
 
     #[test]

@@ -304,3 +304,228 @@ fn pure_pursuit_laps_the_shared_tracks_without_collision() {
 }
 
 
+
+/// An environment on the rectangle track with car 1 parked out of the way on the upper straight.
+fn scene(config: RacingConfig) -> (RacingEnv, Buffers) {
+    let mut env = RacingEnv::with_track(config, rectangle_track()).unwrap();
+    let mut b = Buffers::new(&env);
+    env.reset(11, &mut b.obs);
+    env.place_car(1, Pose2::new(15.0, 11.0, std::f64::consts::PI), 0.0, LapCounter::new());
+    (env, b)
+}
+
+/// Holds car 0 at about `speed` (the back-EMF throttle for it) and car 1 still.
+fn hold(env: &mut RacingEnv, b: &mut Buffers, speed: f64) {
+    env.step_controls(&[[speed / 22.88, 0.0], [0.0, 0.0]], b.out())
+        .unwrap();
+}
+
+fn speed_term(env: &RacingEnv, car: usize) -> f32 {
+    (0.01 * env.cars()[car].car().state().forward_speed()) as f32
+}
+
+fn counter_at(env: &RacingEnv, s: f64) -> LapCounter {
+    LapCounter::at_progress(env.track().checkpoints(), s)
+}
+
+#[test]
+fn rewards_for_each_event() {
+    let config = RacingConfig::default();
+    // Gates every 76/19 = 4 m from A at (15, 1), x increasing along the lower straight.
+    let (mut env, mut b) = scene(config.clone());
+    assert_eq!(env.track().checkpoints().len(), 19);
+    assert_eq!(gate_name(18), "S");
+    let gate_b = &env.track().checkpoints().gates()[1];
+    assert!((gate_b.center - Point2::new(19.0, 1.0)).norm() < 1e-6);
+
+    // No event: the speed term alone, 0.01·v of the true forward speed.
+    env.place_car(0, Pose2::new(10.0, 1.0, 0.0), 2.0, LapCounter::new());
+    hold(&mut env, &mut b, 2.0);
+    let v = env.cars()[0].car().state().forward_speed();
+    assert!((v - 2.0).abs() < 0.1, "{v}");
+    assert_eq!(b.rewards[0], speed_term(&env, 0));
+    assert!(b.rewards[1].abs() < 1e-9, "a parked car earns nothing");
+    assert!(!b.terminated[0] && !b.truncated[0]);
+
+    // A checkpoint: +0.01 on top of the speed term.
+    let c = counter_at(&env, 3.98);
+    assert_eq!(c.gates_passed(), 1);
+    env.place_car(0, Pose2::new(18.98, 1.0, 0.0), 2.0, c);
+    hold(&mut env, &mut b, 2.0);
+    assert_eq!(env.cars()[0].lap_counter().gates_passed(), 2);
+    assert!((b.rewards[0] - (0.01 + speed_term(&env, 0))).abs() < 1e-6);
+
+    // Gate A after all the others: gate + lap + first (so best) lap + speed, all added.
+    env.place_car(0, Pose2::new(14.99, 1.0, 0.0), 2.0, counter_at(&env, 75.99));
+    hold(&mut env, &mut b, 2.0);
+    assert_eq!(env.cars()[0].lap_times().len(), 1);
+    let first = env.cars()[0].lap_times()[0];
+    assert!((first - 0.01).abs() < 1e-9, "timed to the physics step: {first}");
+    assert!((b.rewards[0] - (0.01 + 0.1 + 0.7 + speed_term(&env, 0))).abs() < 1e-6);
+
+    // A slower lap: no best-lap bonus.
+    env.place_car(0, Pose2::new(14.97, 1.0, 0.0), 2.0, counter_at(&env, 75.97));
+    hold(&mut env, &mut b, 2.0);
+    assert_eq!(env.cars()[0].lap_times().len(), 2);
+    assert!(env.cars()[0].lap_times()[1] > first);
+    assert!((b.rewards[0] - (0.01 + 0.1 + speed_term(&env, 0))).abs() < 1e-6);
+    assert_eq!(env.cars()[0].best_lap_s(), Some(first));
+
+    // A wall: −1 and nothing else, the episode terminates and the car restarts in its slot.
+    env.place_car(
+        0,
+        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
+        2.0,
+        LapCounter::new(),
+    );
+    hold(&mut env, &mut b, 2.0);
+    assert_eq!(b.rewards[0], -1.0);
+    assert!(b.terminated[0] && !b.truncated[0]);
+    let stats = b.infos[0].episode.as_ref().expect("episode stats");
+    assert_eq!(stats.metric("collision"), Some(1.0));
+    assert_eq!(stats.metric("collision_wall"), Some(1.0));
+    assert_eq!(stats.metric("collision_opponent"), Some(0.0));
+    assert_eq!(stats.metric("laps"), Some(0.0));
+    assert_eq!(stats.length, 1);
+    assert!(b.final_obs[0] > 1.0, "the final observation is the moving car's");
+    let slot = env.start_slots()[0];
+    let p = env.cars()[0].car().pose();
+    assert!((p.x - slot.x).abs() < 1e-9 && (p.y - slot.y).abs() < 1e-9);
+    assert_eq!(b.obs[0], 0.0, "the next episode starts at rest");
+    assert_eq!(env.cars()[0].lap_counter().gates_passed(), 0);
+}
+
+#[test]
+fn simultaneous_lap_and_collision_add() {
+    let (mut env, mut b) = scene(RacingConfig::default());
+    // Car 1 parked just past the line; car 0 crosses A on the first physics step and runs into
+    // car 1's rear bumper on the second.
+    env.place_car(1, Pose2::new(15.535, 1.0, 0.0), 0.0, counter_at(&env, 0.5));
+    env.place_car(0, Pose2::new(14.99, 1.0, 0.0), 3.0, counter_at(&env, 75.99));
+    env.step_controls(&[[3.0 / 22.88, 0.0], [0.0, 0.0]], b.out())
+        .unwrap();
+    assert!(b.terminated[0] && b.terminated[1]);
+    assert!((b.rewards[0] - (0.01 + 0.1 + 0.7 - 1.0)).abs() < 1e-6, "{}", b.rewards[0]);
+    assert_eq!(b.rewards[1], -1.0);
+    for i in 0..2 {
+        let stats = b.infos[i].episode.as_ref().unwrap();
+        assert_eq!(stats.metric("collision_opponent"), Some(1.0));
+        assert_eq!(stats.metric("collision_wall"), Some(0.0));
+    }
+    let stats = b.infos[0].episode.as_ref().unwrap();
+    assert_eq!(stats.metric("laps"), Some(1.0));
+    assert!(stats.metric("best_lap_s").is_some());
+    // Both restarted, apart from each other.
+    let (p0, p1) = (env.cars()[0].car().pose(), env.cars()[1].car().pose());
+    assert!(((p0.x - p1.x).powi(2) + (p0.y - p1.y).powi(2)).sqrt() > 0.8);
+}
+
+#[test]
+fn backing_over_a_gate_and_passing_it_again_pays_nothing() {
+    let (mut env, mut b) = scene(RacingConfig::default());
+    // Just past gate B, rolling backwards.
+    env.place_car(0, Pose2::new(19.05, 1.0, 0.0), -1.0, counter_at(&env, 4.05));
+    assert_eq!(env.cars()[0].lap_counter().gates_passed(), 2);
+    let mut unpassed = false;
+    for k in 0..150 {
+        let throttle = if k < 10 { -1.0 / 22.88 } else { 1.5 / 22.88 };
+        env.step_controls(&[[throttle, 0.0], [0.0, 0.0]], b.out())
+            .unwrap();
+        let passed = env.cars()[0].lap_counter().gates_passed();
+        unpassed |= passed == 1;
+        assert!(
+            (b.rewards[0] - speed_term(&env, 0)).abs() < 1e-7,
+            "step {k}: {} (gates {passed})",
+            b.rewards[0]
+        );
+    }
+    assert!(unpassed, "the car backed over gate B");
+    assert_eq!(env.cars()[0].lap_counter().gates_passed(), 2, "and passed it again");
+    assert!(env.cars()[0].car().pose().x > 19.5);
+}
+
+#[test]
+fn time_limit_truncates_and_one_lap_episodes_terminate_in_place() {
+    let (mut env, mut b) = scene(RacingConfig {
+        time_limit_s: 0.1,
+        ..RacingConfig::default()
+    });
+    env.place_car(0, Pose2::new(10.0, 1.0, 0.0), 1.0, LapCounter::new());
+    for k in 0..5 {
+        hold(&mut env, &mut b, 1.0);
+        assert_eq!(b.truncated[0], k == 4, "step {k}");
+        assert!(!b.terminated[0]);
+    }
+    let stats = b.infos[0].episode.as_ref().unwrap();
+    assert!(stats.truncated);
+    assert_eq!(stats.length, 5);
+    assert_eq!(stats.metric("collision"), Some(0.0));
+    let slot = env.start_slots()[0];
+    assert!((env.cars()[0].car().pose().x - slot.x).abs() < 1e-9);
+
+    let (mut env, mut b) = scene(RacingConfig {
+        one_lap_episodes: true,
+        ..RacingConfig::default()
+    });
+    env.place_car(0, Pose2::new(14.99, 1.0, 0.0), 2.0, counter_at(&env, 75.99));
+    hold(&mut env, &mut b, 2.0);
+    assert!(b.terminated[0] && !b.truncated[0]);
+    let stats = b.infos[0].episode.as_ref().unwrap();
+    assert_eq!(stats.metric("laps"), Some(1.0));
+    assert_eq!(stats.metric("collision"), Some(0.0));
+    // Not moved: the next episode is a flying lap from the line.
+    let p = env.cars()[0].car().pose();
+    assert!(p.x > 15.0 && p.x < 15.1, "{p:?}");
+    assert_eq!(b.obs[..28], b.final_obs[..28]);
+}
+
+/// Random actions on Porto through a runner of `copies` copies.
+fn rollout(threads: usize, copies: usize, steps: usize) -> (Vec<u32>, usize) {
+    let track = Arc::new(Track::porto().unwrap());
+    let envs: Vec<RacingEnv> = (0..copies)
+        .map(|_| RacingEnv::with_track(RacingConfig::default(), track.clone()).unwrap())
+        .collect();
+    let mut runner = VecRunner::new(envs, threads).unwrap();
+    runner.reset(2024);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut trace = Vec::new();
+    let mut ended = 0;
+    for _ in 0..steps {
+        for p in 0..runner.n_policies() {
+            let batch = runner.policy_mut(p);
+            for a in batch.discrete_actions.chunks_mut(2) {
+                // Mostly gentle throttle and straight ahead, so that episodes last a while.
+                a[0] = if rng.random::<f64>() < 0.8 { 0 } else { rng.random_range(0..3) };
+                a[1] = rng.random_range(0..3);
+            }
+        }
+        runner.step().unwrap();
+        for p in 0..runner.n_policies() {
+            let batch = runner.policy(p);
+            trace.extend(batch.observations.iter().map(|x| x.to_bits()));
+            trace.extend(batch.rewards.iter().map(|x| x.to_bits()));
+            trace.extend(batch.terminated.iter().map(|&x| u32::from(x)));
+            trace.extend(batch.truncated.iter().map(|&x| u32::from(x)));
+            ended += batch.infos.iter().filter(|i| i.episode.is_some()).count();
+        }
+    }
+    (trace, ended)
+}
+
+#[test]
+fn same_seed_same_trajectories_with_one_and_two_threads() {
+    let (one, ended) = rollout(1, 3, 300);
+    let (two, _) = rollout(2, 3, 300);
+    assert!(one == two, "trajectories differ between 1 and 2 threads");
+    assert!(ended > 0, "some episodes ended, so restarts are covered");
+    // The actions are honoured: obs row width and the action space.
+    let env = RacingEnv::new(RacingConfig::default()).unwrap();
+    assert_eq!(env.spec().obs_dim(), 28);
+    assert_eq!(env.spec().policies, vec![0, 1]);
+    let mut b = Buffers::new(&env);
+    let mut env = env;
+    env.reset(0, &mut b.obs);
+    assert!(env.step(Actions::discrete(&[3, 0, 0, 0]), b.out()).is_err());
+    assert!(env.step(Actions::discrete(&[0, 0]), b.out()).is_err());
+    assert!(env.step_controls(&[[f64::NAN, 0.0], [0.0, 0.0]], b.out()).is_err());
+}
