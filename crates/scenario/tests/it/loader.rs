@@ -231,3 +231,32 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn scale_raw_and_alpha_modes_follow_map_server() {
+    use av_scenario::MapMode;
+    // Pixels 254 (free), 0 (occupied), 153 (p = 0.4: between Porto's thresholds 0.196 and 0.65).
+    let img = b"P5 3 1 255\n\xfe\x00\x99";
+    let mut m = meta();
+    m.mode = MapMode::Scale;
+    let g = OccupancyGrid::from_image_bytes(&m, img, Path::new("s.pgm"), &LoadOptions::default())
+        .unwrap();
+    // 1 + 98 · (0.4 − 0.196) / (0.65 − 0.196) = 45.03 → 45.
+    assert_eq!(g.values(), &[0, 100, 45]);
+    m.mode = MapMode::Raw;
+    let g = OccupancyGrid::from_image_bytes(&m, img, Path::new("r.pgm"), &LoadOptions::default())
+        .unwrap();
+    assert_eq!(g.values(), &[254u8 as i8, 0, 153u8 as i8]);
+    // Gray + alpha in trinary mode: map_server averages (g, g, g, a), so a transparent white
+    // pixel (255, 0) averages 191.25: p = 0.25, unknown; opaque white is free.
+    let ga = png_bytes(
+        2,
+        1,
+        png::ColorType::GrayscaleAlpha,
+        png::BitDepth::Eight,
+        &[255, 0, 255, 255],
+    );
+    let g = load(&ga).unwrap();
+    assert_eq!(g.state(0, 0), Some(CellState::Unknown));
+    assert_eq!(g.state(1, 0), Some(CellState::Free));
+}
