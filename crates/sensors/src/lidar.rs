@@ -314,6 +314,27 @@ impl Lidar2d {
         Ok(())
     }
 
+    /// [`Sensor::update`] on a [`SegmentGrid`] map through [`scan_grid_into`](Self::scan_grid_into)
+    /// (the generic `update` walks any world once per beam): advances the clock by `dt` and, when a
+    /// scan is due, returns it.
+    pub fn update_on_grid<R: Rng + ?Sized>(
+        &mut self,
+        dt: f64,
+        state: &BodyState,
+        grid: &SegmentGrid,
+        rng: &mut R,
+    ) -> Option<&[f64]> {
+        if !self.clock.tick(dt) {
+            return None;
+        }
+        let mut ranges = std::mem::take(&mut self.ranges);
+        // The buffer has beam_count entries by construction, so the scan cannot fail.
+        let _ = self.scan_grid_into(&state.pose, grid, &mut ranges);
+        self.add_noise(&mut ranges, rng);
+        self.ranges = ranges;
+        Some(&self.ranges)
+    }
+
     /// Adds the configured noise, if any, to the finite entries of `ranges`.
     pub fn add_noise<R: Rng + ?Sized>(&self, ranges: &mut [f64], rng: &mut R) {
         if let Some(noise) = self.noise {

@@ -209,6 +209,32 @@ fn other_cars_are_boxes_that_move() {
 }
 
 #[test]
+fn update_on_grid_matches_the_generic_update() {
+    let outer = wiggly_loop(400, 10.0, 1.0);
+    let grid = SegmentGrid::from_polylines([(&outer[..], true)], 1.0).unwrap();
+    let state = BodyState::planar(1.0, -2.0, 0.7);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut generic = Lidar2d::new(LidarConfig::f1tenth()).unwrap();
+    let mut on_grid = generic.clone();
+    let truth = LidarTruth {
+        state: &state,
+        world: &grid,
+    };
+    let a = generic.update(0.01, &truth, &mut rng).unwrap().to_vec();
+    let b = on_grid
+        .update_on_grid(0.01, &state, &grid, &mut rng)
+        .unwrap();
+    for (a, b) in a.iter().zip(b) {
+        assert!(a == b || (a - b).abs() < 1e-9);
+    }
+    assert!(
+        on_grid
+            .update_on_grid(0.01, &state, &grid, &mut rng)
+            .is_none()
+    );
+}
+
+#[test]
 fn a_wrong_buffer_length_is_an_error() {
     let lidar = Lidar2d::new(LidarConfig::racing_27()).unwrap();
     let mut short = vec![0.0; 26];
