@@ -253,6 +253,9 @@ struct CarSlot {
 ///   adds to whatever else the step gives. Events in one step do not add up: a collision (with a
 ///   car, then with the edge) outranks a lane violation, which outranks reaching the goal, so a car
 ///   that arrives while touching another has collided. The time limit truncates (reward 0).
+/// * Lane violation: the footprint touches a boundary line its route may not cross (road edges,
+///   centre lines, the lane dividers of its entry and exit arms), or its reference point enters an
+///   arm that is neither its entry nor its exit (leaving by a wrong arm).
 /// * Episode metrics (in [`EpisodeStats::metrics`]): `success`, `collision`, `road_edge`,
 ///   `lane_violation`, `timeout` (each 0 or 1), and `time_to_goal_s` (the episode's duration).
 #[derive(Debug, Clone)]
@@ -603,6 +606,10 @@ impl IntersectionEnv {
                 outcomes[i] = Some(Outcome::Success);
                 continue;
             }
+            if self.in_foreign_arm(route.id, pose.position()) {
+                outcomes[i] = Some(Outcome::LaneViolation);
+                continue;
+            }
             let (lo, hi) = self.footprints[i].aabb(pose);
             let near = self.forbidden[slot.route]
                 .iter()
@@ -620,6 +627,25 @@ impl IntersectionEnv {
                 outcomes[i] = Some(Outcome::Timeout);
             }
         }
+    }
+
+    /// Whether `p` lies in an arm that is neither the route's entry nor its exit: the mouth of
+    /// every other arm is a boundary the route may not cross (the boundary lines of the
+    /// intersection stop at the conflict zone, so without this a car could leave by a wrong arm).
+    fn in_foreign_arm(&self, route: RouteId, p: Point2<f64>) -> bool {
+        let h = self.intersection.conflict_zone().half_size;
+        let arm = if p.y < -h && p.x.abs() <= p.y.abs() {
+            Arm::South
+        } else if p.x > h && p.y.abs() <= p.x.abs() {
+            Arm::East
+        } else if p.y > h && p.x.abs() <= p.y.abs() {
+            Arm::North
+        } else if p.x < -h && p.y.abs() <= p.x.abs() {
+            Arm::West
+        } else {
+            return false;
+        };
+        arm != route.approach && arm != route.exit()
     }
 
     fn stats(&self, i: usize, outcome: Outcome) -> EpisodeStats {
