@@ -57,6 +57,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             canvas.car(p, &Footprint::f1tenth(), Rgb::car(i));
         }
         canvas.save_png(out.join("spielberg.png"))?;
+        // A close-up following the first car.
+        let p = t.start_poses(&StartGrid::default(), 2)[0].position();
+        let half = Vector2::new(6.0, 4.0);
+        let mut zoom = Canvas::for_track_window(&t, p - half, p + half, 60.0);
+        for (i, p) in t.start_poses(&StartGrid::default(), 2).iter().enumerate() {
+            scan(&mut zoom, t.walls(), p, Rgb::car(i));
+            zoom.car(p, &Footprint::f1tenth(), Rgb::car(i));
+        }
+        zoom.save_png(out.join("spielberg_start.png"))?;
         println!(
             "Spielberg: lap {:.2} m -> {}",
             t.lap_length(),

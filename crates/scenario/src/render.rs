@@ -419,7 +419,19 @@ impl Canvas {
             (lo, hi) = frame.world_bounds();
         }
         let m = Vector2::new(margin, margin);
-        let mut canvas = Canvas::new(lo - m, hi + m, pixels_per_metre, Rgb([235, 235, 235]));
+        Self::for_track_window(track, lo - m, hi + m, pixels_per_metre)
+    }
+
+    /// [`Canvas::for_track`] on the world window `[min, max]` (e.g. following a car).
+    pub fn for_track_window(
+        track: &Track,
+        min: Point2<f64>,
+        max: Point2<f64>,
+        pixels_per_metre: f64,
+    ) -> Self {
+        let frame = track.grid().frame();
+        let mask = track.region().mask();
+        let mut canvas = Canvas::new(min, max, pixels_per_metre, Rgb([235, 235, 235]));
         for y in 0..canvas.height {
             for x in 0..canvas.width {
                 let p = canvas.to_world(x, y);
