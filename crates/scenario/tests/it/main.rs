@@ -6,4 +6,6 @@ mod loader;
 mod porto;
 #[cfg(feature = "render")]
 mod render;
+#[cfg(feature = "serde")]
+mod serde;
 mod tracks;
