@@ -142,6 +142,11 @@ fn bench_cycles(c: &mut Criterion) {
             two_threads(config(1024)),
             false,
         ),
+        (
+            "racing_gail_icm_bc_b64_2threads",
+            two_threads(PpoConfig::racing()),
+            true,
+        ),
     ];
     for (name, cfg, with_demos) in cases {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
