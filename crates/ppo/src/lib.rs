@@ -38,7 +38,8 @@
 //! `spec`, `reset`, `step`) with automatic reset: when an agent's episode ends, the observation
 //! buffer holds its **next** episode's first observation and the final observation is passed
 //! separately, so truncated episodes bootstrap from `V(final)` and terminated ones from zero.
-//! Several policies side by side (one per car) are several trainers, each given its agents' rows.
+//! Several policies side by side (one per car) are several trainers, each given its agents' rows
+//! ([`StepResult::agents`] slices a step's buffers).
 //!
 //! The networks are written here rather than taken from a framework: at 3 × 128 with minibatches
 //! of 64, per-operation overhead dominates general frameworks. [`nn::Mlp`] does its products with
