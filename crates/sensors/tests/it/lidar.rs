@@ -235,6 +235,38 @@ fn update_on_grid_matches_the_generic_update() {
 }
 
 #[test]
+fn range_noise_is_seeded_and_leaves_misses_infinite() {
+    let room = Boundary(Cuboid::new(Vector2::new(3.0, 30.0)));
+    let state = BodyState::planar(0.0, 0.0, 0.0);
+    let truth = LidarTruth {
+        state: &state,
+        world: &room,
+    };
+    let noise = av_sensors::GaussianNoise::new(0.01).unwrap();
+    let scan = |seed| {
+        let mut lidar = ring(8, 0.0, 10.0).with_noise(noise);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        lidar.update(0.01, &truth, &mut rng).unwrap().to_vec()
+    };
+    let mut exact = ring(8, 0.0, 10.0);
+    let exact = exact
+        .update(0.01, &truth, &mut ChaCha8Rng::seed_from_u64(0))
+        .unwrap()
+        .to_vec();
+    assert_eq!(scan(1), scan(1));
+    assert_ne!(scan(1), scan(2));
+    for (noisy, exact) in scan(1).iter().zip(&exact) {
+        if exact.is_finite() {
+            assert!((noisy - exact).abs() < 0.1 && *noisy != *exact);
+        } else {
+            assert_eq!(*noisy, f64::INFINITY);
+        }
+    }
+    // The beams along ±y see the far walls 30 m away: beyond the 10 m range.
+    assert_eq!(exact.iter().filter(|r| r.is_infinite()).count(), 2);
+}
+
+#[test]
 fn a_wrong_buffer_length_is_an_error() {
     let lidar = Lidar2d::new(LidarConfig::racing_27()).unwrap();
     let mut short = vec![0.0; 26];
