@@ -1,37 +1,53 @@
-//! A multi-agent environment API in the shape RL users know, a parallel vectorised runner, and the
-//! environments of the AutoDRIVE paper (work in progress).
+//! The layer between the simulator crates and any learner: a parallel multi-agent environment API
+//! in the shape RL users know (PettingZoo's parallel API with Gymnasium's terminated/truncated
+//! split), a vectorised runner that steps many copies on all cores into flat per-policy buffers,
+//! and the two environments of the AutoDRIVE paper.
 //!
 //! ```
-//! use av_marl::{Actions, Info, MatchingEnv, ParallelEnv, StepOutput};
+//! use av_marl::{IntersectionEnv, IntersectionEnvConfig, VecRunner};
 //!
-//! let mut env = MatchingEnv::new(2, 3, 10);
-//! let d = env.spec().obs_dim();
-//! let mut obs = vec![0.0; 2 * d];
-//! env.reset(7, &mut obs);
-//! // Answer each agent's cue (the index of the 1 in its one-hot observation).
-//! let actions: Vec<usize> = obs.chunks(d).map(|row| row.iter().position(|&x| x == 1.0).unwrap()).collect();
-//! let (mut rewards, mut terminated, mut truncated) = (vec![0.0; 2], vec![false; 2], vec![false; 2]);
-//! let mut final_obs = vec![0.0; 2 * d];
-//! let mut infos = vec![Info::default(); 2];
-//! env.step(
-//!     Actions::discrete(&actions),
-//!     StepOutput {
-//!         observations: &mut obs,
-//!         rewards: &mut rewards,
-//!         terminated: &mut terminated,
-//!         truncated: &mut truncated,
-//!         final_observations: &mut final_obs,
-//!         infos: &mut infos,
-//!     },
-//! )?;
-//! assert_eq!(rewards, [1.0, 1.0]);
-//! // A wrong count of actions is a typed error, not a panic.
-//! assert!(env.step(Actions::discrete(&[0]), StepOutput {
-//!     observations: &mut obs, rewards: &mut rewards, terminated: &mut terminated,
-//!     truncated: &mut truncated, final_observations: &mut final_obs, infos: &mut infos,
-//! }).is_err());
-//! # Ok::<(), av_marl::ActionError>(())
+//! // Four copies of the multi-agent intersection (4 Nigels each, one shared policy), two threads.
+//! let envs = (0..4)
+//!     .map(|_| IntersectionEnv::new(IntersectionEnvConfig::default()))
+//!     .collect::<Result<Vec<_>, _>>()?;
+//! let mut runner = VecRunner::new(envs, 2)?;
+//! runner.reset(7);
+//! let batch = runner.policy(0);
+//! assert_eq!((batch.len(), batch.obs_dim()), (16, 14)); // o = [g, p̃, ψ̃, ṽ] ∈ R^14
+//! // Steer straight (index 1 of {−1, 0, 1}) for one decision.
+//! runner.policy_mut(0).discrete_actions.fill(1);
+//! runner.step()?;
+//! assert!(runner.policy(0).rewards.iter().all(|r| r.is_finite()));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
+//!
+//! # Design
+//!
+//! * [`ParallelEnv`] (three methods: `spec`, `reset`, `step`) is the core trait. Agents are fixed
+//!   rows of flat buffers; an agent whose episode ends restarts at once, and the observation its
+//!   episode ended in is written to `final_observations` for bootstrapping (see the trait's
+//!   documentation for the exact rule). Bad actions are typed [`ActionError`]s.
+//! * [`VecRunner`] steps `M` copies in parallel on a rayon pool and scatters the results into one
+//!   [`PolicyBatch`] per policy, so a trainer reads its agents' rows without copying. Each copy owns
+//!   its generator, seeded from the runner's seed and its index: results are identical for any
+//!   thread count.
+//! * [`EnvSpec::policies`] maps agents to policies: the intersection's cars share policy 0, each
+//!   racing car has its own.
+//! * [`MatchingEnv`] is the trivial reference environment for tests of learners.
+//! * [`Car`] bundles the full vehicle model of `av-vehicle-dynamics`, the actuators of
+//!   `av-actuators` and the sensors of `av-sensors`; both study environments are built from it.
+//!
+//! This crate knows nothing of learning algorithms; `av-ppo` knows nothing of it. The example
+//! binaries connect the two.
+//!
+//! # Units and frames
+//!
+//! SI units; world frame x east, y north, z up; vehicle frames x forward, y left; angles
+//! counter-clockwise positive. Observations are `f32`, physics `f64`.
+//!
+//! # Features
+//!
+//! * `serde`: `Serialize`/`Deserialize` for spaces, specs and episode statistics.
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
@@ -60,3 +76,8 @@ pub use racing::{
 pub use reference::MatchingEnv;
 pub use runner::{PolicyBatch, VecRunner, copy_seed};
 pub use space::Space;
+
+/// The README's example, compiled and run as a doc test.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
