@@ -1,33 +1,4 @@
-//! A pure-pursuit driver with a friction-limited speed profile: the racing study's baseline lap
-//! time and, with noise and a deliberately sub-optimal line, the source of demonstration laps.
-//!
-//! # Steering (pure pursuit, Coulter 1992)
-//!
-//! The car (reference point: rear-axle centre, wheelbase `W`) aims at the point of the line a
-//! lookahead `L_d = clamp(t_L·v, L_min, L_max)` ahead of its nearest point. With `α` the bearing of
-//! that point in the car frame and `ℓ` its distance, the steer angle is
-//!
-//! δ = atan(2·W·sin α / ℓ),
-//!
-//! normalised by the steering limit and clamped to [−1, 1] (positive = left).
-//!
-//! # Speed
-//!
-//! The speed profile on the line is limited by the friction circle in corners and by the
-//! acceleration and braking limits along the line:
-//!
-//! v_max(s) = min(v_cap, √(μ·g / |κ(s)|)),
-//! then backwards: v_i ≤ √(v_{i+1}² + 2·a_brake·Δs), and forwards: v_i ≤ √(v_{i−1}² + 2·a_accel·Δs),
-//!
-//! each pass run twice round the closed loop so that it wraps. The throttle is a feedforward plus
-//! a P controller on the **measured** speed,
-//!
-//! u = v*/v_top + k_p·(v* − v̂),
-//!
-//! clamped to [−1, 1]: the feedforward is right for a drive whose throttle sets a no-load speed
-//! u·v_top (a DC motor's back-EMF), and the feedback makes it work as well on a torque-limited
-//! drive with a hard top-speed cut-off (there it becomes a bang-bang speed controller whose
-//! negative throttle brakes).
+//! A pure-pursuit driver with a friction-limited speed profile (see [`PurePursuit`]).
 
 use av_scenario::{ClosedPath, PathError, Pose2};
 use nalgebra::{Point2, Vector2};
@@ -44,7 +15,7 @@ const G: f64 = 9.81;
 pub struct PurePursuitConfig {
     /// Wheelbase, m (F1TENTH: 0.324, PARAMETERS.md).
     pub wheelbase: f64,
-    /// Steer angle at full command, rad (F1TENTH: 0.5236).
+    /// Steer angle at full command, rad (F1TENTH: 0.5236 = π/6, PARAMETERS.md).
     pub max_steer: f64,
     /// Shortest lookahead, m (0.7).
     pub lookahead_min: f64,
@@ -97,7 +68,7 @@ impl Default for PurePursuitConfig {
     fn default() -> Self {
         Self {
             wheelbase: 0.324,
-            max_steer: 0.5236,
+            max_steer: std::f64::consts::FRAC_PI_6,
             lookahead_min: 0.7,
             lookahead_max: 2.5,
             lookahead_time: 0.25,
@@ -172,8 +143,39 @@ impl PursuitCommand {
     }
 }
 
-/// A pure-pursuit driver following a closed line with a friction-limited speed profile (see the
-/// [module docs](self)).
+/// A pure-pursuit driver following a closed line (a centerline or raceline) with a
+/// friction-limited speed profile: the racing study's baseline lap time and, with noise and a
+/// deliberately sub-optimal line, the source of demonstration laps.
+///
+/// # Steering (pure pursuit, Coulter 1992)
+///
+/// The car (reference point: rear-axle centre, wheelbase `W`) aims at the point of the line a
+/// lookahead `L_d = clamp(t_L·v, L_min, L_max)` ahead of its nearest point. With `α` the bearing of
+/// that point in the car frame and `ℓ` its distance, the steer angle is
+///
+/// δ = atan(2·W·sin α / ℓ),
+///
+/// normalised by the steering limit and clamped to [−1, 1] (positive = left).
+///
+/// # Speed
+///
+/// The speed profile on the line is limited by the friction circle in corners and by the
+/// acceleration and braking limits along the line:
+///
+/// v_max(s) = min(v_cap, √(μ·g / |κ(s)|)),
+/// then backwards: v_i ≤ √(v_{i+1}² + 2·a_brake·Δs), and forwards: v_i ≤ √(v_{i−1}² + 2·a_accel·Δs),
+///
+/// each pass run twice round the closed loop so that it wraps. The throttle is a feedforward plus
+/// a P controller on the **measured** speed,
+///
+/// u = v*/v_top + k_p·(v* − v̂),
+///
+/// clamped to [−1, 1]: the feedforward is right for a drive whose throttle sets a no-load speed
+/// u·v_top (a DC motor's back-EMF), and the feedback makes it work as well on a torque-limited
+/// drive with a hard top-speed cut-off (there it becomes a bang-bang speed controller whose
+/// negative throttle brakes).
+///
+/// # Example
 ///
 /// ```
 /// use av_marl::{PurePursuit, PurePursuitConfig};
@@ -426,7 +428,7 @@ fn curvatures(points: &[Point2<f64>], w: usize) -> Vec<f64> {
         .collect()
 }
 
-/// The friction-circle, braking- and acceleration-limited speed profile (module docs).
+/// The friction-circle, braking- and acceleration-limited speed profile (see [`PurePursuit`]).
 fn speed_profile(curvature: &[f64], ds: f64, c: &PurePursuitConfig) -> Vec<f64> {
     let n = curvature.len();
     let cap = c.max_speed * c.speed_scale;
@@ -517,7 +519,10 @@ mod tests {
         assert!(left.steer > 0.0);
         // Inside, heading into the circle: steer right (back out to the line).
         d.reset();
-        let right = d.control(&Pose2::new(4.5, 0.0, std::f64::consts::FRAC_PI_2 + 0.5), 2.0);
+        let right = d.control(
+            &Pose2::new(4.5, 0.0, std::f64::consts::FRAC_PI_2 + 0.5),
+            2.0,
+        );
         assert!(right.steer < 0.0);
         // Too fast: less than the feedforward; too slow: more; on target: the feedforward.
         let pose = Pose2::new(5.0, 0.0, 1.57);

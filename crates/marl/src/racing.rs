@@ -1,79 +1,5 @@
 //! The racing environment: F1TENTH cars head to head on a race track (the paper's "Competitive
 //! Multi-Agent Scenario").
-//!
-//! # Observation
-//!
-//! o_t^i = [v_t^i, m_t^i] ∈ R^{1 + beams} (R^28 by default), `f32`:
-//!
-//! * `v` — the car's forward speed as its rear-wheel encoders estimate it
-//!   ([`CarReadings::speed`](crate::CarReadings::speed), m/s), not the true speed;
-//! * `m` — the LIDAR ranges, m: 27 beams evenly over −135°..+135° (13 per side and one straight
-//!   ahead), to 10 m, a miss reading 10 m (PARAMETERS.md, "racing in the code"). Beams are cast
-//!   from the F1TENTH LIDAR mount (0.2733, 0, 0.096) m against the track walls **and the other
-//!   cars' footprint boxes** (0.50 × 0.27 m), not against the ego car. Unlike the Hokuyo preset,
-//!   there is no range floor: a wall 3 cm away reads 3 cm (the original's Unity ray casts had none,
-//!   and a policy should not see a wall it is touching as open space).
-//!
-//! The LIDAR scans at 40 Hz on the physics clock ([`UpdateClock`] phase, so at 0.01 s physics steps
-//! it fires at t = 0, 0.03, 0.05, 0.08, 0.10, …) and the observation holds its last scan between
-//! scans; a car that restarts scans at once.
-//!
-//! # Action
-//!
-//! `MultiDiscrete([3, 3])`: throttle index into [`THROTTLE_LEVELS`] = {0.1, 0.5, 1.0} and steer
-//! index into [`STEER_LEVELS`] = {−1, 0, 1} (positive steers left), held through
-//! [`Car::drive`] for `decision_period / physics_dt` physics steps (0.02 s / 0.01 s = 2).
-//! [`RacingEnv::step_controls`] takes continuous (throttle, steer) instead, for scripted drivers.
-//!
-//! # Reward
-//!
-//! Per decision, with the default [`RacingRewards`]:
-//!
-//! r_t = 0.01·(gates passed) + 0.1·(laps completed) + 0.7·(new best laps) − 1·[collision]
-//!       + 0.01·v_t·[no collision]
-//!
-//! All terms that occur in the same step **add**: a step that passes gate A, completes a lap and
-//! sets a best lap earns 0.01 + 0.1 + 0.7 + 0.01·v. The speed term is the "otherwise" of the paper:
-//! it is paid on every step that does not end in a collision; a collision step pays −1 plus any gate
-//! or lap earned in that step. (The original's Unity code set the reward with overwrite semantics,
-//! so a checkpoint passed on the same step as the speed reward was lost; ours is not.)
-//!
-//! * Gates are the track's 19 checkpoints A..S ([`Checkpoints`](av_scenario::Checkpoints)),
-//!   counted in order by the scenario crate's [`LapCounter`]; gate A (the start/finish line) counts
-//!   every time it is passed, including the first crossing after the start.
-//! * Lap counting cannot be gamed: a gate pays only when the car's in-order gate count exceeds its
-//!   highest so far in the episode, so backing over a gate and passing it again, driving backwards
-//!   round the track or cutting the infield pays nothing, and a lap pays once.
-//! * A lap is timed from the car's crossing of gate A to its next in-order crossing, to the physics
-//!   step (0.01 s). A **new best lap** beats every earlier lap of that car since the last
-//!   [`ParallelEnv::reset`] (across its episodes); the first lap is a new best.
-//! * v_t is the car's true forward speed, m/s (the body's, as the original read its rigid body's
-//!   velocity), not the encoder estimate of the observation: at full throttle the wheels spin well
-//!   ahead of the car, and wheel spin should not pay.
-//!
-//! # Episodes
-//!
-//! * A collision with a wall or another car (the scenario crate's [`CollisionWorld`], checked
-//!   after every physics step) ends the car's episode (`terminated`); a car that collides is held
-//!   still for the rest of that decision. Both cars of a car–car collision terminate.
-//! * The per-episode time limit (`time_limit_s`, 60 s = 3000 decisions by default) truncates.
-//! * With `one_lap_episodes` (the original's setting), completing a lap also terminates.
-//! * **Respawn.** After a collision or a truncation the car restarts at rest in its own start-grid
-//!   slot, behind the line, with a fresh lap counter; if another car's footprint is within 0.8 m of
-//!   that slot, the next slots further back on the grid (same phase shift, alternating sides) are
-//!   tried in turn. After a one-lap termination the car is **not** moved: it is on the line, where
-//!   its next lap starts, and its next episode continues from there (a flying lap).
-//!
-//! # Metrics
-//!
-//! When a car's episode ends, its [`EpisodeStats::metrics`] hold `laps`, `checkpoints` (gates
-//! passed in order), `last_lap_s` and `best_lap_s` (of the episode, only if a lap was completed),
-//! `collision`, `collision_wall`, `collision_opponent` (0 or 1), `position` (1 = leading, by race
-//! distance), `overtakes` (times the car went from behind another car to ahead of it, neither
-//! having just restarted) and `distance_m` (along the centerline, net).
-//!
-//! Race distance is the arc length driven along the centerline since the car's episode began, from
-//! its start slot's (negative) arc length; a restarted car falls back in the order.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -128,7 +54,7 @@ impl TrackSource {
     }
 }
 
-/// Reward terms (see the [module docs](self) for how they combine).
+/// Reward terms (see [`RacingEnv`] for how they combine).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct RacingRewards {
@@ -422,6 +348,11 @@ impl CarBox {
         }
     }
 
+    /// Radius of the circle around the centre that holds the box.
+    fn bounding_radius(&self) -> f64 {
+        (self.half_length * self.half_length + self.half_width * self.half_width).sqrt()
+    }
+
     /// Slab test in the box frame; a ray starting inside reads 0.
     fn cast(&self, origin: Point2<f64>, direction: Vector2<f64>, max_range: f64) -> Option<f64> {
         let rel = origin - self.center;
@@ -481,8 +412,86 @@ impl RayCast2d for LidarView<'_> {
     }
 }
 
-/// The racing environment (see the [module docs](self)): `cars` F1TENTH cars, car `i` being agent
-/// `car_i` with policy `i`.
+/// The racing environment (the paper's "Competitive Multi-Agent Scenario"): `cars` F1TENTH cars
+/// head to head, car `i` being agent `car_i` with policy `i`.
+///
+/// # Observation
+///
+/// o_t^i = [v_t^i, m_t^i] ∈ R^{1 + beams} (R^28 by default), `f32`:
+///
+/// * `v` — the car's forward speed as its rear-wheel encoders estimate it
+///   ([`CarReadings::speed`](crate::CarReadings::speed), m/s), not the true speed;
+/// * `m` — the LIDAR ranges, m: 27 beams evenly over −135°..+135° (13 per side and one straight
+///   ahead), to 10 m, a miss reading 10 m (PARAMETERS.md, "racing in the code"). Beams are cast
+///   from the F1TENTH LIDAR mount (0.2733, 0, 0.096) m against the track walls **and the other
+///   cars' footprint boxes** (0.50 × 0.27 m), not against the ego car. Unlike the Hokuyo preset,
+///   there is no range floor: a wall 3 cm away reads 3 cm (the original's Unity ray casts had none,
+///   and a policy should not see a wall it is touching as open space).
+///
+/// The LIDAR scans at 40 Hz on the physics clock ([`UpdateClock`] phase, so at 0.01 s physics steps
+/// it fires at t = 0, 0.03, 0.05, 0.08, 0.10, …) and the observation holds its last scan between
+/// scans; a car that restarts scans at once.
+///
+/// # Action
+///
+/// `MultiDiscrete([3, 3])`: throttle index into [`THROTTLE_LEVELS`] = {0.1, 0.5, 1.0} and steer
+/// index into [`STEER_LEVELS`] = {−1, 0, 1} (positive steers left), held through
+/// [`Car::drive`] for `decision_period / physics_dt` physics steps (0.02 s / 0.01 s = 2).
+/// [`RacingEnv::step_controls`] takes continuous (throttle, steer) instead, for scripted drivers.
+///
+/// # Reward
+///
+/// Per decision, with the default [`RacingRewards`]:
+///
+/// ```text
+/// r_t = 0.01·(gates passed) + 0.1·(laps completed) + 0.7·(new best laps) − 1·[collision]
+///       + 0.01·v_t·[no collision]
+/// ```
+///
+/// All terms that occur in the same step **add**: a step that passes gate A, completes a lap and
+/// sets a best lap earns 0.01 + 0.1 + 0.7 + 0.01·v. The speed term is the "otherwise" of the paper:
+/// it is paid on every step that does not end in a collision; a collision step pays −1 plus any gate
+/// or lap earned in that step. (The original's Unity code set the reward with overwrite semantics,
+/// so a checkpoint passed on the same step as the speed reward was lost; ours is not.)
+///
+/// * Gates are the track's 19 checkpoints A..S ([`Checkpoints`](av_scenario::Checkpoints)),
+///   counted in order by the scenario crate's [`LapCounter`]; gate A (the start/finish line) counts
+///   every time it is passed, including the first crossing after the start.
+/// * Lap counting cannot be gamed: a gate pays only when the car's in-order gate count exceeds its
+///   highest so far in the episode, so backing over a gate and passing it again, driving backwards
+///   round the track or cutting the infield pays nothing, and a lap pays once.
+/// * A lap is timed from the car's crossing of gate A to its next in-order crossing, to the physics
+///   step (0.01 s). A **new best lap** beats every earlier lap of that car since the last
+///   [`ParallelEnv::reset`] (across its episodes); the first lap is a new best.
+/// * v_t is the car's true forward speed, m/s (the body's, as the original read its rigid body's
+///   velocity), not the encoder estimate of the observation: at full throttle the wheels spin well
+///   ahead of the car, and wheel spin should not pay.
+///
+/// # Episodes
+///
+/// * A collision with a wall or another car (the scenario crate's [`CollisionWorld`], checked
+///   after every physics step) ends the car's episode (`terminated`); a car that collides is held
+///   still for the rest of that decision. Both cars of a car–car collision terminate.
+/// * The per-episode time limit (`time_limit_s`, 60 s = 3000 decisions by default) truncates.
+/// * With `one_lap_episodes` (the original's setting), completing a lap also terminates.
+/// * **Respawn.** After a collision or a truncation the car restarts at rest in its own start-grid
+///   slot, behind the line, with a fresh lap counter; if another car's footprint is within 0.8 m of
+///   that slot, the next slots further back on the grid (same phase shift, alternating sides) are
+///   tried in turn. After a one-lap termination the car is **not** moved: it is on the line, where
+///   its next lap starts, and its next episode continues from there (a flying lap).
+///
+/// # Metrics
+///
+/// When a car's episode ends, its [`EpisodeStats::metrics`] hold `laps`, `checkpoints` (gates
+/// passed in order), `last_lap_s` and `best_lap_s` (of the episode, only if a lap was completed),
+/// `collision`, `collision_wall`, `collision_opponent` (0 or 1), `position` (1 = leading, by race
+/// distance), `overtakes` (times the car went from behind another car to ahead of it, neither
+/// having just restarted) and `distance_m` (along the centerline, net).
+///
+/// Race distance is the arc length driven along the centerline since the car's episode began, from
+/// its start slot's (negative) arc length; a restarted car falls back in the order.
+///
+/// # Example
 ///
 /// ```
 /// use av_marl::{ParallelEnv, RacingConfig, RacingEnv};
@@ -865,7 +874,7 @@ impl RacingEnv {
         car.step.gates += 1;
         car.episode.gates += 1;
         // Gate A is passed at counts 1, n + 1, 2n + 1, …
-        if (passed - 1) % checkpoints.len() as u64 == 0 {
+        if (passed - 1).is_multiple_of(checkpoints.len() as u64) {
             if passed > 1
                 && let Some(start) = car.lap_start
             {
@@ -910,8 +919,12 @@ impl RacingEnv {
                 self.count_gates(i, from, self.poses[i].position(), t);
             }
             self.time = t;
-            self.collisions
-                .check(&self.footprints, &self.poses, &mut self.contacts);
+            if self.may_collide() {
+                self.collisions
+                    .check(&self.footprints, &self.poses, &mut self.contacts);
+            } else {
+                self.contacts.clear();
+            }
             for c in &self.contacts {
                 match *c {
                     Collision::Wall { car, .. } => {
@@ -1026,6 +1039,32 @@ impl RacingEnv {
         }
     }
 
+    /// Whether any car may touch a wall or another car: a cheap test on the distance field and the
+    /// cars' bounding circles, so that the exact contact query runs only near walls and cars.
+    fn may_collide(&self) -> bool {
+        let n = self.boxes.len();
+        for i in 0..n {
+            if !self.clear_of_walls(&self.boxes[i]) {
+                return true;
+            }
+            for j in i + 1..n {
+                let reach = self.boxes[i].bounding_radius() + self.boxes[j].bounding_radius();
+                if (self.boxes[i].center - self.boxes[j].center).norm_squared() <= reach * reach {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
+    /// Whether a car box is certainly clear of the walls: the field's clearance at its centre
+    /// exceeds its bounding radius plus two cells (the bilinear field is within about 1.5 cells of
+    /// the true distance to the zero level set) plus the walls' simplification tolerance.
+    fn clear_of_walls(&self, b: &CarBox) -> bool {
+        let margin = 2.0 * self.track.grid().resolution() + self.track.walls().tolerance();
+        self.track.clearance(b.center) > b.bounding_radius() + margin
+    }
+
     /// The first grid slot, from car `i`'s own backwards, that no other car is near.
     fn respawn_slot(&self, i: usize) -> (TrackPose, f64) {
         let n = self.cars.len();
@@ -1038,7 +1077,7 @@ impl RacingEnv {
         for k in 0..(2 * n + 4) {
             let slot = i + k * n.max(2);
             let s = grid.first_s - slot as f64 * grid.spacing;
-            let d = if slot % 2 == 0 {
+            let d = if slot.is_multiple_of(2) {
                 grid.lateral_offset
             } else {
                 -grid.lateral_offset
@@ -1120,6 +1159,31 @@ mod tests {
             b.cast(Point2::new(2.0, 0.0), Vector2::new(0.0, 1.0), 10.0),
             Some(0.0)
         );
+    }
+
+    #[test]
+    fn the_wall_early_out_never_hides_a_contact() {
+        use rand::Rng;
+        let env = RacingEnv::new(RacingConfig::default()).unwrap();
+        let mut world = env.collisions.clone();
+        let footprint = [Footprint::f1tenth()];
+        let mut contacts = Vec::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let path = env.track.centerline();
+        let (mut skipped, mut touching) = (0, 0);
+        for _ in 0..20_000 {
+            let s = rng.random_range(0.0..path.length());
+            let d = rng.random_range(-1.0..1.0);
+            let mut pose = path.pose_at(s, d);
+            pose.yaw += rng.random_range(-1.5..1.5);
+            world.check(&footprint, &[pose], &mut contacts);
+            let clear = env.clear_of_walls(&CarBox::of(&footprint[0], &pose));
+            touching += usize::from(!contacts.is_empty());
+            skipped += usize::from(clear);
+            assert!(!clear || contacts.is_empty(), "{pose:?}");
+        }
+        // Both cases occur often, so the test exercises the margin.
+        assert!(skipped > 2_000 && touching > 2_000, "{skipped} {touching}");
     }
 
     #[test]

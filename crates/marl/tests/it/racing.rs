@@ -73,7 +73,13 @@ fn rectangle_track() -> Arc<Track> {
     }
     let grid = OccupancyGrid::from_values(w, h, res, origin, data).unwrap();
     // The centerline: the rectangle through the corridors' middles, counter-clockwise from (15, 1).
-    let corners = [(29.0, 1.0), (29.0, 11.0), (1.0, 11.0), (1.0, 1.0), (15.0, 1.0)];
+    let corners = [
+        (29.0, 1.0),
+        (29.0, 11.0),
+        (1.0, 11.0),
+        (1.0, 1.0),
+        (15.0, 1.0),
+    ];
     let mut points = Vec::new();
     let mut at: Point2<f64> = Point2::new(15.0, 1.0);
     for (x, y) in corners {
@@ -129,8 +135,13 @@ fn ray_segment(o: Point2<f64>, d: Vector2<f64>, a: Point2<f64>, b: Point2<f64>) 
 
 /// The four sides of a car's 0.50 × 0.27 m footprint at `pose` (rear overhang 0.08 m).
 fn car_segments(pose: Pose2) -> Vec<(Point2<f64>, Point2<f64>)> {
-    let c = [(-0.08, -0.135), (0.42, -0.135), (0.42, 0.135), (-0.08, 0.135)]
-        .map(|(x, y)| pose.transform_point(Point2::new(x, y)));
+    let c = [
+        (-0.08, -0.135),
+        (0.42, -0.135),
+        (0.42, 0.135),
+        (-0.08, 0.135),
+    ]
+    .map(|(x, y)| pose.transform_point(Point2::new(x, y)));
     (0..4).map(|k| (c[k], c[(k + 1) % 4])).collect()
 }
 
@@ -157,7 +168,10 @@ fn observation_matches_a_hand_built_scene() {
     let mut row = vec![0.0f32; 28];
     env.write_observation(0, &mut row);
 
-    assert_eq!(row[0], 2.5, "speed is the encoder estimate the car was reset to");
+    assert_eq!(
+        row[0], 2.5,
+        "speed is the encoder estimate the car was reset to"
+    );
     let lidar = ego.transform_point(Point2::new(0.2733, 0.0));
     let mut segments = wall_segments();
     segments.extend(car_segments(opponent));
@@ -303,14 +317,17 @@ fn pure_pursuit_laps_the_shared_tracks_without_collision() {
     }
 }
 
-
-
 /// An environment on the rectangle track with car 1 parked out of the way on the upper straight.
 fn scene(config: RacingConfig) -> (RacingEnv, Buffers) {
     let mut env = RacingEnv::with_track(config, rectangle_track()).unwrap();
     let mut b = Buffers::new(&env);
     env.reset(11, &mut b.obs);
-    env.place_car(1, Pose2::new(15.0, 11.0, std::f64::consts::PI), 0.0, LapCounter::new());
+    env.place_car(
+        1,
+        Pose2::new(15.0, 11.0, std::f64::consts::PI),
+        0.0,
+        LapCounter::new(),
+    );
     (env, b)
 }
 
@@ -360,7 +377,10 @@ fn rewards_for_each_event() {
     hold(&mut env, &mut b, 2.0);
     assert_eq!(env.cars()[0].lap_times().len(), 1);
     let first = env.cars()[0].lap_times()[0];
-    assert!((first - 0.01).abs() < 1e-9, "timed to the physics step: {first}");
+    assert!(
+        (first - 0.01).abs() < 1e-9,
+        "timed to the physics step: {first}"
+    );
     assert!((b.rewards[0] - (0.01 + 0.1 + 0.7 + speed_term(&env, 0))).abs() < 1e-6);
 
     // A slower lap: no best-lap bonus.
@@ -387,7 +407,10 @@ fn rewards_for_each_event() {
     assert_eq!(stats.metric("collision_opponent"), Some(0.0));
     assert_eq!(stats.metric("laps"), Some(0.0));
     assert_eq!(stats.length, 1);
-    assert!(b.final_obs[0] > 1.0, "the final observation is the moving car's");
+    assert!(
+        b.final_obs[0] > 1.0,
+        "the final observation is the moving car's"
+    );
     let slot = env.start_slots()[0];
     let p = env.cars()[0].car().pose();
     assert!((p.x - slot.x).abs() < 1e-9 && (p.y - slot.y).abs() < 1e-9);
@@ -405,7 +428,11 @@ fn simultaneous_lap_and_collision_add() {
     env.step_controls(&[[3.0 / 22.88, 0.0], [0.0, 0.0]], b.out())
         .unwrap();
     assert!(b.terminated[0] && b.terminated[1]);
-    assert!((b.rewards[0] - (0.01 + 0.1 + 0.7 - 1.0)).abs() < 1e-6, "{}", b.rewards[0]);
+    assert!(
+        (b.rewards[0] - (0.01 + 0.1 + 0.7 - 1.0)).abs() < 1e-6,
+        "{}",
+        b.rewards[0]
+    );
     assert_eq!(b.rewards[1], -1.0);
     for i in 0..2 {
         let stats = b.infos[i].episode.as_ref().unwrap();
@@ -440,7 +467,11 @@ fn backing_over_a_gate_and_passing_it_again_pays_nothing() {
         );
     }
     assert!(unpassed, "the car backed over gate B");
-    assert_eq!(env.cars()[0].lap_counter().gates_passed(), 2, "and passed it again");
+    assert_eq!(
+        env.cars()[0].lap_counter().gates_passed(),
+        2,
+        "and passed it again"
+    );
     assert!(env.cars()[0].car().pose().x > 19.5);
 }
 
@@ -495,7 +526,11 @@ fn rollout(threads: usize, copies: usize, steps: usize) -> (Vec<u32>, usize) {
             let batch = runner.policy_mut(p);
             for a in batch.discrete_actions.chunks_mut(2) {
                 // Mostly gentle throttle and straight ahead, so that episodes last a while.
-                a[0] = if rng.random::<f64>() < 0.8 { 0 } else { rng.random_range(0..3) };
+                a[0] = if rng.random::<f64>() < 0.8 {
+                    0
+                } else {
+                    rng.random_range(0..3)
+                };
                 a[1] = rng.random_range(0..3);
             }
         }
@@ -527,5 +562,8 @@ fn same_seed_same_trajectories_with_one_and_two_threads() {
     env.reset(0, &mut b.obs);
     assert!(env.step(Actions::discrete(&[3, 0, 0, 0]), b.out()).is_err());
     assert!(env.step(Actions::discrete(&[0, 0]), b.out()).is_err());
-    assert!(env.step_controls(&[[f64::NAN, 0.0], [0.0, 0.0]], b.out()).is_err());
+    assert!(
+        env.step_controls(&[[f64::NAN, 0.0], [0.0, 0.0]], b.out())
+            .is_err()
+    );
 }
