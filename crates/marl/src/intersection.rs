@@ -2,7 +2,8 @@
 //! Multi-Agent Scenario").
 
 use av_scenario::{
-    Arm, Collision, CollisionWorld, Footprint, Intersection, IntersectionConfig, Lane, Movement,
+    Arm, Collision, CollisionWorld, Footprint, GoalRegion, Intersection, IntersectionConfig, Lane,
+    Movement,
     Route, RouteId, wrap_angle,
 };
 use av_vehicle_dynamics::Pose2 as VehiclePose;
@@ -247,7 +248,9 @@ struct CarSlot {
 ///   estimates. The goal is the centre of the route's goal region. Units: m, rad, m/s.
 /// * Action: steering {−1, 0, 1} as `Discrete(3)` (index 0, 1, 2), throttle fixed; or the
 ///   two-branch variant ([`ThrottleMode::TwoBranch`]).
-/// * Reward: +1 on reaching the goal region (the rear-axle centre inside it); `−0.425·‖g‖` on a
+/// * Reward: +1 on arriving: the rear-axle centre reaches the far end of the exit arm, in the route's
+///   goal region widened to both outgoing lanes (a car that turns into the neighbouring outgoing
+///   lane has still crossed the intersection; crossing the lane divider later is a violation); `−0.425·‖g‖` on a
 ///   collision with a peer or the road edge or on a lane violation (‖g‖ the distance to the goal
 ///   then), which ends that car's episode; otherwise 0, plus the optional dense shaping, which
 ///   adds to whatever else the step gives. Events in one step do not add up: a collision (with a
@@ -271,6 +274,8 @@ pub struct IntersectionEnv {
     poses: Vec<av_scenario::Pose2>,
     contacts: Vec<Collision>,
     outcomes: Vec<Option<Outcome>>,
+    /// The goal region of each route widened to both outgoing lanes of its exit arm.
+    arrivals: Vec<GoalRegion>,
     /// Forbidden boundaries of each route with their bounding boxes, for a cheap lane pre-check.
     forbidden: Vec<Vec<(Point2<f64>, Point2<f64>)>>,
     physics_steps: usize,
@@ -371,6 +376,11 @@ impl IntersectionEnv {
             })
             .collect();
         let goals = routes.iter().map(|r| r.goal.center).collect();
+        let lane_width = config.intersection.lane_width;
+        let arrivals = routes
+            .iter()
+            .map(|r| both_outgoing_lanes(&r.goal, lane_width))
+            .collect();
         let footprint = config.intersection.footprint;
         let collisions = CollisionWorld::new(intersection.walls().clone());
         let cars = (0..n)
@@ -397,6 +407,7 @@ impl IntersectionEnv {
             poses: vec![av_scenario::Pose2::new(0.0, 0.0, 0.0); n],
             contacts: Vec::new(),
             outcomes: vec![None; n],
+            arrivals,
             forbidden,
             physics_steps,
             rng: ChaCha8Rng::seed_from_u64(0),
@@ -602,7 +613,7 @@ impl IntersectionEnv {
             }
             let route = &self.routes[slot.route];
             let pose = &self.poses[i];
-            if route.goal.contains(pose.position()) {
+            if self.arrivals[slot.route].contains(pose.position()) {
                 outcomes[i] = Some(Outcome::Success);
                 continue;
             }
@@ -680,6 +691,18 @@ impl IntersectionEnv {
                 }
                 Some(Outcome::Timeout) | None => 0.0,
             }
+    }
+}
+
+/// A goal region in one outgoing lane, widened to both outgoing lanes of its arm (the half of the
+/// arm on the same side of the centre line, which runs through the origin).
+fn both_outgoing_lanes(goal: &GoalRegion, lane_width: f64) -> GoalRegion {
+    let left = Vector2::new(-goal.yaw.sin(), goal.yaw.cos());
+    let offset = left.dot(&goal.center.coords);
+    GoalRegion {
+        center: goal.center + left * (lane_width.copysign(offset) - offset),
+        half_width: lane_width,
+        ..*goal
     }
 }
 
