@@ -17,7 +17,8 @@ pub struct PurePursuitConfig {
     pub wheelbase: f64,
     /// Steer angle at full command, rad (F1TENTH: 0.5236 = π/6, PARAMETERS.md).
     pub max_steer: f64,
-    /// Shortest lookahead, m (0.7).
+    /// Shortest lookahead, m (1.3: shorter lookaheads track Porto's tightest bend too closely for
+    /// the discretised driver, whose lowest throttle holds about 2.3 m/s there; 1.15–1.5 m work).
     pub lookahead_min: f64,
     /// Longest lookahead, m (2.5).
     pub lookahead_max: f64,
@@ -69,7 +70,7 @@ impl Default for PurePursuitConfig {
         Self {
             wheelbase: 0.324,
             max_steer: std::f64::consts::FRAC_PI_6,
-            lookahead_min: 0.7,
+            lookahead_min: 1.3,
             lookahead_max: 2.5,
             lookahead_time: 0.25,
             friction: 0.3,

@@ -567,3 +567,81 @@ fn same_seed_same_trajectories_with_one_and_two_threads() {
             .is_err()
     );
 }
+
+#[test]
+fn discretised_pure_pursuit_laps_porto_through_the_action_space() {
+    // Two cars on the grid, each driven by its own discretised pure-pursuit driver through the
+    // environment's MultiDiscrete actions (the form demonstrations are recorded in). Car 1 starts
+    // 1 m behind and both hold the same line, so this also checks that the follower does not run
+    // into the leader at these speeds.
+    let track = Arc::new(Track::porto().unwrap());
+    let mut env = env_on(&track, 2);
+    let mut drivers: Vec<PurePursuit> = (0..2)
+        .map(|_| PurePursuit::new(track.centerline(), PurePursuitConfig::default()).unwrap())
+        .collect();
+    let mut b = Buffers::new(&env);
+    env.reset(1, &mut b.obs);
+    let mut actions = [0usize; 4];
+    let mut ended = 0;
+    for _ in 0..2000 {
+        for (i, driver) in drivers.iter_mut().enumerate() {
+            let car = env.cars()[i].car();
+            let p = car.pose();
+            let command = driver.control(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed);
+            actions[2 * i..2 * i + 2].copy_from_slice(&command.discretize(0.1));
+        }
+        env.step(Actions::discrete(&actions), b.out()).unwrap();
+        ended += b.terminated.iter().filter(|&&t| t).count();
+    }
+    let laps: Vec<Vec<f64>> = env.cars().iter().map(|c| rounded(c.lap_times())).collect();
+    println!("Porto, discretised pure pursuit, 40 s: laps {laps:?} s");
+    assert_eq!(ended, 0, "no collision");
+    assert!(laps.iter().all(|l| l.len() >= 2), "{laps:?}");
+}
+
+#[test]
+fn noisy_sub_optimal_demonstration_laps_are_slower_but_clean() {
+    // The demonstration driver: steer and throttle noise from a seeded generator, and a line that
+    // swings wide in corners and apexes late. It still laps Porto without a collision, more slowly
+    // than the clean driver.
+    let track = Arc::new(Track::porto().unwrap());
+    let config = PurePursuitConfig {
+        steer_noise: 0.2,
+        throttle_noise: 0.05,
+        corner_offset: 0.1,
+        apex_delay: 0.3,
+        ..PurePursuitConfig::default()
+    };
+    let lap = |config: PurePursuitConfig, seed: u64| {
+        let mut env = env_on(&track, 1);
+        let mut driver = PurePursuit::new(track.centerline(), config).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut b = Buffers::new(&env);
+        env.reset(seed, &mut b.obs);
+        let mut actions = Vec::new();
+        let mut collisions = 0;
+        while env.cars()[0].lap_times().len() < 2 && env.time() < 60.0 {
+            let car = env.cars()[0].car();
+            let p = car.pose();
+            let command =
+                driver.control_noisy(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed, &mut rng);
+            let a = command.discretize(0.1);
+            actions.extend(a);
+            env.step(Actions::discrete(&a), b.out()).unwrap();
+            collisions += usize::from(b.terminated[0]);
+        }
+        (env.cars()[0].lap_times().to_vec(), collisions, actions)
+    };
+    let (clean, _, _) = lap(PurePursuitConfig::default(), 1);
+    let (noisy, collisions, actions) = lap(config, 1);
+    let (_, _, again) = lap(config, 1);
+    println!(
+        "Porto demonstration laps {:?} s (clean {:?} s)",
+        rounded(&noisy),
+        rounded(&clean)
+    );
+    assert_eq!(collisions, 0);
+    assert_eq!(noisy.len(), 2);
+    assert!(noisy[1] > clean[1], "{noisy:?} vs {clean:?}");
+    assert_eq!(actions, again, "same seed, same demonstration");
+}
