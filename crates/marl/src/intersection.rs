@@ -3,8 +3,7 @@
 
 use av_scenario::{
     Arm, Collision, CollisionWorld, Footprint, GoalRegion, Intersection, IntersectionConfig, Lane,
-    Movement,
-    Route, RouteId, wrap_angle,
+    Movement, Route, RouteId, wrap_angle,
 };
 use av_vehicle_dynamics::Pose2 as VehiclePose;
 use nalgebra::{Point2, Vector2};
