@@ -44,7 +44,7 @@ fn main() {
 }
 
 fn mode(args: &Args) -> Result<IntersectionMode, CliError> {
-    match args.value("--mode")?.unwrap_or("multi") {
+    match args.value("--mode")?.unwrap_or("single") {
         "single" => Ok(IntersectionMode::SingleAgent),
         "multi" => Ok(IntersectionMode::MultiAgent),
         other => Err(CliError(format!(
