@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use av_scenario::{
-    Collision, CollisionWorld, Footprint, LapCounter, Pose2 as TrackPose, ProgressTracker,
-    StartGrid, Track, TrackError,
+    Collision, CollisionWorld, Footprint, LapCounter, OccupancyGrid, Pose2 as TrackPose,
+    ProgressTracker, StartGrid, Track, TrackError, TrackOptions, read_centerline_csv,
 };
 use av_sensors::{Lidar2d, LidarConfig, RayCast2d, SegmentGrid, SensorError, UpdateClock};
 use av_vehicle_dynamics::Pose2;
@@ -39,6 +39,15 @@ pub enum TrackSource {
         /// The track's name.
         name: String,
     },
+    /// Any map_server map (YAML + image) with, optionally, a centerline CSV (`x, y, w_tr_right,
+    /// w_tr_left`, as f1tenth_racetracks writes it); without one the centerline is derived from
+    /// the map ([`Track::from_map`]).
+    Files {
+        /// The map's YAML file.
+        map_yaml: PathBuf,
+        /// The centerline CSV, if any.
+        centerline_csv: Option<PathBuf>,
+    },
 }
 
 impl TrackSource {
@@ -50,6 +59,23 @@ impl TrackSource {
         match self {
             TrackSource::Porto => Track::porto(),
             TrackSource::F1tenth { dir, name } => Track::load_f1tenth(dir, name),
+            TrackSource::Files {
+                map_yaml,
+                centerline_csv,
+            } => {
+                let name = map_yaml
+                    .file_stem()
+                    .map_or_else(|| "track".to_string(), |s| s.to_string_lossy().into_owned());
+                let grid = OccupancyGrid::load(map_yaml)?;
+                let options = TrackOptions::default();
+                match centerline_csv {
+                    Some(csv) => {
+                        let centerline = read_centerline_csv(csv)?;
+                        Track::from_map_and_centerline(&name, grid, &centerline, &options)
+                    }
+                    None => Track::from_map(&name, grid, &options),
+                }
+            }
         }
     }
 }

@@ -645,3 +645,51 @@ fn noisy_sub_optimal_demonstration_laps_are_slower_but_clean() {
     assert!(noisy[1] > clean[1], "{noisy:?} vs {clean:?}");
     assert_eq!(actions, again, "same seed, same demonstration");
 }
+
+#[test]
+fn overtakes_and_race_position_are_reported() {
+    let (mut env, mut b) = scene(RacingConfig {
+        time_limit_s: 2.0,
+        ..RacingConfig::default()
+    });
+    // Two lanes of the lower straight: car 1 ahead at 1 m/s in the right lane, car 0 2 m behind
+    // at 3 m/s in the left lane; both hold their speed and go straight for 2 s (the time limit).
+    env.place_car(1, Pose2::new(10.0, 0.6, 0.0), 1.0, LapCounter::new());
+    env.place_car(0, Pose2::new(8.0, 1.4, 0.0), 3.0, LapCounter::new());
+    assert_eq!((env.position(0), env.position(1)), (2, 1));
+    for _ in 0..100 {
+        env.step_controls(&[[3.0 / 22.88, 0.0], [1.0 / 22.88, 0.0]], b.out())
+            .unwrap();
+        assert!(!b.terminated[0] && !b.terminated[1]);
+    }
+    assert!(b.truncated[0] && b.truncated[1]);
+    let (a, c) = (
+        b.infos[0].episode.as_ref().unwrap(),
+        b.infos[1].episode.as_ref().unwrap(),
+    );
+    assert_eq!(a.metric("overtakes"), Some(1.0));
+    assert_eq!(a.metric("position"), Some(1.0));
+    assert_eq!(c.metric("overtakes"), Some(0.0));
+    assert_eq!(c.metric("position"), Some(2.0));
+    let driven = a.metric("distance_m").unwrap();
+    assert!((driven - 6.0).abs() < 0.5, "{driven}");
+}
+
+#[test]
+fn a_track_from_files_matches_the_f1tenth_loader() {
+    let Some((name, dir)) = shared_tracks().into_iter().next() else {
+        println!("skipped: no f1tenth_racetracks tracks in ../shared/tracks");
+        return;
+    };
+    let source = av_marl::TrackSource::Files {
+        map_yaml: dir.join(format!("{name}_map.yaml")),
+        centerline_csv: Some(dir.join(format!("{name}_centerline.csv"))),
+    };
+    let from_files = source.load().unwrap();
+    let reference = Track::load_f1tenth(&dir, &name).unwrap();
+    assert_eq!(from_files.lap_length(), reference.lap_length());
+    assert_eq!(
+        from_files.checkpoints().gates(),
+        reference.checkpoints().gates()
+    );
+}
