@@ -327,7 +327,7 @@ impl RaceCar {
         &self.laps
     }
 
-    /// Laps completed since the last reset (all episodes).
+    /// Lap times, s, of every lap completed since the last reset (all episodes), in order.
     pub fn lap_times(&self) -> &[f64] {
         &self.lap_times
     }

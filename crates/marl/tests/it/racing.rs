@@ -693,3 +693,47 @@ fn a_track_from_files_matches_the_f1tenth_loader() {
         reference.checkpoints().gates()
     );
 }
+
+#[test]
+fn the_lidar_holds_its_scan_between_40_hz_scans() {
+    let (mut env, mut b) = scene(RacingConfig::default());
+    // Driving along the lower straight at 3 m/s towards the far wall, 30° off the axis, so every
+    // scan differs from the last.
+    env.place_car(0, Pose2::new(8.0, 1.0, 0.3), 3.0, LapCounter::new());
+    let mut row = vec![0.0f32; 28];
+    env.write_observation(0, &mut row);
+    let first = row[1..].to_vec();
+    // Physics steps at t = 0.01, 0.02 (no scan: the next is due at 0.025 s), then 0.03 (scan) and
+    // 0.04; so the first decision holds the placement's scan and the second has a new one.
+    hold(&mut env, &mut b, 3.0);
+    assert_eq!(b.obs[1..28], first[..], "held");
+    assert_ne!(b.obs[0], 0.0);
+    hold(&mut env, &mut b, 3.0);
+    assert_ne!(b.obs[1..28], first[..], "a new scan at t = 0.03 s");
+}
+
+#[test]
+fn a_restarted_car_avoids_a_car_sitting_in_its_slot() {
+    let (mut env, mut b) = scene(RacingConfig::default());
+    let slot = env.start_slots()[0];
+    env.place_car(1, slot, 0.0, LapCounter::new());
+    env.place_car(
+        0,
+        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
+        2.0,
+        LapCounter::new(),
+    );
+    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.out())
+        .unwrap();
+    assert!(b.terminated[0] && !b.terminated[1]);
+    let (p0, p1) = (env.cars()[0].car().pose(), env.cars()[1].car().pose());
+    let gap = ((p0.x - p1.x).powi(2) + (p0.y - p1.y).powi(2)).sqrt();
+    assert!(gap > 0.8, "restarted {gap} m from the parked car");
+    // Further back on the grid, so behind the line, and on the track.
+    assert!(env.cars()[0].race_distance() < -1.0);
+    assert!(env.track().clearance(Point2::new(p0.x, p0.y)) > 0.2);
+    // And the next step is collision free.
+    env.step_controls(&[[0.0, 0.0], [0.0, 0.0]], b.out())
+        .unwrap();
+    assert!(!b.terminated[0] && !b.terminated[1]);
+}
