@@ -7,7 +7,7 @@
 use std::hint::black_box;
 
 use av_marl::{IntersectionEnv, IntersectionEnvConfig, IntersectionMode, VecRunner};
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_main};
 
 fn runner(mode: IntersectionMode, copies: usize, threads: usize) -> VecRunner<IntersectionEnv> {
     let config = IntersectionEnvConfig {
@@ -50,5 +50,10 @@ fn intersection(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, intersection);
-criterion_main!(benches);
+mod group {
+    //! criterion's generated group function has no doc comment.
+    #![allow(missing_docs)]
+    use super::intersection;
+    criterion::criterion_group!(benches, intersection);
+}
+criterion_main!(group::benches);

@@ -9,7 +9,7 @@ use av_vehicle_dynamics::{
     FrictionCurve, KinematicBicycle, KinematicBicycleParams, SingleTrack, SingleTrackParams,
     Vehicle, VehicleInput, VehicleModel, VehicleParams, WheelInput,
 };
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_main};
 
 /// A cornering, accelerating input: a realistic step, neither at rest nor in a straight line.
 fn cornering_input() -> VehicleInput {
@@ -77,5 +77,10 @@ fn reduced_models(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, friction_curve, full_model, reduced_models);
-criterion_main!(benches);
+mod group {
+    //! criterion's generated group function has no doc comment.
+    #![allow(missing_docs)]
+    use super::{friction_curve, full_model, reduced_models};
+    criterion::criterion_group!(benches, friction_curve, full_model, reduced_models);
+}
+criterion_main!(group::benches);

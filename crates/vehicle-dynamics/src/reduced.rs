@@ -312,9 +312,59 @@ pub struct SingleTrack {
     params: SingleTrackParams,
     /// `[x, y, δ, v, ψ, ψ̇, β]`.
     x: [f64; 7],
+    /// Sine and cosine of `ψ` and of `ψ + β`, kept in step with `x`.
+    trig: Trig,
+    /// `1/(lf + lr)`, `μ·m/(I·l)` and `μ/l`: the derivative's constant factors.
+    inv_lwb: f64,
+    yaw_gain: f64,
+    slip_gain: f64,
     acceleration: Vector3<f64>,
     wheel_angle: f64,
     time: f64,
+}
+
+/// `sin` and `cos` of the heading `ψ` and of the course `ψ + β` of a state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Trig {
+    yaw: (f64, f64),
+    course: (f64, f64),
+}
+
+impl Trig {
+    fn of(x: &[f64; 7]) -> Self {
+        Self {
+            yaw: x[4].sin_cos(),
+            course: (x[4] + x[6]).sin_cos(),
+        }
+    }
+
+    /// The same for a state whose heading and course differ from this one's by `d_yaw` and
+    /// `d_course` (small within an RK4 step).
+    #[inline]
+    fn shifted(&self, d_yaw: f64, d_course: f64) -> Self {
+        Self {
+            yaw: rotate(self.yaw, d_yaw),
+            course: rotate(self.course, d_course),
+        }
+    }
+}
+
+/// `(sin(a + d), cos(a + d))` from `(sin a, cos a)`: angle addition with `sin d`, `cos d` from
+/// their Taylor series when `|d| < 0.25` (truncation error below 1e-13), `sin_cos` otherwise.
+#[inline]
+fn rotate((sin_a, cos_a): (f64, f64), d: f64) -> (f64, f64) {
+    let (sin_d, cos_d) = if d.abs() < 0.25 {
+        let d2 = d * d;
+        let sin_d =
+            d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))));
+        let cos_d = 1.0
+            - d2 / 2.0
+                * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))));
+        (sin_d, cos_d)
+    } else {
+        d.sin_cos()
+    };
+    (sin_a * cos_d + cos_a * sin_d, cos_a * cos_d - sin_a * sin_d)
 }
 
 impl SingleTrack {
@@ -356,9 +406,14 @@ impl SingleTrack {
             p.v_min < p.v_max,
             "must be < v_max",
         )?;
+        let lwb = params.lf + params.lr;
         Ok(Self {
             params,
             x: [0.0; 7],
+            trig: Trig::of(&[0.0; 7]),
+            inv_lwb: 1.0 / lwb,
+            yaw_gain: params.mu * params.m / (params.i * lwb),
+            slip_gain: params.mu / lwb,
             acceleration: Vector3::zeros(),
             wheel_angle: 0.0,
             time: 0.0,
@@ -404,33 +459,38 @@ impl SingleTrack {
 
     /// The time derivative of the state (f1tenth_gym's `vehicle_dynamics_st`), with the constant
     /// factors `μ·m/(I·l)` and `μ/l` hoisted and each angle's sine and cosine taken once.
-    fn derivative(&self, x: &[f64; 7], steer_rate: f64, torque: &TorqueAcceleration) -> [f64; 7] {
+    fn derivative(
+        &self,
+        x: &[f64; 7],
+        trig: &Trig,
+        steer_rate: f64,
+        torque: &TorqueAcceleration,
+    ) -> [f64; 7] {
         let p = &self.params;
         let sv = self.constrain_steering(x[2], steer_rate);
         let a = self.constrain_acceleration(x[3], torque.drive - torque.damping * x[3]);
-        let lwb = p.lf + p.lr;
+        let inv_lwb = self.inv_lwb;
         let (delta, v, yaw_rate, beta) = (x[2], x[3], x[5], x[6]);
         if v.abs() < KINEMATIC_BELOW {
             let tan_d = delta.tan();
-            let (sin_y, cos_y) = x[4].sin_cos();
+            let (sin_y, cos_y) = trig.yaw;
             return [
                 v * cos_y,
                 v * sin_y,
                 sv,
                 a,
-                v / lwb * tan_d,
+                v * inv_lwb * tan_d,
                 // 1/cos²δ = 1 + tan²δ
-                a / lwb * tan_d + v / lwb * (1.0 + tan_d * tan_d) * sv,
+                a * inv_lwb * tan_d + v * inv_lwb * (1.0 + tan_d * tan_d) * sv,
                 0.0,
             ];
         }
         let (g, h, lf, lr) = (p.g, p.h, p.lf, p.lr);
-        let yaw_gain = p.mu * p.m / (p.i * lwb);
-        let slip_gain = p.mu / lwb;
+        let (yaw_gain, slip_gain) = (self.yaw_gain, self.slip_gain);
         let front = p.c_sf * (g * lr - a * h);
         let rear = p.c_sr * (g * lf + a * h);
         let inv_v = 1.0 / v;
-        let (sin_c, cos_c) = (x[4] + beta).sin_cos();
+        let (sin_c, cos_c) = trig.course;
         [
             v * cos_c,
             v * sin_c,
@@ -458,11 +518,12 @@ impl SingleTrack {
 
     /// Velocity of the rear-axle point, world frame.
     fn rear_axle_velocity(&self) -> Vector3<f64> {
-        let (v, yaw, yaw_rate, beta) = (self.x[3], self.x[4], self.x[5], self.x[6]);
+        let (v, yaw_rate) = (self.x[3], self.x[5]);
         let lr = self.params.lr;
+        let ((sin_y, cos_y), (sin_c, cos_c)) = (self.trig.yaw, self.trig.course);
         Vector3::new(
-            v * (yaw + beta).cos() + yaw_rate * lr * yaw.sin(),
-            v * (yaw + beta).sin() - yaw_rate * lr * yaw.cos(),
+            v * cos_c + yaw_rate * lr * sin_y,
+            v * sin_c - yaw_rate * lr * cos_y,
             0.0,
         )
     }
@@ -479,21 +540,30 @@ impl VehicleModel for SingleTrack {
         let h = dt / substeps;
         for _ in 0..substeps as usize {
             let steer_rate = (target - self.x[2]) / h;
-            let x0 = self.x;
-            let k1 = self.derivative(&x0, steer_rate, &torque);
-            let k2 = self.derivative(&axpy(&x0, 0.5 * h, &k1), steer_rate, &torque);
-            let k3 = self.derivative(&axpy(&x0, 0.5 * h, &k2), steer_rate, &torque);
-            let k4 = self.derivative(&axpy(&x0, h, &k3), steer_rate, &torque);
+            let (x0, t0) = (self.x, self.trig);
+            // Each stage's heading and course differ from the step's start by a small angle:
+            // their sines and cosines by angle addition, not four more `sin_cos` calls.
+            let stage = |x: &[f64; 7]| t0.shifted(x[4] - x0[4], x[4] + x[6] - x0[4] - x0[6]);
+            let k1 = self.derivative(&x0, &t0, steer_rate, &torque);
+            let x1 = axpy(&x0, 0.5 * h, &k1);
+            let k2 = self.derivative(&x1, &stage(&x1), steer_rate, &torque);
+            let x2 = axpy(&x0, 0.5 * h, &k2);
+            let k3 = self.derivative(&x2, &stage(&x2), steer_rate, &torque);
+            let x3 = axpy(&x0, h, &k3);
+            let k4 = self.derivative(&x3, &stage(&x3), steer_rate, &torque);
             for k in 0..7 {
                 self.x[k] = x0[k] + h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
             }
+            self.trig = stage(&self.x);
             // The constraint acts on the RK4 stages; clamping the result keeps RK4 from
             // overshooting the limits by a stage's worth of acceleration.
             self.x[3] = apply_brake(self.x[3], torque.brake, h).clamp(p.v_min, p.v_max);
             self.wheel_angle += h * self.x[3] / p.wheel_radius;
         }
-        // Bounded angles keep the trigonometry fast and accurate over long runs.
+        // Bounded angles keep the trigonometry fast and accurate over long runs; the sines and
+        // cosines are refreshed exactly once per step so the angle additions cannot drift.
         self.x[4] = wrap_angle(self.x[4]);
+        self.trig = Trig::of(&self.x);
         self.acceleration = (self.rear_axle_velocity() - before) / dt;
         self.time += dt;
         Ok(())
@@ -524,6 +594,7 @@ impl VehicleModel for SingleTrack {
             0.0,
             0.0,
         ];
+        self.trig = Trig::of(&self.x);
         self.acceleration = Vector3::zeros();
         self.wheel_angle = 0.0;
         self.time = 0.0;
@@ -544,5 +615,20 @@ fn wrap_angle(angle: f64) -> f64 {
     } else {
         let wrapped = angle.rem_euclid(TAU);
         if wrapped > PI { wrapped - TAU } else { wrapped }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn angle_addition_matches_sin_cos(a in -4.0f64..4.0, d in -0.6f64..0.6) {
+            let (s, c) = rotate(a.sin_cos(), d);
+            prop_assert!((s - (a + d).sin()).abs() < 1e-13);
+            prop_assert!((c - (a + d).cos()).abs() < 1e-13);
+        }
     }
 }

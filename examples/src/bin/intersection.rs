@@ -211,10 +211,10 @@ fn eval(args: &Args) -> Result<(), CliError> {
         batch.observations = obs;
         runner.step().map_err(CliError::new)?;
         for info in &runner.policy(0).infos {
-            if let Some(stats) = &info.episode {
-                if window.episodes < episodes {
-                    window.add(stats);
-                }
+            if let Some(stats) = &info.episode
+                && window.episodes < episodes
+            {
+                window.add(stats);
             }
         }
     }
