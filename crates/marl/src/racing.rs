@@ -301,6 +301,8 @@ struct EpisodeCounters {
     last_lap: Option<f64>,
     best_lap: Option<f64>,
     overtakes: u32,
+    /// Race distance driven before this episode began (non-zero only after a one-lap episode).
+    start_distance: f64,
 }
 
 /// What happened to a car during one decision.
@@ -512,7 +514,7 @@ impl RayCast2d for LidarView<'_> {
 /// passed in order), `last_lap_s` and `best_lap_s` (of the episode, only if a lap was completed),
 /// `collision`, `collision_wall`, `collision_opponent` (0 or 1), `position` (1 = leading, by race
 /// distance), `overtakes` (times the car went from behind another car to ahead of it, neither
-/// having just restarted) and `distance_m` (along the centerline, net).
+/// having just restarted) and `distance_m` (driven along the centerline in the episode, net).
 ///
 /// Race distance is the arc length driven along the centerline since the car's episode began, from
 /// its start slot's (negative) arc length; a restarted car falls back in the order.
@@ -1026,7 +1028,10 @@ impl RacingEnv {
                     ("collision_opponent".to_string(), flag(car.collided_car)),
                     ("position".to_string(), position),
                     ("overtakes".to_string(), f64::from(e.overtakes)),
-                    ("distance_m".to_string(), car.progress.total()),
+                    (
+                        "distance_m".to_string(),
+                        car.progress.total() - e.start_distance,
+                    ),
                 ]);
                 out.infos[i].episode = Some(EpisodeStats {
                     length: e.steps,
@@ -1038,7 +1043,11 @@ impl RacingEnv {
                 self.respawn[i] = collided || truncated;
                 if !self.respawn[i] {
                     // One-lap episode over: continue in place with a fresh episode.
-                    self.cars[i].episode = EpisodeCounters::default();
+                    let car = &mut self.cars[i];
+                    car.episode = EpisodeCounters {
+                        start_distance: car.progress.total(),
+                        ..EpisodeCounters::default()
+                    };
                 }
             } else {
                 self.respawn[i] = false;
