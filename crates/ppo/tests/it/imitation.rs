@@ -209,6 +209,8 @@ fn seeded_runs_are_bit_identical() {
         let b = run_racing_like(7, 64 * 3 + 10, threads);
         let c = run_racing_like(8, 64 * 3 + 10, threads);
         assert_eq!(a.updates(), 3);
+        assert!(a.policy().actor().params().iter().all(|x| x.is_finite()));
+        assert!(a.critic().params().iter().all(|x| x.is_finite()));
         assert_eq!(bits(&a), bits(&b));
         assert_ne!(bits(&a), bits(&c));
     }

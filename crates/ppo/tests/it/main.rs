@@ -5,3 +5,4 @@ mod cartpole;
 #[cfg(feature = "serde")]
 mod checkpoint;
 mod imitation;
+mod multidiscrete;
