@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! intersection train [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE]
-//!                    [--envs M] [--threads T] [--dense-shaping]
+//!                    [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
 //! intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR]
 //! ```
 //!
@@ -16,14 +16,14 @@
 use std::path::{Path, PathBuf};
 
 use av_examples::{Args, CliError, CsvLog, EpisodeWindow, Progress, act, policy_spec, record};
-use av_marl::{IntersectionEnv, IntersectionEnvConfig, IntersectionMode, VecRunner};
+use av_marl::{IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ThrottleMode, VecRunner};
 use av_ppo::{Policy, PpoConfig, Trainer};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 const USAGE: &str = "usage:
-  intersection train [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M] [--threads T] [--dense-shaping]
-  intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M]";
+  intersection train [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
+  intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M] [--throttle fixed|two-branch]";
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -53,17 +53,31 @@ fn mode(args: &Args) -> Result<IntersectionMode, CliError> {
     }
 }
 
+/// The environment options a command line can change.
+fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
+    let defaults = IntersectionEnvConfig::default();
+    let throttle = match args.value("--throttle")? {
+        None | Some("fixed") => defaults.throttle,
+        Some("two-branch") => ThrottleMode::TwoBranch,
+        Some(other) => {
+            return Err(CliError(format!(
+                "`--throttle` is `fixed` (the paper's 80 %) or `two-branch`, got `{other}`"
+            )));
+        }
+    };
+    Ok(IntersectionEnvConfig {
+        mode: mode(args)?,
+        dense_shaping: args.has("--dense-shaping"),
+        throttle,
+        ..defaults
+    })
+}
+
 fn runner(
-    mode: IntersectionMode,
-    dense_shaping: bool,
+    config: &IntersectionEnvConfig,
     copies: usize,
     threads: usize,
 ) -> Result<VecRunner<IntersectionEnv>, CliError> {
-    let config = IntersectionEnvConfig {
-        mode,
-        dense_shaping,
-        ..IntersectionEnvConfig::default()
-    };
     let envs = (0..copies.max(1))
         .map(|_| IntersectionEnv::new(config.clone()))
         .collect::<Result<Vec<_>, _>>()
@@ -102,8 +116,10 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--envs",
         "--threads",
         "--dense-shaping",
+        "--throttle",
     ])?;
-    let mode = mode(args)?;
+    let env = env_config(args)?;
+    let mode = env.mode;
     let seed: u64 = args.parsed("--seed", 0)?;
     let mut config = match args.value("--config")? {
         Some(path) => load_config(Path::new(path))?,
@@ -120,7 +136,7 @@ fn train(args: &Args) -> Result<(), CliError> {
     let threads: usize = args.parsed("--threads", 0)?;
     let out = out_dir(args, "runs/intersection")?;
 
-    let mut runner = runner(mode, args.has("--dense-shaping"), copies, threads)?;
+    let mut runner = runner(&env, copies, threads)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let spec = policy_spec(&runner, 0)?;
     let mut trainer = Trainer::new(config, spec, None, &mut rng).map_err(CliError::new)?;
@@ -183,16 +199,22 @@ fn eval(args: &Args) -> Result<(), CliError> {
         "--seed",
         "--out",
         "--envs",
+        "--throttle",
     ])?;
     let path = args
         .value("--policy")?
         .ok_or_else(|| CliError("eval needs `--policy FILE`".into()))?;
     let mut policy = Policy::load(path).map_err(|e| CliError(format!("{path}: {e}")))?;
-    let mode = mode(args)?;
+    let env = env_config(args)?;
+    let mode = env.mode;
     let episodes: usize = args.parsed("--episodes", 1000)?;
     let seed: u64 = args.parsed("--seed", 1)?;
     let copies: usize = args.parsed("--envs", 8)?;
-    let mut runner = runner(mode, false, copies, 0)?;
+    let eval_env = IntersectionEnvConfig {
+        dense_shaping: false,
+        ..env
+    };
+    let mut runner = runner(&eval_env, copies, 0)?;
     if policy.obs_dim() != runner.spec().obs_dim() {
         return Err(CliError(format!(
             "{path}: the policy observes {} values, the intersection gives {}: is it a racing policy?",
