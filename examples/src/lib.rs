@@ -1,6 +1,8 @@
 //! Shared pieces of the study binaries: command-line parsing helpers, the training loop that
 //! connects `av-marl`'s vectorised runner to `av-ppo`'s trainers, progress reporting and CSV logs.
 
+pub mod racing_support;
+
 use std::fmt::Write as _;
 use std::io::{IsTerminal, Write};
 use std::path::Path;

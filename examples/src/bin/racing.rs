@@ -1,0 +1,496 @@
+//! The competitive study: two F1TENTH cars racing each other on Porto, one policy per car, trained
+//! with PPO plus behavioural cloning, GAIL and curiosity from demonstration laps.
+//!
+//! ```text
+//! racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
+//! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
+//!                     [--demos DIR] [--envs M] [--threads T]
+//! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
+//! ```
+//!
+//! `record-demos` drives each car alone (a single-car session in its own grid slot) for 5 laps with
+//! the scripted pure-pursuit driver, with steer and throttle noise and a deliberately sub-optimal
+//! line, discretised into the racing action space, and saves `demos_car0.json`, `demos_car1.json`
+//! in av-ppo's demonstration format. The original recorded 5 laps of **manual** driving per car; the
+//! noisy scripted driver stands in for the human here.
+//!
+//! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
+//! with the original's settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3 epochs, 3 ×
+//! 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config` gives an
+//! ML-Agents-style TOML or JSON trainer config. Without `--demos` it records the demonstrations
+//! first (into `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
+//! `policy_car0.json`, `policy_car1.json` and `train.json` (wall clock, throughput). The default
+//! budget is 1M agent-steps per car, the original's `max_steps`.
+//!
+//! `race` loads both policies and deploys them greedily head to head from the phase-shifted start
+//! grid for K laps (10), printing a JSON summary (also written to `race.json`): per car laps, lap
+//! times, best lap and collisions (wall, opponent); for the race overtakes, leader changes and the
+//! winner; and the pure-pursuit baseline's best lap on the same track (one car, centerline). With
+//! `--solo` each car runs alone for K laps instead (the study's target: 10 clean laps, best lap
+//! within 5% of the baseline), written to `solo.json`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use av_examples::racing_support::{
+    LapRecord, RaceResult, ms, ms_all, check_policy, demo_path, deploy, load_track, policy_path,
+    pursuit_baseline, record_demonstrations, solo_config, track_source,
+};
+use av_examples::{Args, CliError, CsvLog, EpisodeWindow, Progress, act, policy_spec, record};
+use av_marl::{CarConfig, RacingConfig, RacingEnv, TrackSource, VecRunner, wall_grid};
+use av_ppo::demo::Demonstrations;
+use av_ppo::{Policy, PpoConfig, Trainer, UpdateMetrics};
+use av_scenario::Track;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::json;
+
+const USAGE: &str = "usage:
+  racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
+  racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T]
+  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]";
+
+/// Cars in the race (one policy each).
+const CARS: usize = 2;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let command = args.next();
+    let result = Args::parse(args).and_then(|args| match command.as_deref() {
+        Some("record-demos") => record_demos(&args),
+        Some("train") => train(&args),
+        Some("race") => race(&args),
+        Some("--help" | "-h" | "help") | None => {
+            println!("{USAGE}");
+            Ok(())
+        }
+        Some(other) => Err(CliError(format!("unknown command `{other}`\n{USAGE}"))),
+    });
+    if let Err(e) = result {
+        eprintln!("racing: {e}");
+        std::process::exit(2);
+    }
+}
+
+fn track(args: &Args) -> Result<(TrackSource, Arc<Track>), CliError> {
+    let source = track_source(args.value("--track")?)?;
+    let track = load_track(&source)?;
+    Ok((source, track))
+}
+
+fn track_label(source: &TrackSource, track: &Track) -> serde_json::Value {
+    match source {
+        TrackSource::Porto => json!("porto"),
+        _ => json!(track.name()),
+    }
+}
+
+/// The race's settings on a loaded track (the track setting itself is unused: copies share it).
+fn race_config(source: &TrackSource) -> RacingConfig {
+    RacingConfig {
+        track: source.clone(),
+        cars: CARS,
+        ..RacingConfig::default()
+    }
+}
+
+fn out_dir(args: &Args, default: &str) -> Result<PathBuf, CliError> {
+    let dir = PathBuf::from(args.value("--out")?.unwrap_or(default));
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+    Ok(dir)
+}
+
+fn load_config(path: &Path) -> Result<PpoConfig, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError(format!("cannot read {}: {e}", path.display())))?;
+    let config: PpoConfig = if path.extension().is_some_and(|e| e == "json") {
+        serde_json::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
+    } else {
+        toml::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
+    };
+    config
+        .validate()
+        .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+    Ok(config)
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
+    let text = serde_json::to_string_pretty(value).map_err(CliError::new)?;
+    std::fs::write(path, text)
+        .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))
+}
+
+fn print_json(value: &serde_json::Value) -> Result<(), CliError> {
+    println!(
+        "{}",
+        serde_json::to_string_pretty(value).map_err(CliError::new)?
+    );
+    Ok(())
+}
+
+/// Records `laps` demonstration laps of every car into `dir`; returns the JSON summary.
+fn record_into(
+    dir: &Path,
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    laps: usize,
+    seed: u64,
+) -> Result<(Vec<Demonstrations>, serde_json::Value), CliError> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+    let mut all = Vec::new();
+    let mut cars = Vec::new();
+    for car in 0..race.cars {
+        let mut rng = ChaCha8Rng::seed_from_u64(av_marl::copy_seed(seed, car));
+        let session = record_demonstrations(track, race, car, laps, seed + car as u64, &mut rng)?;
+        let path = demo_path(dir, car);
+        session
+            .demos
+            .save(&path)
+            .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+        cars.push(json!({
+            "car": car,
+            "file": path.display().to_string(),
+            "steps": session.demos.len(),
+            "laps": session.lap_times.len(),
+            "lap_times_s": ms_all(&session.lap_times),
+            "collisions": session.collisions,
+        }));
+        all.push(session.demos);
+    }
+    let summary = json!({
+        "driver": "pure pursuit of the centerline with steer noise 0.2, throttle noise 0.05, \
+                   corner offset 0.1 m, apex delay 0.3 m, discretised (stands in for the original's manual driving)",
+        "seed": seed,
+        "cars": cars,
+    });
+    Ok((all, summary))
+}
+
+fn record_demos(args: &Args) -> Result<(), CliError> {
+    args.only(&["--track", "--laps", "--seed", "--out"])?;
+    let (source, track) = track(args)?;
+    let laps: usize = args.parsed("--laps", 5)?;
+    if laps == 0 {
+        return Err(CliError("`--laps` must be at least 1".into()));
+    }
+    let seed: u64 = args.parsed("--seed", 0)?;
+    let out = out_dir(args, "runs/racing/demos")?;
+    let race = race_config(&source);
+    let (_, mut summary) = record_into(&out, &track, &race, laps, seed)?;
+    summary["track"] = track_label(&source, &track);
+    write_json(&out.join("demos.json"), &summary)?;
+    print_json(&summary)
+}
+
+fn load_demos(dir: &Path) -> Result<Vec<Demonstrations>, CliError> {
+    (0..CARS)
+        .map(|car| {
+            let path = demo_path(dir, car);
+            Demonstrations::load(&path).map_err(|e| CliError(format!("{}: {e}", path.display())))
+        })
+        .collect()
+}
+
+/// Records the outcome of the last step for every car, the cars' updates in parallel on the step
+/// that fills their buffers (the two trainers are independent and fill up together).
+fn record_all(
+    trainers: &mut [Trainer],
+    runner: &VecRunner<RacingEnv>,
+    rngs: &mut [ChaCha8Rng],
+) -> Result<Vec<Option<UpdateMetrics>>, CliError> {
+    let updating = trainers.iter().any(|t| {
+        let rows = t.spec().n_agents as u64;
+        (t.steps() / rows + 1).is_multiple_of(t.rows_per_update() as u64)
+    });
+    if !updating {
+        return trainers
+            .iter_mut()
+            .zip(rngs.iter_mut())
+            .enumerate()
+            .map(|(p, (t, rng))| record(t, runner.policy(p), rng))
+            .collect();
+    }
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = trainers
+            .iter_mut()
+            .zip(rngs.iter_mut())
+            .enumerate()
+            .map(|(p, (t, rng))| {
+                let batch = runner.policy(p);
+                scope.spawn(move || record(t, batch, rng))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .map_err(|_| CliError("a trainer thread panicked".into()))?
+            })
+            .collect()
+    })
+}
+
+fn train(args: &Args) -> Result<(), CliError> {
+    args.only(&[
+        "--track",
+        "--steps",
+        "--seed",
+        "--out",
+        "--config",
+        "--demos",
+        "--envs",
+        "--threads",
+    ])?;
+    let (source, track) = track(args)?;
+    let seed: u64 = args.parsed("--seed", 0)?;
+    let mut config = match args.value("--config")? {
+        Some(path) => load_config(Path::new(path))?,
+        None => PpoConfig::racing(),
+    };
+    let steps: u64 = args.parsed("--steps", config.max_steps)?;
+    config.max_steps = steps;
+    let copies: usize = args.parsed("--envs", 8)?;
+    let threads: usize = args.parsed("--threads", 0)?;
+    let out = out_dir(args, "runs/racing")?;
+    let race = race_config(&source);
+
+    let (demos, demos_dir) = match args.value("--demos")? {
+        Some(dir) => (load_demos(Path::new(dir))?, PathBuf::from(dir)),
+        None => {
+            let dir = out.join("demos");
+            println!("recording demonstrations into {}", dir.display());
+            let (demos, summary) = record_into(&dir, &track, &race, 5, seed)?;
+            write_json(&dir.join("demos.json"), &summary)?;
+            (demos, dir)
+        }
+    };
+
+    let walls = Arc::new(wall_grid(&track).map_err(CliError::new)?);
+    let envs = (0..copies.max(1))
+        .map(|_| {
+            RacingEnv::with_parts(
+                race.clone(),
+                track.clone(),
+                walls.clone(),
+                CarConfig::f1tenth(),
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(CliError::new)?;
+    let mut runner = VecRunner::new(envs, threads).map_err(CliError::new)?;
+    let mut rngs: Vec<ChaCha8Rng> = (0..CARS)
+        .map(|car| ChaCha8Rng::seed_from_u64(av_marl::copy_seed(seed ^ 0x5eed, car)))
+        .collect();
+    let mut trainers = Vec::new();
+    for (car, demos) in demos.into_iter().enumerate() {
+        let spec = policy_spec(&runner, car)?;
+        let trainer = Trainer::new(config.clone(), spec, Some(demos), &mut rngs[car])
+            .map_err(|e| CliError(format!("car {car}: {e}")))?;
+        trainers.push(trainer);
+    }
+    let mut csvs = (0..CARS)
+        .map(|car| CsvLog::create(&out.join(format!("metrics_car{car}.csv")), false))
+        .collect::<Result<Vec<_>, _>>()?;
+    runner.reset(seed);
+    let mut progress = Progress::new(steps);
+    let mut windows = vec![EpisodeWindow::default(); CARS];
+    let mut last = vec![EpisodeWindow::default(); CARS];
+    while trainers[0].steps() < steps {
+        for (car, trainer) in trainers.iter_mut().enumerate() {
+            act(trainer, runner.policy_mut(car), &mut rngs[car])?;
+        }
+        runner.step().map_err(CliError::new)?;
+        for (car, window) in windows.iter_mut().enumerate() {
+            for info in &runner.policy(car).infos {
+                if let Some(stats) = &info.episode {
+                    window.add(stats);
+                }
+            }
+        }
+        let updates = record_all(&mut trainers, &runner, &mut rngs)?;
+        if updates.iter().any(Option::is_some) {
+            let mut tail = String::new();
+            for (car, metrics) in updates.iter().enumerate() {
+                let Some(metrics) = metrics else { continue };
+                csvs[car].row(metrics, progress.elapsed(), &windows[car])?;
+                if windows[car].episodes > 0 {
+                    last[car] = std::mem::take(&mut windows[car]);
+                }
+                tail.push_str(&format!(
+                    "car{car}: return {:.2} laps {:.2} crash {:.0}% | ",
+                    last[car].mean_return().unwrap_or(0.0),
+                    last[car].mean("laps").unwrap_or(0.0),
+                    100.0 * last[car].mean("collision").unwrap_or(0.0),
+                ));
+            }
+            progress.report(trainers[0].steps(), tail.trim_end_matches(" | "));
+        }
+    }
+    progress.finish();
+    let wall = progress.elapsed();
+    for (car, trainer) in trainers.iter().enumerate() {
+        let path = policy_path(&out, car);
+        trainer
+            .policy()
+            .save(&path)
+            .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+    }
+    let per_car = trainers[0].steps();
+    let total: u64 = trainers.iter().map(Trainer::steps).sum();
+    let summary = json!({
+        "track": track_label(&source, &track),
+        "steps_per_car": per_car,
+        "agent_steps": total,
+        "updates_per_car": trainers[0].updates(),
+        "wall_clock_s": wall,
+        "agent_steps_per_s": total as f64 / wall,
+        "steps_per_car_per_s": per_car as f64 / wall,
+        "seed": seed,
+        "env_copies": copies,
+        "demonstrations": demos_dir.display().to_string(),
+        "last_window": (0..CARS).map(|car| json!({
+            "car": car,
+            "episodes": last[car].episodes,
+            "mean_return": last[car].mean_return(),
+            "mean_laps": last[car].mean("laps"),
+            "collision_rate": last[car].mean("collision"),
+        })).collect::<Vec<_>>(),
+    });
+    write_json(&out.join("train.json"), &summary)?;
+    print_json(&summary)
+}
+
+fn race(args: &Args) -> Result<(), CliError> {
+    args.only(&[
+        "--track",
+        "--policies",
+        "--laps",
+        "--seed",
+        "--out",
+        "--solo",
+    ])?;
+    let (source, track) = track(args)?;
+    let laps: usize = args.parsed("--laps", 10)?;
+    if laps == 0 {
+        return Err(CliError("`--laps` must be at least 1".into()));
+    }
+    let seed: u64 = args.parsed("--seed", 1)?;
+    let dir = PathBuf::from(args.value("--policies")?.unwrap_or("runs/racing"));
+    let solo = args.has("--solo");
+    let race = race_config(&source);
+    // A generous cap: a lap of 60 s is slower than a policy that merely creeps round.
+    let max_time = 60.0 * laps as f64;
+    let long_race = RacingConfig {
+        time_limit_s: max_time + 10.0,
+        ..race.clone()
+    };
+    let probe = RacingEnv::with_track(long_race.clone(), track.clone()).map_err(CliError::new)?;
+    let mut policies = Vec::new();
+    for car in 0..CARS {
+        let path = policy_path(&dir, car);
+        let policy =
+            Policy::load(&path).map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+        check_policy(&policy, &probe, &path)?;
+        policies.push(policy);
+    }
+    let baseline = pursuit_baseline(&track, &race, 3, false)?;
+    let baseline_discrete = pursuit_baseline(&track, &race, 3, true)?;
+    let reference = baseline.best_lap();
+    let reference_discrete = baseline_discrete.best_lap();
+    let ratio = |record: &LapRecord, base: Option<f64>| match (record.best_lap(), base) {
+        (Some(best), Some(base)) => Some((best / base * 1e4).round() / 1e4),
+        _ => None,
+    };
+    let vs_baseline = |record: &LapRecord| ratio(record, reference);
+    let vs_discrete = |record: &LapRecord| ratio(record, reference_discrete);
+    let baseline_json = json!({
+        "driver": "pure pursuit of the centerline, one car alone, default settings, continuous controls",
+        "best_lap_s": reference.map(ms),
+        "lap_times_s": ms_all(&baseline.lap_times),
+        "collisions": baseline.collisions(),
+        "discretised_best_lap_s": reference_discrete.map(ms),
+        "discretised_lap_times_s": ms_all(&baseline_discrete.lap_times),
+        "discretised_collisions": baseline_discrete.collisions(),
+    });
+    let out = out_dir(args, "runs/racing")?;
+    let summary = if solo {
+        let mut cars = Vec::new();
+        for (car, policy) in policies.into_iter().enumerate() {
+            let config = RacingConfig {
+                time_limit_s: max_time + 10.0,
+                ..solo_config(&race, car)
+            };
+            let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
+            let result = deploy(&mut env, &mut [policy], laps, max_time, seed)?;
+            let record = &result.cars[0];
+            let ratio = vs_baseline(record);
+            let mut value = record.to_json();
+            value["car"] = json!(car);
+            value["clean"] = json!(record.lap_times.len() >= laps && record.collisions() == 0);
+            value["best_lap_vs_baseline"] = json!(ratio);
+            value["best_lap_vs_discretised_baseline"] = json!(vs_discrete(record));
+            value["within_5_percent_of_baseline"] = json!(ratio.map(|r| r <= 1.05));
+            cars.push(value);
+        }
+        json!({
+            "track": track_label(&source, &track),
+            "mode": "solo",
+            "laps": laps,
+            "seed": seed,
+            "cars": cars,
+            "baseline": baseline_json,
+        })
+    } else {
+        let mut env = RacingEnv::with_track(long_race, track.clone()).map_err(CliError::new)?;
+        let result = deploy(&mut env, &mut policies, laps, max_time, seed)?;
+        race_json(&result, laps, &vs_baseline, &vs_discrete, seed, baseline_json)?
+    };
+    let mut summary = summary;
+    summary["track"] = track_label(&source, &track);
+    print_json(&summary)?;
+    let file = if solo { "solo.json" } else { "race.json" };
+    write_json(&out.join(file), &summary)
+}
+
+fn race_json(
+    result: &RaceResult,
+    laps: usize,
+    vs_baseline: &dyn Fn(&LapRecord) -> Option<f64>,
+    vs_discrete: &dyn Fn(&LapRecord) -> Option<f64>,
+    seed: u64,
+    baseline: serde_json::Value,
+) -> Result<serde_json::Value, CliError> {
+    let cars: Vec<serde_json::Value> = result
+        .cars
+        .iter()
+        .enumerate()
+        .map(|(car, record)| {
+            let mut value = record.to_json();
+            value["car"] = json!(car);
+            value["overtakes"] = json!(result.overtakes[car]);
+            value["best_lap_vs_baseline"] = json!(vs_baseline(record));
+            value["best_lap_vs_discretised_baseline"] = json!(vs_discrete(record));
+            value
+        })
+        .collect();
+    let collisions: usize = result.cars.iter().map(LapRecord::collisions).sum();
+    let laps_driven: usize = result.cars.iter().map(|c| c.lap_times.len()).sum();
+    Ok(json!({
+        "mode": "head-to-head",
+        "laps": laps,
+        "seed": seed,
+        "cars": cars,
+        "race": {
+            "overtakes": result.overtakes.iter().sum::<usize>(),
+            "leader_changes": result.leader_changes,
+            "winner": result.winner().map(|w| format!("car{w}")),
+            "finished": result.finished,
+            "time_s": ms(result.time_s),
+            "collisions": collisions,
+            "collisions_per_lap": collisions as f64 / laps_driven.max(1) as f64,
+        },
+        "baseline": baseline,
+    }))
+}

@@ -1,0 +1,533 @@
+//! Pieces of the competitive study (`racing` binary): track selection from the command line, the
+//! single-car sessions of demonstration recording and solo deployment, the pure-pursuit baseline
+//! and the head-to-head race tally.
+//!
+//! Demonstrations: the original recorded five laps of **manual** driving per car; here a scripted
+//! driver stands in for the human: [`PurePursuit`] with Gaussian steer and throttle noise and a
+//! deliberately sub-optimal line (wide in corners, late apex, [`demo_driver_config`]), discretised
+//! into the racing action space, so the demonstrations are in the policy's own action space.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use av_marl::{
+    Actions, Info, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv,
+    STEER_LEVELS, StepOutput, THROTTLE_LEVELS, TrackSource,
+};
+use av_ppo::Policy;
+use av_ppo::demo::{DemoRecorder, Demonstrations};
+use av_ppo::heads::ActionBranches;
+use av_scenario::{Pose2, Track};
+use rand::Rng;
+use serde_json::json;
+
+use crate::CliError;
+
+/// Deadband on the pure-pursuit steer below which the discretised driver steers straight.
+pub const STEER_DEADBAND: f64 = 0.1;
+
+/// The track named by `--track`: `porto` (or nothing) for the embedded Porto map; a folder holding
+/// `NAME_map.yaml` and `NAME_centerline.csv` (an f1tenth_racetracks track); a folder or a `.yaml`
+/// file of a map_server map (its centerline is then `NAME_centerline.csv` beside it if present,
+/// otherwise derived from the map).
+///
+/// # Errors
+/// A [`CliError`] if the path does not exist or holds no map.
+pub fn track_source(arg: Option<&str>) -> Result<TrackSource, CliError> {
+    let arg = match arg {
+        None => return Ok(TrackSource::Porto),
+        Some(a) if a.eq_ignore_ascii_case("porto") => return Ok(TrackSource::Porto),
+        Some(a) => a,
+    };
+    let path = PathBuf::from(arg);
+    if path.is_file() {
+        if path.extension().is_some_and(|e| e == "yaml" || e == "yml") {
+            return Ok(map_files(&path));
+        }
+        return Err(CliError(format!(
+            "`--track {arg}`: expected a map YAML file or a track folder"
+        )));
+    }
+    if !path.is_dir() {
+        return Err(CliError(format!(
+            "`--track {arg}`: no such file or folder (give `porto`, a track folder or a map YAML)"
+        )));
+    }
+    let mut yamls: Vec<PathBuf> = std::fs::read_dir(&path)
+        .map_err(|e| CliError(format!("cannot read {}: {e}", path.display())))?
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "yaml" || e == "yml"))
+        .collect();
+    yamls.sort();
+    if let Some(map) = yamls.iter().find(|p| stem(p).ends_with("_map")) {
+        let name = stem(map).trim_end_matches("_map").to_string();
+        if path.join(format!("{name}_centerline.csv")).is_file() {
+            return Ok(TrackSource::F1tenth { dir: path, name });
+        }
+    }
+    match yamls.as_slice() {
+        [] => Err(CliError(format!(
+            "`--track {arg}`: the folder holds no map YAML file"
+        ))),
+        [map] => Ok(map_files(map)),
+        _ => Err(CliError(format!(
+            "`--track {arg}`: the folder holds several map YAML files; name one"
+        ))),
+    }
+}
+
+fn stem(path: &Path) -> String {
+    path.file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned())
+}
+
+fn map_files(map_yaml: &Path) -> TrackSource {
+    let name = stem(map_yaml);
+    let base = name.trim_end_matches("_map");
+    let dir = map_yaml.parent().unwrap_or(Path::new("."));
+    let csv = dir.join(format!("{base}_centerline.csv"));
+    TrackSource::Files {
+        map_yaml: map_yaml.to_path_buf(),
+        centerline_csv: csv.is_file().then_some(csv),
+    }
+}
+
+/// Loads the track once, for every environment copy to share.
+///
+/// # Errors
+/// A [`CliError`] naming the track and what is wrong with it.
+pub fn load_track(source: &TrackSource) -> Result<Arc<Track>, CliError> {
+    let label = match source {
+        TrackSource::Porto => "porto".to_string(),
+        TrackSource::F1tenth { dir, .. } => dir.display().to_string(),
+        TrackSource::Files { map_yaml, .. } => map_yaml.display().to_string(),
+    };
+    source
+        .load()
+        .map(Arc::new)
+        .map_err(|e| CliError(format!("track {label}: {e}")))
+}
+
+/// The settings of a single-car session of car `car` of the race `race`: one car, in that car's
+/// grid slot (same phase shift behind the line and same side), so that demonstrations and solo
+/// laps start where the car starts in the race.
+pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
+    let side = if car.is_multiple_of(2) { 1.0 } else { -1.0 };
+    RacingConfig {
+        cars: 1,
+        grid_first_s: race.grid_first_s - car as f64 * race.grid_spacing,
+        grid_lateral_offset: side * race.grid_lateral_offset,
+        ..race.clone()
+    }
+}
+
+/// The demonstration driver: pure pursuit of the centerline with steer noise σ 0.2 and throttle
+/// noise σ 0.05, a line 0.1 m towards the outside in corners whose offset lags the curvature by
+/// 0.3 m (turns in late, apexes late). It laps Porto without a collision, more slowly than the
+/// clean driver (av-marl's `noisy_sub_optimal_demonstration_laps_are_slower_but_clean` test).
+pub fn demo_driver_config() -> PurePursuitConfig {
+    PurePursuitConfig {
+        steer_noise: 0.2,
+        throttle_noise: 0.05,
+        corner_offset: 0.1,
+        apex_delay: 0.3,
+        ..PurePursuitConfig::default()
+    }
+}
+
+/// Caller-owned step buffers of one environment.
+#[derive(Debug, Clone)]
+pub struct Buffers {
+    /// Observations after the last step.
+    pub obs: Vec<f32>,
+    /// Rewards of the last step.
+    pub rewards: Vec<f32>,
+    /// Terminated flags of the last step.
+    pub terminated: Vec<bool>,
+    /// Truncated flags of the last step.
+    pub truncated: Vec<bool>,
+    /// Final observations of the episodes that ended on the last step.
+    pub final_obs: Vec<f32>,
+    /// Per-agent information of the last step.
+    pub infos: Vec<Info>,
+}
+
+impl Buffers {
+    /// Buffers sized for `env`.
+    pub fn new(env: &RacingEnv) -> Self {
+        let (n, d) = (env.spec().n_agents(), env.spec().obs_dim());
+        Self {
+            obs: vec![0.0; n * d],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_obs: vec![0.0; n * d],
+            infos: vec![Info::default(); n],
+        }
+    }
+
+    /// The buffers as one step's output.
+    pub fn out(&mut self) -> StepOutput<'_> {
+        StepOutput {
+            observations: &mut self.obs,
+            rewards: &mut self.rewards,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            final_observations: &mut self.final_obs,
+            infos: &mut self.infos,
+        }
+    }
+}
+
+/// The command of `driver` for car `i` of `env`, from its true pose and its measured speed.
+fn pursue<R: Rng + ?Sized>(
+    driver: &mut PurePursuit,
+    env: &RacingEnv,
+    i: usize,
+    rng: Option<&mut R>,
+) -> av_marl::PursuitCommand {
+    let car = env.cars()[i].car();
+    let p = car.pose();
+    let pose = Pose2::new(p.x, p.y, p.yaw);
+    let speed = car.readings().speed;
+    match rng {
+        Some(rng) => driver.control_noisy(&pose, speed, rng),
+        None => driver.control(&pose, speed),
+    }
+}
+
+/// What a demonstration session produced.
+#[derive(Debug, Clone)]
+pub struct DemoSession {
+    /// The recording.
+    pub demos: Demonstrations,
+    /// Lap times, s.
+    pub lap_times: Vec<f64>,
+    /// Collisions (each restarts the car on its grid slot).
+    pub collisions: usize,
+}
+
+/// Records `laps` laps of car `car` of the race `race` alone on `track`, driven by the noisy,
+/// sub-optimal, discretised pure-pursuit driver of [`demo_driver_config`]. Each step's
+/// observation, action and reward is recorded; `done` marks each completed lap (the original's
+/// one-lap episodes), each collision and the last step.
+///
+/// # Errors
+/// A [`CliError`] if the environment or driver cannot be built, or if the laps are not done within
+/// 120 s of simulated time per lap.
+pub fn record_demonstrations<R: Rng + ?Sized>(
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    car: usize,
+    laps: usize,
+    seed: u64,
+    rng: &mut R,
+) -> Result<DemoSession, CliError> {
+    let max_time = 120.0 * laps.max(1) as f64;
+    let config = RacingConfig {
+        time_limit_s: max_time + 10.0,
+        ..solo_config(race, car)
+    };
+    let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
+    let mut driver =
+        PurePursuit::new(track.centerline(), demo_driver_config()).map_err(CliError::new)?;
+    let branches = ActionBranches::new(vec![THROTTLE_LEVELS.len(), STEER_LEVELS.len()])
+        .map_err(CliError::new)?;
+    let d = env.spec().obs_dim();
+    let mut recorder = DemoRecorder::new(d, branches);
+    let mut b = Buffers::new(&env);
+    env.reset(seed, &mut b.obs);
+    let mut obs = vec![0.0f32; d];
+    let mut collisions = 0;
+    while env.cars()[0].lap_times().len() < laps {
+        if env.time() > max_time {
+            return Err(CliError(format!(
+                "car {car}: the demonstration driver did not finish {laps} laps in {max_time:.0} s \
+                 ({} done, {collisions} collisions)",
+                env.cars()[0].lap_times().len()
+            )));
+        }
+        obs.copy_from_slice(&b.obs[..d]);
+        let action = pursue(&mut driver, &env, 0, Some(&mut *rng)).discretize(STEER_DEADBAND);
+        let laps_before = env.cars()[0].lap_times().len();
+        env.step(Actions::discrete(&action), b.out())
+            .map_err(CliError::new)?;
+        let laps_now = env.cars()[0].lap_times().len();
+        if b.terminated[0] {
+            collisions += 1;
+            driver.reset();
+        }
+        let done = b.terminated[0] || b.truncated[0] || laps_now > laps_before || laps_now >= laps;
+        recorder
+            .push(&obs, &action, b.rewards[0], done)
+            .map_err(CliError::new)?;
+    }
+    Ok(DemoSession {
+        demos: recorder.finish().map_err(CliError::new)?,
+        lap_times: env.cars()[0].lap_times().to_vec(),
+        collisions,
+    })
+}
+
+/// The file of car `car`'s demonstrations in a demonstrations folder.
+pub fn demo_path(dir: &Path, car: usize) -> PathBuf {
+    dir.join(format!("demos_car{car}.json"))
+}
+
+/// The file of car `car`'s policy in a policies folder.
+pub fn policy_path(dir: &Path, car: usize) -> PathBuf {
+    dir.join(format!("policy_car{car}.json"))
+}
+
+/// `seconds` rounded to the millisecond (lap times are counted to the 0.01 s physics step; the
+/// rounding only hides the sums' floating-point tails in the JSON summaries).
+pub fn ms(seconds: f64) -> f64 {
+    (seconds * 1000.0).round() / 1000.0
+}
+
+/// [`ms`] of each time.
+pub fn ms_all(seconds: &[f64]) -> Vec<f64> {
+    seconds.iter().copied().map(ms).collect()
+}
+
+/// Laps of one car in one session.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LapRecord {
+    /// Lap times, s, in order.
+    pub lap_times: Vec<f64>,
+    /// Collisions with a wall.
+    pub wall_collisions: usize,
+    /// Collisions with another car.
+    pub opponent_collisions: usize,
+    /// Simulated time at which the car completed its last counted lap, s.
+    pub finish_time_s: Option<f64>,
+}
+
+impl LapRecord {
+    /// The best lap, s.
+    pub fn best_lap(&self) -> Option<f64> {
+        self.lap_times.iter().copied().reduce(f64::min)
+    }
+
+    /// All collisions.
+    pub fn collisions(&self) -> usize {
+        self.wall_collisions + self.opponent_collisions
+    }
+
+    /// The record as JSON.
+    pub fn to_json(&self) -> serde_json::Value {
+        json!({
+            "laps_completed": self.lap_times.len(),
+            "lap_times_s": ms_all(&self.lap_times),
+            "best_lap_s": self.best_lap().map(ms),
+            "mean_lap_s": (!self.lap_times.is_empty())
+                .then(|| ms(self.lap_times.iter().sum::<f64>() / self.lap_times.len() as f64)),
+            "finish_time_s": self.finish_time_s.map(ms),
+            "collisions": {
+                "wall": self.wall_collisions,
+                "opponent": self.opponent_collisions,
+                "total": self.collisions(),
+            },
+        })
+    }
+
+    /// Counts the collision that ended car `i`'s episode on the last step, if any.
+    fn count_collision(&mut self, b: &Buffers, i: usize) {
+        if !b.terminated[i] {
+            return;
+        }
+        let stats = b.infos[i].episode.as_ref();
+        let flag = |name| stats.and_then(|s| s.metric(name)).unwrap_or(0.0) > 0.0;
+        if flag("collision_opponent") {
+            self.opponent_collisions += 1;
+        } else {
+            // A termination without an opponent contact is a wall contact.
+            self.wall_collisions += 1;
+        }
+    }
+}
+
+/// The pure-pursuit baseline: car 0 alone on `track`, following the centerline with the default
+/// [`PurePursuitConfig`] for `laps` laps (at most 60 s of simulated time per lap), with continuous
+/// controls ([`RacingEnv::step_controls`]) or, with `discretized`, through the racing action space.
+///
+/// # Errors
+/// A [`CliError`] if the environment or driver cannot be built.
+pub fn pursuit_baseline(
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    laps: usize,
+    discretized: bool,
+) -> Result<LapRecord, CliError> {
+    let max_time = 60.0 * laps.max(1) as f64;
+    let config = RacingConfig {
+        time_limit_s: max_time + 10.0,
+        ..solo_config(race, 0)
+    };
+    let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
+    let mut driver = PurePursuit::new(track.centerline(), PurePursuitConfig::default())
+        .map_err(CliError::new)?;
+    let mut b = Buffers::new(&env);
+    env.reset(0, &mut b.obs);
+    let mut record = LapRecord::default();
+    while env.cars()[0].lap_times().len() < laps && env.time() < max_time {
+        let command = pursue::<rand_chacha::ChaCha8Rng>(&mut driver, &env, 0, None);
+        if discretized {
+            let action = command.discretize(STEER_DEADBAND);
+            env.step(Actions::discrete(&action), b.out())
+        } else {
+            env.step_controls(&[[command.throttle, command.steer]], b.out())
+        }
+        .map_err(CliError::new)?;
+        record.count_collision(&b, 0);
+        if b.terminated[0] {
+            driver.reset();
+        }
+    }
+    record.lap_times = env.cars()[0].lap_times().to_vec();
+    record.finish_time_s = (record.lap_times.len() >= laps).then(|| env.time());
+    Ok(record)
+}
+
+/// Checks that `policy` (loaded from `path`) is a racing policy for `env`.
+///
+/// # Errors
+/// A [`CliError`] if its observation width or action branches differ (an intersection policy).
+pub fn check_policy(policy: &Policy, env: &RacingEnv, path: &Path) -> Result<(), CliError> {
+    let spec = env.spec();
+    let branches = [THROTTLE_LEVELS.len(), STEER_LEVELS.len()];
+    if policy.obs_dim() != spec.obs_dim() || policy.branches().sizes() != branches {
+        return Err(CliError(format!(
+            "{}: the policy observes {} values with action branches {:?}, a racing car gives {} \
+             and takes {branches:?}: is it an intersection policy?",
+            path.display(),
+            policy.obs_dim(),
+            policy.branches().sizes(),
+            spec.obs_dim()
+        )));
+    }
+    Ok(())
+}
+
+/// A deployment of greedy policies for `laps` laps.
+#[derive(Debug, Clone, Default)]
+pub struct RaceResult {
+    /// Per car.
+    pub cars: Vec<LapRecord>,
+    /// Times a car went from behind another to ahead of it by race distance (neither having just
+    /// restarted), per car.
+    pub overtakes: Vec<usize>,
+    /// Times the leader by race distance changed (a restart of the leader included).
+    pub leader_changes: usize,
+    /// Simulated time of the whole deployment, s.
+    pub time_s: f64,
+    /// Whether every car completed its laps before the time cap.
+    pub finished: bool,
+}
+
+impl RaceResult {
+    /// The winner: the first car to complete every lap; if none did, the car with most laps.
+    pub fn winner(&self) -> Option<usize> {
+        let finished = self
+            .cars
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| c.finish_time_s.map(|t| (i, t)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i);
+        finished.or_else(|| {
+            self.cars
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| !c.lap_times.is_empty())
+                .max_by_key(|(_, c)| c.lap_times.len())
+                .map(|(i, _)| i)
+        })
+    }
+}
+
+/// Drives every car of `env` with its greedy policy (`policies[i]` for car `i`) until every car has
+/// completed `laps` laps or `max_time_s` of simulated time has passed. A car that has finished
+/// keeps driving (it is still on the track) but nothing more is counted for it. Collisions restart
+/// the car on its grid slot (the environment's rule) and are counted by kind.
+///
+/// # Errors
+/// A [`CliError`] if a policy's shape does not fit or a step fails.
+pub fn deploy(
+    env: &mut RacingEnv,
+    policies: &mut [Policy],
+    laps: usize,
+    max_time_s: f64,
+    seed: u64,
+) -> Result<RaceResult, CliError> {
+    let n = env.spec().n_agents();
+    let d = env.spec().obs_dim();
+    if policies.len() != n {
+        return Err(CliError(format!(
+            "{} policies for {n} cars",
+            policies.len()
+        )));
+    }
+    let mut b = Buffers::new(env);
+    env.reset(seed, &mut b.obs);
+    let mut actions = vec![0usize; 2 * n];
+    let mut result = RaceResult {
+        cars: vec![LapRecord::default(); n],
+        overtakes: vec![0; n],
+        ..RaceResult::default()
+    };
+    let ahead = |env: &RacingEnv, i: usize, j: usize| {
+        env.cars()[i].race_distance() > env.cars()[j].race_distance()
+    };
+    let leader = |env: &RacingEnv| (0..n).find(|&i| env.position(i) == 1);
+    let mut order: Vec<bool> = (0..n * n)
+        .map(|k| k / n != k % n && ahead(env, k / n, k % n))
+        .collect();
+    let mut current_leader = leader(env);
+    let done = |env: &RacingEnv, r: &RaceResult| {
+        (0..n).all(|i| r.cars[i].finish_time_s.is_some() || env.cars()[i].lap_times().len() >= laps)
+    };
+    while !done(env, &result) && env.time() < max_time_s {
+        for (i, policy) in policies.iter_mut().enumerate() {
+            policy
+                .act_greedy(&b.obs[i * d..(i + 1) * d], &mut actions[2 * i..2 * i + 2])
+                .map_err(CliError::new)?;
+        }
+        env.step(Actions::discrete(&actions), b.out())
+            .map_err(CliError::new)?;
+        for i in 0..n {
+            let record = &mut result.cars[i];
+            if record.finish_time_s.is_some() {
+                continue;
+            }
+            record.count_collision(&b, i);
+            let times = env.cars()[i].lap_times();
+            record.lap_times = times[..times.len().min(laps)].to_vec();
+            if times.len() >= laps {
+                record.finish_time_s = Some(env.time());
+            }
+        }
+        let restarted = b.terminated.iter().any(|&t| t) || b.truncated.iter().any(|&t| t);
+        for i in 0..n {
+            for j in 0..n {
+                if i == j {
+                    continue;
+                }
+                let now = ahead(env, i, j);
+                if now && !order[i * n + j] && !restarted && result.cars[i].finish_time_s.is_none()
+                {
+                    result.overtakes[i] += 1;
+                }
+                order[i * n + j] = now;
+            }
+        }
+        let l = leader(env);
+        if l != current_leader {
+            result.leader_changes += 1;
+            current_leader = l;
+        }
+    }
+    result.time_s = env.time();
+    result.finished = (0..n).all(|i| result.cars[i].finish_time_s.is_some());
+    Ok(result)
+}
