@@ -33,7 +33,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use av_examples::racing_support::{
-    LapRecord, RaceResult, ms, ms_all, check_policy, demo_path, deploy, load_track, policy_path,
+    LapRecord, RaceResult, check_policy, demo_path, deploy, load_track, ms, ms_all, policy_path,
     pursuit_baseline, record_demonstrations, solo_config, track_source,
 };
 use av_examples::{Args, CliError, CsvLog, EpisodeWindow, Progress, act, policy_spec, record};
@@ -445,7 +445,14 @@ fn race(args: &Args) -> Result<(), CliError> {
     } else {
         let mut env = RacingEnv::with_track(long_race, track.clone()).map_err(CliError::new)?;
         let result = deploy(&mut env, &mut policies, laps, max_time, seed)?;
-        race_json(&result, laps, &vs_baseline, &vs_discrete, seed, baseline_json)?
+        race_json(
+            &result,
+            laps,
+            &vs_baseline,
+            &vs_discrete,
+            seed,
+            baseline_json,
+        )?
     };
     let mut summary = summary;
     summary["track"] = track_label(&source, &track);

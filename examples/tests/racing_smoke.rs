@@ -1,0 +1,228 @@
+//! Smoke tests of the `racing` binary on a tiny budget: every subcommand runs end to end into a
+//! temporary folder and writes files that parse; bad input exits with code 2 and a one-line
+//! message, never a panic.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use av_ppo::demo::Demonstrations;
+use av_ppo::heads::ActionBranches;
+use av_ppo::{EnvSpec, Policy, PpoConfig, Trainer};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn racing(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_racing"))
+        .args(args)
+        .output()
+        .expect("the racing binary runs")
+}
+
+/// A fresh, empty folder under the system's temporary folder.
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("racing_smoke_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn ok(output: &Output) -> serde_json::Value {
+    assert!(
+        output.status.success(),
+        "exit {:?}\nstdout: {}\nstderr: {}",
+        output.status.code(),
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    // The JSON summary is the last thing on stdout (progress lines may precede it).
+    let text = String::from_utf8_lossy(&output.stdout);
+    let start = text.find("\n{").map_or(0, |i| i + 1);
+    serde_json::from_str(&text[start..]).expect("stdout ends with a JSON summary")
+}
+
+fn json_file(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn s(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+fn fails_cleanly(args: &[&str], expected: &str) {
+    let output = racing(args);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(stderr.starts_with("racing: "), "{args:?}: {stderr}");
+    assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+}
+
+#[test]
+fn record_train_race_and_solo_end_to_end() {
+    let dir = temp_dir("pipeline");
+    let demos = dir.join("demos");
+    let summary = ok(&racing(&[
+        "record-demos",
+        "--laps",
+        "1",
+        "--seed",
+        "3",
+        "--out",
+        s(&demos),
+    ]));
+    for car in 0..2 {
+        let file = demos.join(format!("demos_car{car}.json"));
+        let d = Demonstrations::load(&file).unwrap();
+        assert_eq!(d.obs_dim(), 28);
+        assert_eq!(d.branches().sizes(), [3, 3]);
+        assert_eq!(summary["cars"][car]["laps"], 1);
+        assert_eq!(summary["cars"][car]["steps"], d.len());
+        assert!(*d.dones().last().unwrap());
+    }
+    assert_eq!(
+        json_file(&demos.join("demos.json"))["cars"],
+        summary["cars"]
+    );
+
+    let run = dir.join("run");
+    let train = ok(&racing(&[
+        "train",
+        "--steps",
+        "2048",
+        "--envs",
+        "2",
+        "--demos",
+        s(&demos),
+        "--out",
+        s(&run),
+    ]));
+    assert_eq!(train["steps_per_car"], 2048);
+    assert_eq!(train["updates_per_car"], 2);
+    assert!(train["agent_steps_per_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(json_file(&run.join("train.json")), train);
+    for car in 0..2 {
+        let policy = Policy::load(run.join(format!("policy_car{car}.json"))).unwrap();
+        assert_eq!(policy.obs_dim(), 28);
+        let csv = std::fs::read_to_string(run.join(format!("metrics_car{car}.csv"))).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], av_examples::CSV_HEADER);
+        assert_eq!(lines.len(), 3, "one row per update");
+        // BC, GAIL and curiosity all report: their columns are filled.
+        let header: Vec<&str> = lines[0].split(',').collect();
+        let row: Vec<&str> = lines[1].split(',').collect();
+        for column in ["bc_loss", "gail_reward", "curiosity_reward"] {
+            let k = header.iter().position(|h| *h == column).unwrap();
+            assert!(row[k].parse::<f64>().unwrap().is_finite(), "{column}");
+        }
+    }
+
+    let race = ok(&racing(&[
+        "race",
+        "--policies",
+        s(&run),
+        "--laps",
+        "2",
+        "--out",
+        s(&run),
+    ]));
+    assert_eq!(json_file(&run.join("race.json")), race);
+    assert_eq!(race["mode"], "head-to-head");
+    assert_eq!(race["cars"].as_array().unwrap().len(), 2);
+    for key in ["overtakes", "leader_changes", "collisions", "winner"] {
+        assert!(race["race"].get(key).is_some(), "{key}");
+    }
+    for car in race["cars"].as_array().unwrap() {
+        let laps = car["laps_completed"].as_u64().unwrap();
+        assert!(laps <= 2);
+        assert_eq!(car["lap_times_s"].as_array().unwrap().len() as u64, laps);
+        assert!(car["collisions"]["wall"].is_u64() && car["collisions"]["opponent"].is_u64());
+    }
+    // The baseline laps Porto cleanly: three laps of about 11 s (a 31 m lap at the
+    // friction-limited profile; av-marl's pure-pursuit test).
+    let baseline = &race["baseline"];
+    assert_eq!(baseline["lap_times_s"].as_array().unwrap().len(), 3);
+    assert_eq!(baseline["collisions"], 0);
+    let best = baseline["best_lap_s"].as_f64().unwrap();
+    assert!(best > 5.0 && best < 15.0, "{best}");
+    assert!(baseline["discretised_best_lap_s"].as_f64().unwrap() >= best);
+
+    let solo = ok(&racing(&[
+        "race",
+        "--solo",
+        "--policies",
+        s(&run),
+        "--laps",
+        "1",
+        "--out",
+        s(&run),
+    ]));
+    assert_eq!(json_file(&run.join("solo.json")), solo);
+    assert_eq!(solo["mode"], "solo");
+    for car in solo["cars"].as_array().unwrap() {
+        assert!(car["clean"].is_boolean());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn train_records_its_own_demonstrations() {
+    let dir = temp_dir("auto_demos");
+    let train = ok(&racing(&[
+        "train",
+        "--steps",
+        "1024",
+        "--envs",
+        "1",
+        "--out",
+        s(&dir),
+    ]));
+    assert_eq!(train["updates_per_car"], 1);
+    for car in 0..2 {
+        let d = Demonstrations::load(dir.join(format!("demos/demos_car{car}.json"))).unwrap();
+        // Five laps of about 13.5 s at 50 decisions per second.
+        assert!(d.len() > 5 * 500, "{}", d.len());
+        assert_eq!(d.dones().iter().filter(|&&x| x).count(), 5);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_is_a_clear_error_with_exit_code_2() {
+    let dir = temp_dir("errors");
+    fails_cleanly(&["drive"], "unknown command `drive`");
+    fails_cleanly(&["train", "--stepz", "5"], "unknown option `--stepz`");
+    fails_cleanly(&["train", "--steps", "many"], "`--steps` expects a number");
+    fails_cleanly(&["race", "--laps", "0"], "at least 1");
+    fails_cleanly(
+        &["record-demos", "--track", "/nonexistent/track"],
+        "no such file or folder",
+    );
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    fails_cleanly(&["record-demos", "--track", s(&empty)], "holds no map YAML");
+    fails_cleanly(&["race", "--policies", s(&empty)], "policy_car0.json");
+    fails_cleanly(&["train", "--demos", s(&empty)], "demos_car0.json");
+
+    // A policy of the other study: the intersection's 14 observations and one steer branch.
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let spec = EnvSpec {
+        obs_dim: 14,
+        branches: ActionBranches::new(vec![3]).unwrap(),
+        n_agents: 1,
+    };
+    let trainer = Trainer::new(PpoConfig::default(), spec, None, &mut rng).unwrap();
+    let foreign = dir.join("foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    for car in 0..2 {
+        trainer
+            .policy()
+            .save(foreign.join(format!("policy_car{car}.json")))
+            .unwrap();
+    }
+    fails_cleanly(
+        &["race", "--policies", s(&foreign)],
+        "is it an intersection policy?",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
