@@ -137,7 +137,7 @@ impl Car {
             self.command = PowertrainCommand {
                 throttle,
                 steer,
-                forward_speed: self.vehicle.state().forward_speed(),
+                forward_speed: self.vehicle.forward_speed(),
             };
             let input = self.powertrain.step(self.command, dt);
             // Inputs from the actuators are finite and dt is positive: the step cannot fail.
@@ -165,7 +165,8 @@ impl Car {
 
     /// Reads the rear encoders.
     fn count_ticks<R: Rng + ?Sized>(&mut self, dt: f64, rng: &mut R) {
-        let angles = self.vehicle.state().wheel_angle;
+        let wheels = self.vehicle.wheels();
+        let angles: [f64; 4] = std::array::from_fn(|i| wheels[i].angle);
         let radius = self.vehicle.params().wheels[WheelId::RearLeft.index()].radius;
         let mut speed = 0.0;
         let mut fresh = false;

@@ -251,36 +251,53 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         };
         let envs = &mut self.envs;
         let per = |w: usize| (n * w).max(1);
-        self.pool.install(|| {
-            (
-                envs.par_iter_mut(),
-                observations.par_chunks_mut(per(d)),
-                rewards.par_chunks_mut(per(1)),
-                terminated.par_chunks_mut(per(1)),
-                truncated.par_chunks_mut(per(1)),
-                final_observations.par_chunks_mut(per(d)),
-                infos.par_chunks_mut(per(1)),
-            )
-                .into_par_iter()
+        let step_one = |(k, (env, obs, rew, term, trunc, fin, infos)): (usize, CopyRows<'_, E>)| {
+            let actions = actions_in.of(k, n, dw, cw);
+            let out = StepOutput {
+                observations: obs,
+                rewards: rew,
+                terminated: term,
+                truncated: trunc,
+                final_observations: fin,
+                infos,
+            };
+            if let Err(e) = env.step(actions, out) {
+                let mut slot = failure.lock().unwrap_or_else(|p| p.into_inner());
+                if slot.as_ref().is_none_or(|(j, _)| k < *j) {
+                    *slot = Some((k, e));
+                }
+            }
+        };
+        if self.pool.current_num_threads() == 1 {
+            // One worker: step in place, without waking the pool for every step.
+            envs.iter_mut()
+                .zip(observations.chunks_mut(per(d)))
+                .zip(rewards.chunks_mut(per(1)))
+                .zip(terminated.chunks_mut(per(1)))
+                .zip(truncated.chunks_mut(per(1)))
+                .zip(final_observations.chunks_mut(per(d)))
+                .zip(infos.chunks_mut(per(1)))
+                .map(|((((((env, obs), rew), term), trunc), fin), infos)| {
+                    (env, obs, rew, term, trunc, fin, infos)
+                })
                 .enumerate()
-                .for_each(|(k, (env, obs, rew, term, trunc, fin, infos))| {
-                    let actions = actions_in.of(k, n, dw, cw);
-                    let out = StepOutput {
-                        observations: obs,
-                        rewards: rew,
-                        terminated: term,
-                        truncated: trunc,
-                        final_observations: fin,
-                        infos,
-                    };
-                    if let Err(e) = env.step(actions, out) {
-                        let mut slot = failure.lock().unwrap_or_else(|p| p.into_inner());
-                        if slot.as_ref().is_none_or(|(j, _)| k < *j) {
-                            *slot = Some((k, e));
-                        }
-                    }
-                });
-        });
+                .for_each(step_one);
+        } else {
+            self.pool.install(|| {
+                (
+                    envs.par_iter_mut(),
+                    observations.par_chunks_mut(per(d)),
+                    rewards.par_chunks_mut(per(1)),
+                    terminated.par_chunks_mut(per(1)),
+                    truncated.par_chunks_mut(per(1)),
+                    final_observations.par_chunks_mut(per(d)),
+                    infos.par_chunks_mut(per(1)),
+                )
+                    .into_par_iter()
+                    .enumerate()
+                    .for_each(step_one);
+            });
+        }
         if let Some((env, source)) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
             return Err(RunnerError::Action { env, source });
         }
@@ -323,6 +340,17 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         }
     }
 }
+
+/// One copy and its rows of the output buffers, as both stepping paths hand them over.
+type CopyRows<'a, E> = (
+    &'a mut E,
+    &'a mut [f32],
+    &'a mut [f32],
+    &'a mut [bool],
+    &'a mut [bool],
+    &'a mut [f32],
+    &'a mut [Info],
+);
 
 /// The action buffers of all copies, environment-major.
 struct EnvActions<'a> {

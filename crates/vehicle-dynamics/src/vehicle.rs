@@ -254,6 +254,12 @@ impl<G: Ground> Vehicle<G> {
         &self.wheels
     }
 
+    /// Forward speed of the vehicle frame's origin, m/s: `state().forward_speed()` without
+    /// building the whole state.
+    pub fn forward_speed(&self) -> f64 {
+        (self.body.orientation.inverse() * self.origin_velocity()).x
+    }
+
     /// Position of the centre of mass in the world, m.
     pub fn center_of_mass(&self) -> Vector3<f64> {
         self.body.position
