@@ -1,7 +1,10 @@
 //! Shared pieces of the study binaries: command-line parsing helpers, the training loop that
 //! connects `av-marl`'s vectorised runner to `av-ppo`'s trainers, progress reporting and CSV logs.
 
+pub mod interrupt;
+pub mod plot;
 pub mod racing_support;
+pub mod tensorboard;
 
 use std::fmt::Write as _;
 use std::io::{IsTerminal, Write};
