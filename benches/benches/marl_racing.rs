@@ -16,8 +16,8 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use av_marl::{
-    Actions, Info, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv,
-    StepOutput, VecRunner,
+    Actions, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv, StepBuffers,
+    VecRunner,
 };
 use av_scenario::{Pose2, Track};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_main};
@@ -40,39 +40,6 @@ fn action_table() -> Vec<usize> {
         .collect()
 }
 
-struct Buffers {
-    obs: Vec<f32>,
-    rewards: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-    final_obs: Vec<f32>,
-    infos: Vec<Info>,
-}
-
-impl Buffers {
-    fn new(n: usize, d: usize) -> Self {
-        Self {
-            obs: vec![0.0; n * d],
-            rewards: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            final_obs: vec![0.0; n * d],
-            infos: vec![Info::default(); n],
-        }
-    }
-
-    fn out(&mut self) -> StepOutput<'_> {
-        StepOutput {
-            observations: &mut self.obs,
-            rewards: &mut self.rewards,
-            terminated: &mut self.terminated,
-            truncated: &mut self.truncated,
-            final_observations: &mut self.final_obs,
-            infos: &mut self.infos,
-        }
-    }
-}
-
 fn racing(c: &mut Criterion) {
     let track = Arc::new(Track::porto().expect("Porto is embedded"));
     let config = RacingConfig::default();
@@ -81,20 +48,20 @@ fn racing(c: &mut Criterion) {
 
     group.throughput(Throughput::Elements(2));
     let mut env = RacingEnv::with_track(config.clone(), track.clone()).unwrap();
-    let mut b = Buffers::new(2, env.spec().obs_dim());
-    env.reset(7, &mut b.obs);
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(7, &mut b.observations);
     let mut k = 0;
     group.bench_function("step_random", |bench| {
         bench.iter(|| {
             let a = &table[(k % TABLE) * 4 % (2 * TABLE)..][..4];
             k += 1;
-            env.step(Actions::discrete(a), b.out()).unwrap();
+            env.step(Actions::discrete(a), b.output()).unwrap();
             black_box(&b.rewards);
         })
     });
 
     let mut env = RacingEnv::with_track(config.clone(), track.clone()).unwrap();
-    env.reset(7, &mut b.obs);
+    env.reset(7, &mut b.observations);
     let mut drivers: Vec<PurePursuit> = (0..2)
         .map(|_| PurePursuit::new(track.centerline(), PurePursuitConfig::default()).unwrap())
         .collect();
@@ -107,7 +74,7 @@ fn racing(c: &mut Criterion) {
                 let command = driver.control(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed);
                 actions[2 * i..2 * i + 2].copy_from_slice(&command.discretize(0.1));
             }
-            env.step(Actions::discrete(&actions), b.out()).unwrap();
+            env.step(Actions::discrete(&actions), b.output()).unwrap();
             for (i, driver) in drivers.iter_mut().enumerate() {
                 if b.terminated[i] || b.truncated[i] {
                     driver.reset();

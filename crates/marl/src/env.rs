@@ -174,6 +174,51 @@ pub struct StepOutput<'a> {
     pub infos: &'a mut [Info],
 }
 
+/// Owned buffers for stepping one environment: one row per agent, sized from its [`EnvSpec`].
+/// [`StepBuffers::output`] lends them as the [`StepOutput`] that [`ParallelEnv::step`] fills.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StepBuffers {
+    /// Observations (`n_agents × obs_dim`).
+    pub observations: Vec<f32>,
+    /// Rewards.
+    pub rewards: Vec<f32>,
+    /// Terminated flags.
+    pub terminated: Vec<bool>,
+    /// Truncated flags.
+    pub truncated: Vec<bool>,
+    /// Final observations of the episodes that ended on the last step.
+    pub final_observations: Vec<f32>,
+    /// Per-agent information.
+    pub infos: Vec<Info>,
+}
+
+impl StepBuffers {
+    /// Zeroed buffers for the agents of `spec`.
+    pub fn new(spec: &EnvSpec) -> Self {
+        let (n, d) = (spec.n_agents(), spec.obs_dim());
+        Self {
+            observations: vec![0.0; n * d],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_observations: vec![0.0; n * d],
+            infos: vec![Info::default(); n],
+        }
+    }
+
+    /// The buffers as the output of one step.
+    pub fn output(&mut self) -> StepOutput<'_> {
+        StepOutput {
+            observations: &mut self.observations,
+            rewards: &mut self.rewards,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            final_observations: &mut self.final_observations,
+            infos: &mut self.infos,
+        }
+    }
+}
+
 /// A parallel multi-agent environment (PettingZoo's parallel API, Gymnasium's terminated/truncated
 /// split), stepped with one action per agent and writing into caller-owned flat buffers.
 ///

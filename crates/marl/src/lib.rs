@@ -62,7 +62,7 @@ mod runner;
 mod space;
 
 pub use car::{Car, CarConfig, CarReadings, body_state};
-pub use env::{Actions, EnvSpec, EpisodeStats, Info, ParallelEnv, StepOutput};
+pub use env::{Actions, EnvSpec, EpisodeStats, Info, ParallelEnv, StepBuffers, StepOutput};
 pub use error::{ActionError, RunnerError};
 pub use intersection::{
     IntersectionEnv, IntersectionEnvConfig, IntersectionEnvError, IntersectionMode, Outcome,

@@ -2,59 +2,26 @@
 //! determinism across thread counts, and a scripted ego that follows its route.
 
 use av_marl::{
-    Actions, Info, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv,
-    StepOutput, ThrottleMode, VecRunner, pure_pursuit_steer,
+    Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
+    ThrottleMode, VecRunner, pure_pursuit_steer,
 };
 use av_vehicle_dynamics::Pose2;
 use nalgebra::Point2;
 use std::f64::consts::{FRAC_PI_2, PI};
 
-/// Flat step buffers for `n` agents of `d` observations.
-struct Buffers {
-    obs: Vec<f32>,
-    rewards: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-    final_obs: Vec<f32>,
-    infos: Vec<Info>,
+/// Steps `env` with discrete `actions` into `b`.
+fn step(env: &mut IntersectionEnv, b: &mut StepBuffers, actions: &[usize]) {
+    env.step(Actions::discrete(actions), b.output()).unwrap();
 }
 
-impl Buffers {
-    fn new(env: &IntersectionEnv) -> Self {
-        let (n, d) = (env.spec().n_agents(), env.spec().obs_dim());
-        Self {
-            obs: vec![0.0; n * d],
-            rewards: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            final_obs: vec![0.0; n * d],
-            infos: vec![Info::default(); n],
-        }
-    }
-
-    fn step(&mut self, env: &mut IntersectionEnv, actions: &[usize]) {
-        env.step(
-            Actions::discrete(actions),
-            StepOutput {
-                observations: &mut self.obs,
-                rewards: &mut self.rewards,
-                terminated: &mut self.terminated,
-                truncated: &mut self.truncated,
-                final_observations: &mut self.final_obs,
-                infos: &mut self.infos,
-            },
-        )
-        .unwrap();
-    }
-
-    fn metric(&self, agent: usize, name: &str) -> f64 {
-        self.infos[agent]
-            .episode
-            .as_ref()
-            .unwrap()
-            .metric(name)
-            .unwrap()
-    }
+/// The metric `name` of the episode agent `agent` just ended.
+fn metric(b: &StepBuffers, agent: usize, name: &str) -> f64 {
+    b.infos[agent]
+        .episode
+        .as_ref()
+        .unwrap()
+        .metric(name)
+        .unwrap()
 }
 
 /// Steering index (0, 1, 2 for −1, 0, +1) that pure pursuit along the car's route asks for.
@@ -140,11 +107,11 @@ fn reaching_the_goal_pays_one_and_ends_the_episode() {
     let mut env = multi_agent();
     let goal = env.route(1).goal;
     env.place_car(1, Pose2::new(goal.center.x, goal.center.y, goal.yaw));
-    let mut b = Buffers::new(&env);
-    b.step(&mut env, &[1, 1, 1, 1]);
+    let mut b = StepBuffers::new(env.spec());
+    step(&mut env, &mut b, &[1, 1, 1, 1]);
     assert_eq!(b.rewards[1], 1.0);
     assert!(b.terminated[1] && !b.truncated[1]);
-    assert_eq!(b.metric(1, "success"), 1.0);
+    assert_eq!(metric(&b, 1, "success"), 1.0);
     // Independent reset: car 1 is back at its spawn, the others go on.
     let spawn = env.route(1).spawn;
     let now = env.cars().nth(1).unwrap().pose();
@@ -158,12 +125,15 @@ fn a_collision_costs_both_cars_their_distance_to_goal() {
     // Cars 0 and 3 on top of each other in the middle of the conflict zone.
     env.place_car(0, Pose2::new(0.0, 0.0, FRAC_PI_2));
     env.place_car(3, Pose2::new(0.05, 0.05, 0.0));
-    let mut b = Buffers::new(&env);
-    b.step(&mut env, &[1, 1, 1, 1]);
+    let mut b = StepBuffers::new(env.spec());
+    step(&mut env, &mut b, &[1, 1, 1, 1]);
     for car in [0, 3] {
         assert!(b.terminated[car]);
-        assert_eq!(b.metric(car, "collision"), 1.0);
-        let final_goal = [b.final_obs[car * 14], b.final_obs[car * 14 + 1]];
+        assert_eq!(metric(&b, car, "collision"), 1.0);
+        let final_goal = [
+            b.final_observations[car * 14],
+            b.final_observations[car * 14 + 1],
+        ];
         let distance = f64::from(final_goal[0]).hypot(f64::from(final_goal[1]));
         assert!(
             (f64::from(b.rewards[car]) + 0.425 * distance).abs() < 0.01,
@@ -183,11 +153,11 @@ fn lane_violation_and_road_edge_end_the_episode_with_the_penalty() {
     let spawn1 = env.route(1).spawn;
     let edge = env.intersection().config().lane_width * 2.0;
     env.place_car(1, Pose2::new(spawn1.x - 0.5, -edge + 0.05, PI));
-    let mut b = Buffers::new(&env);
-    b.step(&mut env, &[1, 1, 1, 1]);
-    assert_eq!(b.metric(0, "lane_violation"), 1.0);
+    let mut b = StepBuffers::new(env.spec());
+    step(&mut env, &mut b, &[1, 1, 1, 1]);
+    assert_eq!(metric(&b, 0, "lane_violation"), 1.0);
     assert!(b.rewards[0] < 0.0);
-    assert_eq!(b.metric(1, "road_edge"), 1.0);
+    assert_eq!(metric(&b, 1, "road_edge"), 1.0);
     assert!(b.rewards[1] < 0.0);
 }
 
@@ -199,19 +169,20 @@ fn the_time_limit_truncates_without_reward_and_shaping_adds() {
         ..IntersectionEnvConfig::default()
     };
     let mut env = IntersectionEnv::new(config).unwrap();
-    let mut b = Buffers::new(&env);
-    env.reset(0, &mut b.obs);
-    b.step(&mut env, &[1, 1, 1, 1]);
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(0, &mut b.observations);
+    step(&mut env, &mut b, &[1, 1, 1, 1]);
     assert!(
         b.rewards.iter().all(|&r| r > 0.0),
         "shaping pays while driving: {:?}",
         b.rewards
     );
-    b.step(&mut env, &[1, 1, 1, 1]);
+    step(&mut env, &mut b, &[1, 1, 1, 1]);
     for car in 0..4 {
         assert!(b.truncated[car] && !b.terminated[car], "car {car}");
-        assert_eq!(b.metric(car, "timeout"), 1.0);
-        let d = f64::from(b.final_obs[car * 14]).hypot(f64::from(b.final_obs[car * 14 + 1]));
+        assert_eq!(metric(&b, car, "timeout"), 1.0);
+        let d = f64::from(b.final_observations[car * 14])
+            .hypot(f64::from(b.final_observations[car * 14 + 1]));
         let shaping = 0.01 / (0.001 + d);
         assert!((f64::from(b.rewards[car]) - shaping).abs() < 0.05 * shaping);
     }
@@ -220,18 +191,8 @@ fn the_time_limit_truncates_without_reward_and_shaping_adds() {
 #[test]
 fn bad_actions_are_refused() {
     let mut env = multi_agent();
-    let mut b = Buffers::new(&env);
-    let result = env.step(
-        Actions::discrete(&[1, 1, 3, 1]),
-        StepOutput {
-            observations: &mut b.obs,
-            rewards: &mut b.rewards,
-            terminated: &mut b.terminated,
-            truncated: &mut b.truncated,
-            final_observations: &mut b.final_obs,
-            infos: &mut b.infos,
-        },
-    );
+    let mut b = StepBuffers::new(env.spec());
+    let result = env.step(Actions::discrete(&[1, 1, 3, 1]), b.output());
     assert!(result.is_err());
     let two_branch = IntersectionEnv::new(IntersectionEnvConfig {
         throttle: ThrottleMode::TwoBranch,
@@ -279,12 +240,12 @@ fn single_agent_scripted_ego_arrives() {
     };
     let mut env = IntersectionEnv::new(config).unwrap();
     assert_eq!(env.spec().n_agents(), 1);
-    let mut b = Buffers::new(&env);
-    env.reset(5, &mut b.obs);
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(5, &mut b.observations);
     let (mut episodes, mut successes) = (0, 0);
     while episodes < 20 {
         let action = follow_route(&env, 0);
-        b.step(&mut env, &[action]);
+        step(&mut env, &mut b, &[action]);
         if let Some(stats) = &b.infos[0].episode {
             episodes += 1;
             successes += usize::from(stats.metric("success") == Some(1.0));

@@ -5,8 +5,8 @@ use std::path::Path;
 use std::sync::Arc;
 
 use av_marl::{
-    Actions, Info, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv,
-    StepOutput, VecRunner,
+    Actions, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv, StepBuffers,
+    VecRunner,
 };
 use av_scenario::{
     CenterlinePoint, LapCounter, OccupancyGrid, Pose2, Track, TrackOptions, gate_name,
@@ -14,41 +14,6 @@ use av_scenario::{
 use nalgebra::{Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-/// Caller-owned step buffers for one environment.
-struct Buffers {
-    obs: Vec<f32>,
-    rewards: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-    final_obs: Vec<f32>,
-    infos: Vec<Info>,
-}
-
-impl Buffers {
-    fn new(env: &RacingEnv) -> Self {
-        let (n, d) = (env.spec().n_agents(), env.spec().obs_dim());
-        Self {
-            obs: vec![0.0; n * d],
-            rewards: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            final_obs: vec![0.0; n * d],
-            infos: vec![Info::default(); n],
-        }
-    }
-
-    fn out(&mut self) -> StepOutput<'_> {
-        StepOutput {
-            observations: &mut self.obs,
-            rewards: &mut self.rewards,
-            terminated: &mut self.terminated,
-            truncated: &mut self.truncated,
-            final_observations: &mut self.final_obs,
-            infos: &mut self.infos,
-        }
-    }
-}
 
 // ---------------------------------------------------------------------------------------------
 // A hand-built track: a 30 m × 12 m rectangle with an island 26 m × 8 m, so the lower straight is a
@@ -226,14 +191,14 @@ fn pursuit_laps(
     )
     .unwrap();
     let mut driver = PurePursuit::new(line, config).unwrap();
-    let mut b = Buffers::new(&env);
-    env.reset(0, &mut b.obs);
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(0, &mut b.observations);
     let mut collisions = 0;
     while env.time() < max_s && env.cars()[0].lap_times().len() < laps {
         let car = env.cars()[0].car();
         let p = car.pose();
         let command = driver.control(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed);
-        env.step_controls(&[[command.throttle, command.steer]], b.out())
+        env.step_controls(&[[command.throttle, command.steer]], b.output())
             .unwrap();
         if b.terminated[0] {
             collisions += 1;
@@ -318,10 +283,10 @@ fn pure_pursuit_laps_the_shared_tracks_without_collision() {
 }
 
 /// An environment on the rectangle track with car 1 parked out of the way on the upper straight.
-fn scene(config: RacingConfig) -> (RacingEnv, Buffers) {
+fn scene(config: RacingConfig) -> (RacingEnv, StepBuffers) {
     let mut env = RacingEnv::with_track(config, rectangle_track()).unwrap();
-    let mut b = Buffers::new(&env);
-    env.reset(11, &mut b.obs);
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(11, &mut b.observations);
     env.place_car(
         1,
         Pose2::new(15.0, 11.0, std::f64::consts::PI),
@@ -332,8 +297,8 @@ fn scene(config: RacingConfig) -> (RacingEnv, Buffers) {
 }
 
 /// Holds car 0 at about `speed` (the back-EMF throttle for it) and car 1 still.
-fn hold(env: &mut RacingEnv, b: &mut Buffers, speed: f64) {
-    env.step_controls(&[[speed / 22.88, 0.0], [0.0, 0.0]], b.out())
+fn hold(env: &mut RacingEnv, b: &mut StepBuffers, speed: f64) {
+    env.step_controls(&[[speed / 22.88, 0.0], [0.0, 0.0]], b.output())
         .unwrap();
 }
 
@@ -408,13 +373,13 @@ fn rewards_for_each_event() {
     assert_eq!(stats.metric("laps"), Some(0.0));
     assert_eq!(stats.length, 1);
     assert!(
-        b.final_obs[0] > 1.0,
+        b.final_observations[0] > 1.0,
         "the final observation is the moving car's"
     );
     let slot = env.start_slots()[0];
     let p = env.cars()[0].car().pose();
     assert!((p.x - slot.x).abs() < 1e-9 && (p.y - slot.y).abs() < 1e-9);
-    assert_eq!(b.obs[0], 0.0, "the next episode starts at rest");
+    assert_eq!(b.observations[0], 0.0, "the next episode starts at rest");
     assert_eq!(env.cars()[0].lap_counter().gates_passed(), 0);
 }
 
@@ -425,7 +390,7 @@ fn simultaneous_lap_and_collision_add() {
     // car 1's rear bumper on the second.
     env.place_car(1, Pose2::new(15.535, 1.0, 0.0), 0.0, counter_at(&env, 0.5));
     env.place_car(0, Pose2::new(14.99, 1.0, 0.0), 3.0, counter_at(&env, 75.99));
-    env.step_controls(&[[3.0 / 22.88, 0.0], [0.0, 0.0]], b.out())
+    env.step_controls(&[[3.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
         .unwrap();
     assert!(b.terminated[0] && b.terminated[1]);
     assert!(
@@ -456,7 +421,7 @@ fn backing_over_a_gate_and_passing_it_again_pays_nothing() {
     let mut unpassed = false;
     for k in 0..150 {
         let throttle = if k < 10 { -1.0 / 22.88 } else { 1.5 / 22.88 };
-        env.step_controls(&[[throttle, 0.0], [0.0, 0.0]], b.out())
+        env.step_controls(&[[throttle, 0.0], [0.0, 0.0]], b.output())
             .unwrap();
         let passed = env.cars()[0].lap_counter().gates_passed();
         unpassed |= passed == 1;
@@ -507,7 +472,7 @@ fn time_limit_truncates_and_one_lap_episodes_terminate_in_place() {
     // Not moved: the next episode is a flying lap from the line.
     let p = env.cars()[0].car().pose();
     assert!(p.x > 15.0 && p.x < 15.1, "{p:?}");
-    assert_eq!(b.obs[..28], b.final_obs[..28]);
+    assert_eq!(b.observations[..28], b.final_observations[..28]);
 }
 
 /// Random actions on Porto through a runner of `copies` copies.
@@ -557,13 +522,16 @@ fn same_seed_same_trajectories_with_one_and_two_threads() {
     let env = RacingEnv::new(RacingConfig::default()).unwrap();
     assert_eq!(env.spec().obs_dim(), 28);
     assert_eq!(env.spec().policies, vec![0, 1]);
-    let mut b = Buffers::new(&env);
+    let mut b = StepBuffers::new(env.spec());
     let mut env = env;
-    env.reset(0, &mut b.obs);
-    assert!(env.step(Actions::discrete(&[3, 0, 0, 0]), b.out()).is_err());
-    assert!(env.step(Actions::discrete(&[0, 0]), b.out()).is_err());
+    env.reset(0, &mut b.observations);
     assert!(
-        env.step_controls(&[[f64::NAN, 0.0], [0.0, 0.0]], b.out())
+        env.step(Actions::discrete(&[3, 0, 0, 0]), b.output())
+            .is_err()
+    );
+    assert!(env.step(Actions::discrete(&[0, 0]), b.output()).is_err());
+    assert!(
+        env.step_controls(&[[f64::NAN, 0.0], [0.0, 0.0]], b.output())
             .is_err()
     );
 }
@@ -579,8 +547,8 @@ fn discretised_pure_pursuit_laps_porto_through_the_action_space() {
     let mut drivers: Vec<PurePursuit> = (0..2)
         .map(|_| PurePursuit::new(track.centerline(), PurePursuitConfig::default()).unwrap())
         .collect();
-    let mut b = Buffers::new(&env);
-    env.reset(1, &mut b.obs);
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(1, &mut b.observations);
     let mut actions = [0usize; 4];
     let mut ended = 0;
     for _ in 0..2000 {
@@ -590,7 +558,7 @@ fn discretised_pure_pursuit_laps_porto_through_the_action_space() {
             let command = driver.control(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed);
             actions[2 * i..2 * i + 2].copy_from_slice(&command.discretize(0.1));
         }
-        env.step(Actions::discrete(&actions), b.out()).unwrap();
+        env.step(Actions::discrete(&actions), b.output()).unwrap();
         ended += b.terminated.iter().filter(|&&t| t).count();
     }
     let laps: Vec<Vec<f64>> = env.cars().iter().map(|c| rounded(c.lap_times())).collect();
@@ -616,8 +584,8 @@ fn noisy_sub_optimal_demonstration_laps_are_slower_but_clean() {
         let mut env = env_on(&track, 1);
         let mut driver = PurePursuit::new(track.centerline(), config).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut b = Buffers::new(&env);
-        env.reset(seed, &mut b.obs);
+        let mut b = StepBuffers::new(env.spec());
+        env.reset(seed, &mut b.observations);
         let mut actions = Vec::new();
         let mut collisions = 0;
         while env.cars()[0].lap_times().len() < 2 && env.time() < 60.0 {
@@ -627,7 +595,7 @@ fn noisy_sub_optimal_demonstration_laps_are_slower_but_clean() {
                 driver.control_noisy(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed, &mut rng);
             let a = command.discretize(0.1);
             actions.extend(a);
-            env.step(Actions::discrete(&a), b.out()).unwrap();
+            env.step(Actions::discrete(&a), b.output()).unwrap();
             collisions += usize::from(b.terminated[0]);
         }
         (env.cars()[0].lap_times().to_vec(), collisions, actions)
@@ -658,7 +626,7 @@ fn overtakes_and_race_position_are_reported() {
     env.place_car(0, Pose2::new(8.0, 1.4, 0.0), 3.0, LapCounter::new());
     assert_eq!((env.position(0), env.position(1)), (2, 1));
     for _ in 0..100 {
-        env.step_controls(&[[3.0 / 22.88, 0.0], [1.0 / 22.88, 0.0]], b.out())
+        env.step_controls(&[[3.0 / 22.88, 0.0], [1.0 / 22.88, 0.0]], b.output())
             .unwrap();
         assert!(!b.terminated[0] && !b.terminated[1]);
     }
@@ -706,10 +674,10 @@ fn the_lidar_holds_its_scan_between_40_hz_scans() {
     // Physics steps at t = 0.01, 0.02 (no scan: the next is due at 0.025 s), then 0.03 (scan) and
     // 0.04; so the first decision holds the placement's scan and the second has a new one.
     hold(&mut env, &mut b, 3.0);
-    assert_eq!(b.obs[1..28], first[..], "held");
-    assert_ne!(b.obs[0], 0.0);
+    assert_eq!(b.observations[1..28], first[..], "held");
+    assert_ne!(b.observations[0], 0.0);
     hold(&mut env, &mut b, 3.0);
-    assert_ne!(b.obs[1..28], first[..], "a new scan at t = 0.03 s");
+    assert_ne!(b.observations[1..28], first[..], "a new scan at t = 0.03 s");
 }
 
 #[test]
@@ -723,7 +691,7 @@ fn a_restarted_car_avoids_a_car_sitting_in_its_slot() {
         2.0,
         LapCounter::new(),
     );
-    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.out())
+    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
         .unwrap();
     assert!(b.terminated[0] && !b.terminated[1]);
     let (p0, p1) = (env.cars()[0].car().pose(), env.cars()[1].car().pose());
@@ -733,7 +701,7 @@ fn a_restarted_car_avoids_a_car_sitting_in_its_slot() {
     assert!(env.cars()[0].race_distance() < -1.0);
     assert!(env.track().clearance(Point2::new(p0.x, p0.y)) > 0.2);
     // And the next step is collision free.
-    env.step_controls(&[[0.0, 0.0], [0.0, 0.0]], b.out())
+    env.step_controls(&[[0.0, 0.0], [0.0, 0.0]], b.output())
         .unwrap();
     assert!(!b.terminated[0] && !b.terminated[1]);
 }
