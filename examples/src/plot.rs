@@ -367,12 +367,17 @@ impl<'a> Chart<'a> {
         };
         let x_range = widen(x_lo, x_hi, 0.0);
         let y_range = widen(y_lo, y_hi, 0.06);
-        let x_ticks = nice_ticks(x_range.0, x_range.1, 6);
-        let y_ticks = nice_ticks(y_range.0, y_range.1, 6);
-        let y_step = tick_step(&y_ticks);
-        let x_step = tick_step(&x_ticks);
-        let y_labels: Vec<String> = y_ticks.iter().map(|&v| tick_label(v, y_step)).collect();
-        let x_labels: Vec<String> = x_ticks.iter().map(|&v| tick_label(v, x_step)).collect();
+        // As many ticks as fit without labels touching: y labels need a text line each, x
+        // labels their width (estimated against the widest plot area the margins allow).
+        let y_room = (h - 120).max(40);
+        let (y_ticks, y_labels) = fitted_ticks(y_range, 8, |labels| {
+            y_room / (labels.len().max(2) as i64 - 1) >= glyph_h + 12
+        });
+        let x_room = (w - 140).max(60);
+        let (x_ticks, x_labels) = fitted_ticks(x_range, 8, |labels| {
+            let widest = labels.iter().map(|l| text_width(l, s)).max().unwrap_or(0);
+            x_room / (labels.len().max(2) as i64 - 1) >= widest + 6 * s
+        });
 
         let y_label_room = if self.y_label.is_empty() {
             0
@@ -786,6 +791,25 @@ pub fn nice_ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
         .collect()
 }
 
+/// Nice ticks over `range` and their labels: the most ticks (up to `most`) whose labels `fit`.
+fn fitted_ticks(
+    range: (f64, f64),
+    most: usize,
+    fit: impl Fn(&[String]) -> bool,
+) -> (Vec<f64>, Vec<String>) {
+    let mut fallback = None;
+    for target in (2..=most).rev() {
+        let ticks = nice_ticks(range.0, range.1, target);
+        let step = tick_step(&ticks);
+        let labels: Vec<String> = ticks.iter().map(|&v| tick_label(v, step)).collect();
+        if fit(&labels) {
+            return (ticks, labels);
+        }
+        fallback = Some((ticks, labels));
+    }
+    fallback.unwrap_or_default()
+}
+
 fn tick_step(ticks: &[f64]) -> f64 {
     match ticks {
         [a, b, ..] => b - a,
@@ -814,14 +838,11 @@ pub fn tick_label(value: f64, step: f64) -> String {
         }
     }
     if step < 1e-3 {
-        let exponent = step.log10().floor() as i32;
-        let mantissa = value / 10_f64.powi(exponent);
-        let digits = if (mantissa.round() - mantissa).abs() < 1e-6 {
-            format!("{}", mantissa.round())
-        } else {
-            trim(format!("{mantissa:.1}"))
-        };
-        return format!("{digits}e{exponent}");
+        // Each value with its own exponent (5e-4, 1e-3, 1.5e-3), digits enough for the step.
+        let exponent = magnitude.log10().floor();
+        let decimals = (exponent - (step.log10() + 1e-9).floor()).clamp(0.0, 6.0) as usize;
+        let mantissa = value / 10_f64.powf(exponent);
+        return format!("{}e{exponent}", trim(format!("{mantissa:.decimals$}")));
     }
     trim(format!("{:.*}", decimals_for(step).min(12), value))
 }
@@ -1297,6 +1318,9 @@ mod tests {
         assert_eq!(tick_label(0.05, 0.05), "0.05");
         assert_eq!(tick_label(-0.5, 0.5), "-0.5");
         assert_eq!(tick_label(3e-4, 1e-4), "3e-4");
+        assert_eq!(tick_label(1.5e-3, 5e-4), "1.5e-3");
+        assert_eq!(tick_label(2e-3, 5e-4), "2e-3");
+        assert_eq!(tick_label(-2.5e-5, 5e-6), "-2.5e-5");
         assert_eq!(tick_label(1500.0, 500.0), "1.5k");
         assert_eq!(tick_label(150.0, 50.0), "150");
         assert_eq!(tick_label(0.0, 0.1), "0");

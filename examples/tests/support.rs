@@ -710,3 +710,45 @@ fn install_twice_shares_one_flag_and_a_signal_sets_it() {
     }
     assert!(!detached.requested(), "a detached flag hears no signal");
 }
+
+#[test]
+fn six_panel_figure_handles_mixed_scales() {
+    // Fig. 5's panels: losses near zero, rewards of both signs, learning-rate-sized values.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let mut figure = Figure::new(3).with_title("Racing training (Fig. 5)");
+    let curves: [(&str, f64, f64); 6] = [
+        ("BC loss", 0.8, 0.0),
+        ("GAIL reward", -0.5, 0.2),
+        ("Curiosity reward", 2e-3, 1e-4),
+        ("Extrinsic reward", 12.0, -3.0),
+        ("Policy entropy", -1.0, 2.8),
+        ("Episode length", 900.0, 300.0),
+    ];
+    for (title, amplitude, offset) in curves {
+        let series: Vec<Series> = ["car 1", "car 2"]
+            .iter()
+            .enumerate()
+            .map(|(k, name)| {
+                let mut points = noisy_curve(&mut rng, 400, amplitude.abs() * 0.3, amplitude);
+                for p in &mut points {
+                    p.1 = p.1 * (1.0 - 0.2 * k as f64) + offset;
+                }
+                Series::new(*name, points)
+            })
+            .collect();
+        figure.push(
+            plot::Chart::new(title, &series)
+                .x_label("steps")
+                .smoothing(Some(15))
+                .size(520, 360)
+                .render(),
+        );
+    }
+    let image = figure.render();
+    assert_eq!(image.width(), 3 * 520 + 4 * 8);
+    assert!(image.height() > 2 * 360 + 3 * 8);
+    let dir = scratch("six-panel");
+    figure.save_png(&dir.join("fig5.png")).unwrap();
+    let (_, _, pixels) = decode_png(&dir.join("fig5.png"));
+    assert_eq!(pixels, image.pixels());
+}
