@@ -168,7 +168,7 @@ impl Image {
             for ox in 0..other.width as i64 {
                 let (tx, ty) = (x + ox, y + oy);
                 if let Some(c) = other.pixel(ox as u32, oy as u32) {
-                    self.set(tx, ty, c);
+                    self.set_pixel(tx, ty, c);
                 }
             }
         }
@@ -199,14 +199,20 @@ impl Image {
             .then(|| (y as usize * self.width as usize + x as usize) * 3)
     }
 
-    fn set(&mut self, x: i64, y: i64, c: Rgb) {
+    /// Sets the pixel at column `x`, row `y` (ignored outside the image).
+    pub fn set_pixel(&mut self, x: i64, y: i64, c: Rgb) {
         if let Some(i) = self.index(x, y) {
             self.pixels[i..i + 3].copy_from_slice(&c);
         }
     }
 
-    /// Mixes `c` over the pixel with opacity `alpha` in [0, 1].
-    fn blend(&mut self, x: i64, y: i64, c: Rgb, alpha: f32) {
+    /// Mixes `c` over the pixel with opacity `alpha`, clamped to [0, 1] (NaN: no change).
+    pub fn blend_pixel(&mut self, x: i64, y: i64, c: Rgb, alpha: f32) {
+        let alpha = if alpha.is_nan() {
+            0.0
+        } else {
+            alpha.clamp(0.0, 1.0)
+        };
         if let Some(i) = self.index(x, y) {
             for (k, &channel) in c.iter().enumerate() {
                 let old = f32::from(self.pixels[i + k]);
@@ -215,20 +221,140 @@ impl Image {
         }
     }
 
-    fn fill_rect(&mut self, x: i64, y: i64, w: i64, h: i64, c: Rgb) {
-        for yy in y..y + h {
-            for xx in x..x + w {
-                self.set(xx, yy, c);
+    /// Fills the `w` × `h` rectangle whose top-left pixel is (`x`, `y`), clipped to the image.
+    pub fn fill_rect(&mut self, x: i64, y: i64, w: i64, h: i64, c: Rgb) {
+        let (x0, y0) = (x.max(0), y.max(0));
+        let x1 = x.saturating_add(w).min(i64::from(self.width));
+        let y1 = y.saturating_add(h).min(i64::from(self.height));
+        for yy in y0..y1 {
+            for xx in x0..x1 {
+                self.set_pixel(xx, yy, c);
             }
         }
     }
 
-    fn rect_outline(&mut self, x: i64, y: i64, w: i64, h: i64, c: Rgb) {
+    /// Draws the one-pixel outline of the rectangle [`fill_rect`](Self::fill_rect) would fill.
+    pub fn stroke_rect(&mut self, x: i64, y: i64, w: i64, h: i64, c: Rgb) {
+        if w <= 0 || h <= 0 {
+            return;
+        }
         self.fill_rect(x, y, w, 1, c);
         self.fill_rect(x, y + h - 1, w, 1, c);
         self.fill_rect(x, y, 1, h, c);
         self.fill_rect(x + w - 1, y, 1, h, c);
     }
+
+    /// Draws an anti-aliased line from `a` to `b` (pixel coordinates; pixel (i, j) covers
+    /// [i, i + 1) × [j, j + 1)) `width` pixels wide with round ends. Non-finite input draws nothing.
+    pub fn draw_line(&mut self, a: (f64, f64), b: (f64, f64), width: f64, c: Rgb) {
+        if [a.0, a.1, b.0, b.1].iter().all(|v| v.is_finite()) {
+            self.draw_polyline(&[a, b], width, c);
+        }
+    }
+
+    /// Draws an anti-aliased polyline `width` pixels wide; joints are not blended twice, and a
+    /// non-finite point breaks the line.
+    pub fn draw_polyline(&mut self, points: &[(f64, f64)], width: f64, c: Rgb) {
+        let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
+        if !(width.is_finite() && width > 0.0) || !points.iter().any(finite) {
+            return;
+        }
+        let half = width / 2.0;
+        let reach = half + 2.0;
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for p in points.iter().filter(|p| finite(p)) {
+            (x0, y0, x1, y1) = (x0.min(p.0), y0.min(p.1), x1.max(p.0), y1.max(p.1));
+        }
+        let clip = |v: f64, hi: u32| v.clamp(-1.0, f64::from(hi) + 1.0) as i64;
+        let left = clip(x0 - reach, self.width);
+        let top = clip(y0 - reach, self.height);
+        let mut mask = Mask::with_bounds(
+            left,
+            top,
+            clip(x1 + reach, self.width) - left + 1,
+            clip(y1 + reach, self.height) - top + 1,
+        );
+        let mut previous: Option<(f64, f64)> = None;
+        for (i, p) in points.iter().enumerate() {
+            if !finite(p) {
+                previous = None;
+                continue;
+            }
+            match previous {
+                Some(q) => mask.segment(q, *p, half),
+                None if !points.get(i + 1).is_some_and(finite) => mask.segment(*p, *p, half),
+                None => {}
+            }
+            previous = Some(*p);
+        }
+        mask.composite(self, c);
+    }
+
+    /// Fills a polygon (vertices in pixel coordinates, either winding, even-odd rule) with
+    /// anti-aliased edges from 4 × 4 samples per pixel. Fewer than 3 finite vertices: nothing.
+    pub fn fill_polygon(&mut self, vertices: &[(f64, f64)], c: Rgb) {
+        if vertices.len() < 3
+            || vertices
+                .iter()
+                .any(|p| !(p.0.is_finite() && p.1.is_finite()))
+        {
+            return;
+        }
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for p in vertices {
+            (x0, y0, x1, y1) = (x0.min(p.0), y0.min(p.1), x1.max(p.0), y1.max(p.1));
+        }
+        let px0 = (x0.floor().max(0.0)) as i64;
+        let py0 = (y0.floor().max(0.0)) as i64;
+        let px1 = (x1.ceil().min(f64::from(self.width))) as i64;
+        let py1 = (y1.ceil().min(f64::from(self.height))) as i64;
+        let inside = |x: f64, y: f64| {
+            let mut odd = false;
+            let mut j = vertices.len() - 1;
+            for (i, &(xi, yi)) in vertices.iter().enumerate() {
+                let (xj, yj) = vertices[j];
+                if (yi > y) != (yj > y) && x < xi + (y - yi) / (yj - yi) * (xj - xi) {
+                    odd = !odd;
+                }
+                j = i;
+            }
+            odd
+        };
+        for py in py0..py1 {
+            for px in px0..px1 {
+                let mut hits = 0_u8;
+                for sy in 0..4 {
+                    for sx in 0..4 {
+                        let x = px as f64 + (f64::from(sx) + 0.5) / 4.0;
+                        let y = py as f64 + (f64::from(sy) + 0.5) / 4.0;
+                        hits += u8::from(inside(x, y));
+                    }
+                }
+                if hits > 0 {
+                    self.blend_pixel(px, py, c, f32::from(hits) / 16.0);
+                }
+            }
+        }
+    }
+
+    /// Fills an anti-aliased disc of `radius` pixels around `center`.
+    pub fn fill_circle(&mut self, center: (f64, f64), radius: f64, c: Rgb) {
+        if radius.is_finite() && radius > 0.0 {
+            self.draw_polyline(&[center], 2.0 * radius, c);
+        }
+    }
+
+    /// Draws `text` in the embedded 5×7 font magnified `scale` times (at least 1), the top-left
+    /// corner of its capital-height box at (`x`, `y`); descenders go 2 × `scale` pixels lower.
+    /// Characters outside printable ASCII are drawn as `?`.
+    pub fn draw_text(&mut self, x: i64, y: i64, text: &str, scale: u32, c: Rgb) {
+        draw_text(self, x, y, text, i64::from(scale.clamp(1, 64)), c);
+    }
+}
+
+/// Width in pixels of `text` drawn by [`Image::draw_text`] at `scale`.
+pub fn text_width(text: &str, scale: u32) -> i64 {
+    font_text_width(text, i64::from(scale.clamp(1, 64)))
 }
 
 /// One named curve of (x, y) points, drawn in order.
@@ -375,7 +501,11 @@ impl<'a> Chart<'a> {
         });
         let x_room = (w - 140).max(60);
         let (x_ticks, x_labels) = fitted_ticks(x_range, 8, |labels| {
-            let widest = labels.iter().map(|l| text_width(l, s)).max().unwrap_or(0);
+            let widest = labels
+                .iter()
+                .map(|l| font_text_width(l, s))
+                .max()
+                .unwrap_or(0);
             x_room / (labels.len().max(2) as i64 - 1) >= widest + 6 * s
         });
 
@@ -384,7 +514,11 @@ impl<'a> Chart<'a> {
         } else {
             glyph_h + 14
         };
-        let widest_y = y_labels.iter().map(|l| text_width(l, s)).max().unwrap_or(0);
+        let widest_y = y_labels
+            .iter()
+            .map(|l| font_text_width(l, s))
+            .max()
+            .unwrap_or(0);
         let left = 14 + y_label_room + widest_y + 10;
         let top = if self.title.is_empty() {
             20
@@ -397,7 +531,7 @@ impl<'a> Chart<'a> {
             glyph_h + 14
         };
         let bottom = 10 + glyph_h + x_label_room + 16;
-        let last_x_half = x_labels.last().map_or(0, |l| text_width(l, s) / 2);
+        let last_x_half = x_labels.last().map_or(0, |l| font_text_width(l, s) / 2);
         let right = (last_x_half + 10).max(24);
         let frame = Frame {
             left,
@@ -431,7 +565,7 @@ impl<'a> Chart<'a> {
                 continue;
             }
             image.fill_rect(frame.left - 5, y, 5, 1, AXIS);
-            let lw = text_width(label, s);
+            let lw = font_text_width(label, s);
             draw_text(
                 &mut image,
                 frame.left - 9 - lw,
@@ -447,7 +581,7 @@ impl<'a> Chart<'a> {
                 continue;
             }
             image.fill_rect(x, plot_bottom + 1, 1, 5, AXIS);
-            let lw = text_width(label, s);
+            let lw = font_text_width(label, s);
             draw_text(
                 &mut image,
                 x - lw / 2,
@@ -464,7 +598,7 @@ impl<'a> Chart<'a> {
             let msg = "no data";
             draw_text(
                 &mut image,
-                frame.left + (frame.width - text_width(msg, s)) / 2,
+                frame.left + (frame.width - font_text_width(msg, s)) / 2,
                 frame.top + (frame.height - glyph_h) / 2,
                 msg,
                 s,
@@ -476,12 +610,12 @@ impl<'a> Chart<'a> {
         }
 
         if !self.title.is_empty() {
-            let tw = text_width(self.title, s);
+            let tw = font_text_width(self.title, s);
             let x = (frame.left + (frame.width - tw) / 2).max(4);
             draw_text_bold(&mut image, x, 16, self.title, s, TEXT);
         }
         if !self.x_label.is_empty() {
-            let tw = text_width(self.x_label, s);
+            let tw = font_text_width(self.x_label, s);
             let x = frame.left + (frame.width - tw) / 2;
             draw_text(
                 &mut image,
@@ -493,7 +627,7 @@ impl<'a> Chart<'a> {
             );
         }
         if !self.y_label.is_empty() {
-            let tw = text_width(self.y_label, s);
+            let tw = font_text_width(self.y_label, s);
             let y_bottom = frame.top + (frame.height + tw) / 2;
             draw_text_up(&mut image, 14, y_bottom, self.y_label, s, TEXT);
         }
@@ -541,7 +675,7 @@ impl<'a> Chart<'a> {
         let pad = 10;
         let widest = named
             .iter()
-            .map(|(_, series)| text_width(&series.name, s))
+            .map(|(_, series)| font_text_width(&series.name, s))
             .max()
             .unwrap_or(0);
         let lw = pad + swatch + 8 + widest + pad;
@@ -564,10 +698,10 @@ impl<'a> Chart<'a> {
             .unwrap_or((r, t));
         for yy in y..y + lh {
             for xx in x..x + lw {
-                image.blend(xx, yy, WHITE, 0.9);
+                image.blend_pixel(xx, yy, WHITE, 0.9);
             }
         }
-        image.rect_outline(x, y, lw, lh, LEGEND_BORDER);
+        image.stroke_rect(x, y, lw, lh, LEGEND_BORDER);
         for (i, (k, series)) in named.iter().enumerate() {
             let ty = y + pad + row * i as i64;
             let color = PALETTE[k % PALETTE.len()];
@@ -614,10 +748,19 @@ impl Mask {
     fn new(frame: &Frame) -> Self {
         // One pixel beyond the plot area on each side, so that lines along an edge keep their
         // full width.
-        let (width, height) = (frame.width + 3, frame.height + 3);
+        Self::with_bounds(
+            frame.left - 1,
+            frame.top - 1,
+            frame.width + 3,
+            frame.height + 3,
+        )
+    }
+
+    fn with_bounds(left: i64, top: i64, width: i64, height: i64) -> Self {
+        let (width, height) = (width.max(1), height.max(1));
         Self {
-            left: frame.left - 1,
-            top: frame.top - 1,
+            left,
+            top,
             width,
             height,
             coverage: vec![0.0; (width * height) as usize],
@@ -664,7 +807,7 @@ impl Mask {
             for col in 0..self.width {
                 let cover = self.coverage[(row * self.width + col) as usize];
                 if cover > 0.0 {
-                    image.blend(self.left + col, self.top + row, color, cover);
+                    image.blend_pixel(self.left + col, self.top + row, color, cover);
                 }
             }
         }
@@ -909,7 +1052,7 @@ impl Figure {
             u32::try_from(height).unwrap_or(u32::MAX),
         );
         if let Some(title) = self.title.as_deref().filter(|t| !t.is_empty()) {
-            let tw = text_width(title, FIGURE_TITLE_SCALE);
+            let tw = font_text_width(title, FIGURE_TITLE_SCALE);
             draw_text_bold(
                 &mut image,
                 ((width - tw) / 2).max(4),
@@ -923,7 +1066,7 @@ impl Figure {
             let msg = "no charts";
             draw_text(
                 &mut image,
-                (width - text_width(msg, TEXT_SCALE)) / 2,
+                (width - font_text_width(msg, TEXT_SCALE)) / 2,
                 title_h + (height - title_h) / 2 - GLYPH_CAP_ROWS,
                 msg,
                 TEXT_SCALE,
@@ -1223,7 +1366,7 @@ fn glyph(c: char) -> &'static [u8; GLYPH_ROWS] {
 }
 
 /// Width in pixels of `text` drawn at `scale`.
-fn text_width(text: &str, scale: i64) -> i64 {
+fn font_text_width(text: &str, scale: i64) -> i64 {
     let n = text.chars().count() as i64;
     if n == 0 {
         0

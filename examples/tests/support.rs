@@ -66,7 +66,7 @@ fn chart_draws_each_series_in_its_colour_with_a_faint_raw_curve() {
     image.save_png(&path).unwrap();
     let (w, h, pixels) = decode_png(&path);
     assert_eq!((w, h), (image.width(), image.height()));
-    assert_eq!(pixels, image.pixels());
+    assert!(pixels == image.pixels(), "PNG round trip");
     // Line interiors are fully covered: the exact palette colours appear, many times.
     assert!(count_color(&pixels, PALETTE[0]) > 300, "blue line");
     assert!(count_color(&pixels, PALETTE[1]) > 300, "orange line");
@@ -102,7 +102,7 @@ fn chart_without_smoothing_has_no_faint_curve() {
     );
     assert!(count_color(image.pixels(), PALETTE[0]) > 100);
     // Smoothing of 1 is no smoothing.
-    assert_eq!(image, line_chart("t", "x", "y", &series, Some(1)));
+    assert!(image == line_chart("t", "x", "y", &series, Some(1)));
 }
 
 #[test]
@@ -178,6 +178,79 @@ fn figure_lays_charts_out_in_a_grid() {
     assert_eq!(figure.charts().len(), 4);
     let empty = Figure::new(2).render();
     assert!(empty.width() > 0 && empty.height() > 0);
+}
+
+/// Darkness drawn in black on white, in pixels: the sum of coverage over the image.
+fn ink(image: &plot::Image) -> f64 {
+    image
+        .pixels()
+        .chunks_exact(3)
+        .map(|p| 1.0 - f64::from(p[0]) / 255.0)
+        .sum()
+}
+
+#[test]
+fn drawing_primitives_cover_their_area_and_clip() {
+    let black = [0, 0, 0];
+    let mut image = plot::Image::new(200, 100);
+    image.draw_line((20.0, 50.0), (120.0, 50.0), 3.0, black);
+    // A 100 × 3 band plus round caps of radius 1.5 (π · 1.5² ≈ 7 px).
+    let area = ink(&image);
+    assert!((area - (300.0 + 7.07)).abs() < 4.0, "{area}");
+    assert_eq!(image.pixel(70, 50), Some(black));
+    assert_eq!(image.pixel(70, 45), Some([255, 255, 255]));
+
+    let mut image = plot::Image::new(200, 200);
+    // A rectangle 60 × 20 rotated by 30°, as a car seen from above.
+    let (cx, cy, a) = (100.0, 100.0, 30_f64.to_radians());
+    let corners: Vec<(f64, f64)> = [(-30.0, -10.0), (30.0, -10.0), (30.0, 10.0), (-30.0, 10.0)]
+        .iter()
+        .map(|&(x, y)| {
+            (
+                cx + x * a.cos() - y * a.sin(),
+                cy + x * a.sin() + y * a.cos(),
+            )
+        })
+        .collect();
+    image.fill_polygon(&corners, black);
+    let area = ink(&image);
+    assert!((area - 1200.0).abs() < 12.0, "{area}");
+    assert_eq!(image.pixel(100, 100), Some(black));
+
+    let mut image = plot::Image::new(100, 100);
+    image.fill_circle((50.0, 50.0), 20.0, black);
+    let area = ink(&image);
+    let expected = std::f64::consts::PI * 400.0;
+    assert!(
+        (area - expected).abs() < 0.01 * expected,
+        "{area} vs {expected}"
+    );
+
+    let mut image = plot::Image::new(100, 40);
+    image.draw_text(2, 2, "Lap 3: 41.2 s", 2, black);
+    assert!(ink(&image) > 100.0);
+    assert_eq!(plot::text_width("ab", 2), 22);
+
+    // Nothing panics or draws outside; degenerate input draws nothing.
+    let mut image = plot::Image::new(50, 50);
+    image.fill_rect(i64::MIN, i64::MIN, i64::MAX, i64::MAX, black);
+    image.fill_rect(-10, -10, 5, 5, [9, 9, 9]);
+    image.stroke_rect(40, 40, 1000, 1000, black);
+    let mut clean = plot::Image::new(50, 50);
+    clean.draw_line((f64::NAN, 0.0), (10.0, 10.0), 2.0, black);
+    clean.draw_line((0.0, 0.0), (10.0, 10.0), f64::NAN, black);
+    clean.fill_polygon(&[(0.0, 0.0), (10.0, 0.0)], black);
+    clean.fill_polygon(&[(0.0, 0.0), (10.0, 0.0), (f64::INFINITY, 5.0)], black);
+    clean.fill_circle((25.0, 25.0), -1.0, black);
+    clean.blend_pixel(5, 5, black, f32::NAN);
+    assert!(
+        clean == plot::Image::new(50, 50),
+        "degenerate input drew something"
+    );
+    clean.draw_line((-1e9, -1e9), (1e9, 1e9), 2.0, black);
+    clean.fill_polygon(&[(-1e9, -1e9), (1e9, -1e9), (0.0, 1e9)], black);
+    clean.draw_text(-1000, 1000, "off image", 3, black);
+    assert_eq!(clean.pixel(25, 25), Some(black));
 }
 
 #[test]
@@ -687,11 +760,7 @@ fn install_twice_shares_one_flag_and_a_signal_sets_it() {
 
     #[cfg(unix)]
     {
-        let status = std::process::Command::new("kill")
-            .args(["-INT", &std::process::id().to_string()])
-            .status()
-            .unwrap();
-        assert!(status.success());
+        signal_self("INT");
         // The handler runs on ctrlc's own thread; wait for it (bounded, not timed).
         for _ in 0..1000 {
             if first.requested() {
@@ -750,5 +819,56 @@ fn six_panel_figure_handles_mixed_scales() {
     let dir = scratch("six-panel");
     figure.save_png(&dir.join("fig5.png")).unwrap();
     let (_, _, pixels) = decode_png(&dir.join("fig5.png"));
-    assert_eq!(pixels, image.pixels());
+    assert!(pixels == image.pixels(), "PNG round trip");
+}
+
+/// Sends `signal` (a `kill` name such as `INT`) to this process.
+#[cfg(unix)]
+fn signal_self(signal: &str) {
+    let status = std::process::Command::new("kill")
+        .args([&format!("-{signal}"), &std::process::id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+/// The child half of `second_interrupt_exits_at_once`; does nothing unless started by it.
+#[cfg(unix)]
+#[test]
+#[ignore = "run as a child process by second_interrupt_exits_at_once"]
+fn interrupt_child_process() {
+    if std::env::var_os("AV_EXAMPLES_INTERRUPT_CHILD").is_none() {
+        return;
+    }
+    let flag = interrupt::install().unwrap();
+    signal_self("TERM");
+    for _ in 0..1000 {
+        if flag.requested() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    assert!(flag.requested(), "SIGTERM sets the flag too");
+    signal_self("INT");
+    std::thread::sleep(std::time::Duration::from_secs(10));
+    // Not reached when the second signal exits the process.
+    std::process::exit(3);
+}
+
+#[cfg(unix)]
+#[test]
+fn second_interrupt_exits_at_once() {
+    let status = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--ignored",
+            "--exact",
+            "interrupt_child_process",
+            "--test-threads=1",
+        ])
+        .env("AV_EXAMPLES_INTERRUPT_CHILD", "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert_eq!(status.code(), Some(interrupt::FORCED_EXIT_CODE));
 }
