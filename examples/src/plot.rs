@@ -256,7 +256,7 @@ impl Image {
     /// non-finite point breaks the line.
     pub fn draw_polyline(&mut self, points: &[(f64, f64)], width: f64, c: Rgb) {
         let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
-        if !(width.is_finite() && width > 0.0) || !points.iter().any(finite) {
+        if !(width.is_finite() && width > 0.0 && points.iter().any(finite)) {
             return;
         }
         let half = width / 2.0;
