@@ -10,8 +10,9 @@
 //! `train` uses the original's PPO settings (batch 64, buffer 1024, 3 epochs, 3 × 128 policy,
 //! 1M steps) unless `--config` gives an ML-Agents-style TOML or JSON trainer config; it writes
 //! `metrics.csv` (one row per update), `policy.json` (the policy alone) and `train.json` (wall
-//! clock and throughput) to the output folder. `eval` runs the greedy policy for N episodes and
-//! prints a JSON summary (also written to `eval.json`).
+//! clock and throughput) to the output folder. `eval` runs the greedy policy (or, with `--sample`,
+//! actions sampled from it, as ML-Agents' inference does by default) for N episodes and prints a
+//! JSON summary (also written to `eval.json`).
 
 use std::path::{Path, PathBuf};
 
@@ -23,7 +24,7 @@ use rand_chacha::ChaCha8Rng;
 
 const USAGE: &str = "usage:
   intersection train [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
-  intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M] [--throttle fixed|two-branch]";
+  intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M] [--throttle fixed|two-branch] [--sample]";
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -200,7 +201,9 @@ fn eval(args: &Args) -> Result<(), CliError> {
         "--out",
         "--envs",
         "--throttle",
+        "--sample",
     ])?;
+    let sample = args.has("--sample");
     let path = args
         .value("--policy")?
         .ok_or_else(|| CliError("eval needs `--policy FILE`".into()))?;
@@ -222,27 +225,54 @@ fn eval(args: &Args) -> Result<(), CliError> {
             runner.spec().obs_dim()
         )));
     }
-    runner.reset(seed);
+    // Multi-agent evaluation runs in rounds: every copy starts all its cars together and a round
+    // ends when each car has finished its first episode (later episodes of the round are not
+    // counted), so the rate at which all cars of a round arrive is defined.
+    let rounds_mode = mode == IntersectionMode::MultiAgent;
+    let cars = runner.spec().n_agents();
+    let mut round = 0u64;
+    runner.reset(copy_round_seed(seed, round));
+    let mut finished = vec![false; runner.policy(0).len()];
+    let mut succeeded = vec![false; finished.len()];
+    let (mut rounds, mut all_succeeded) = (0usize, 0usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut window = EpisodeWindow::default();
     while window.episodes < episodes {
         let batch = runner.policy_mut(0);
         let obs = std::mem::take(&mut batch.observations);
-        policy
-            .act_greedy(&obs, &mut batch.discrete_actions)
-            .map_err(CliError::new)?;
+        let acted = if sample {
+            policy.act(&obs, &mut batch.discrete_actions, None, &mut rng)
+        } else {
+            policy.act_greedy(&obs, &mut batch.discrete_actions)
+        };
+        acted.map_err(CliError::new)?;
         batch.observations = obs;
         runner.step().map_err(CliError::new)?;
-        for info in &runner.policy(0).infos {
+        for (row, info) in runner.policy(0).infos.iter().enumerate() {
             if let Some(stats) = &info.episode
                 && window.episodes < episodes
+                && !(rounds_mode && finished[row])
             {
                 window.add(stats);
+                finished[row] = true;
+                succeeded[row] = stats.metric("success") == Some(1.0);
             }
+        }
+        if rounds_mode && finished.iter().all(|&f| f) {
+            for s in succeeded.chunks(cars) {
+                rounds += 1;
+                all_succeeded += usize::from(s.iter().all(|&s| s));
+            }
+            round += 1;
+            runner.reset(copy_round_seed(seed, round));
+            finished.fill(false);
+            succeeded.fill(false);
         }
     }
     let rate = |name: &str| window.mean(name).unwrap_or(0.0);
     let summary = serde_json::json!({
         "mode": format!("{mode:?}"),
+        "actions": if sample { "sampled" } else { "greedy" },
         "episodes": window.episodes,
         "success_rate": rate("success"),
         "collision_rate": rate("collision") + rate("road_edge"),
@@ -250,6 +280,8 @@ fn eval(args: &Args) -> Result<(), CliError> {
         "timeout_rate": rate("timeout"),
         "mean_time_to_goal_s": rate("time_to_goal_s"),
         "mean_return": window.mean_return(),
+        "all_cars_succeed_rate": (rounds_mode && rounds > 0).then(|| all_succeeded as f64 / rounds as f64),
+        "rounds": rounds_mode.then_some(rounds),
     });
     println!(
         "{}",
@@ -257,6 +289,11 @@ fn eval(args: &Args) -> Result<(), CliError> {
     );
     let out = out_dir(args, "runs/intersection")?;
     write_json(&out.join("eval.json"), &summary)
+}
+
+/// The runner seed of evaluation round `round`.
+fn copy_round_seed(seed: u64, round: u64) -> u64 {
+    av_marl::copy_seed(seed, round as usize)
 }
 
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
