@@ -217,6 +217,17 @@ fn drawing_primitives_cover_their_area_and_clip() {
     assert!((area - 1200.0).abs() < 12.0, "{area}");
     assert_eq!(image.pixel(100, 100), Some(black));
 
+    // A small scene to look at: a lane line, the car, a LIDAR ray and its hit, a label.
+    let mut scene = plot::Image::new(200, 200);
+    scene.draw_line((0.0, 160.0), (200.0, 40.0), 2.0, [0x99, 0x99, 0x99]);
+    scene.fill_polygon(&corners, PALETTE[3]);
+    scene.draw_line((100.0, 100.0), (170.0, 30.0), 1.0, PALETTE[0]);
+    scene.fill_circle((170.0, 30.0), 3.5, PALETTE[0]);
+    scene.draw_text(6, 6, "t = 2.4 s", 2, black);
+    scene
+        .save_png(&scratch("primitives").join("scene.png"))
+        .unwrap();
+
     let mut image = plot::Image::new(100, 100);
     image.fill_circle((50.0, 50.0), 20.0, black);
     let area = ink(&image);
