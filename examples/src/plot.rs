@@ -9,6 +9,10 @@
 //! [`figure_from_csv`] builds a whole figure (the paper's Fig. 3 or Fig. 5) from the CSV logs the
 //! study binaries write ([`crate::CSV_HEADER`]).
 //!
+//! [`Image`] also has the primitives for top-down snapshots (the paper's Fig. 4 and Fig. 6):
+//! anti-aliased lines and polylines, filled polygons (a car's rotated rectangle), discs,
+//! rectangles and text.
+//!
 //! Text uses an embedded 5×7 bitmap font (with two descender rows), drawn at twice its size.
 //! Points with a non-finite coordinate are skipped and break the line there; a chart with no
 //! drawable point says "no data" instead of failing.
