@@ -237,6 +237,8 @@ fn eval(args: &Args) -> Result<(), CliError> {
     let (mut rounds, mut all_succeeded) = (0usize, 0usize);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut window = EpisodeWindow::default();
+    // Episodes and arrivals of each car (route) of a copy.
+    let mut per_car = vec![(0usize, 0usize); cars];
     while window.episodes < episodes {
         let batch = runner.policy_mut(0);
         let obs = std::mem::take(&mut batch.observations);
@@ -256,6 +258,8 @@ fn eval(args: &Args) -> Result<(), CliError> {
                 window.add(stats);
                 finished[row] = true;
                 succeeded[row] = stats.metric("success") == Some(1.0);
+                per_car[row % cars].0 += 1;
+                per_car[row % cars].1 += usize::from(succeeded[row]);
             }
         }
         if rounds_mode && finished.iter().all(|&f| f) {
@@ -282,6 +286,10 @@ fn eval(args: &Args) -> Result<(), CliError> {
         "mean_return": window.mean_return(),
         "all_cars_succeed_rate": (rounds_mode && rounds > 0).then(|| all_succeeded as f64 / rounds as f64),
         "rounds": rounds_mode.then_some(rounds),
+        "success_rate_per_car": per_car
+            .iter()
+            .map(|&(n, k)| if n > 0 { k as f64 / n as f64 } else { 0.0 })
+            .collect::<Vec<_>>(),
     });
     println!(
         "{}",
