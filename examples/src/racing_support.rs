@@ -414,10 +414,12 @@ pub fn check_policy(policy: &Policy, env: &RacingEnv, path: &Path) -> Result<(),
 pub struct RaceResult {
     /// Per car.
     pub cars: Vec<LapRecord>,
-    /// Times a car went from behind another to ahead of it by race distance (neither having just
+    /// Times a car went from behind another to ahead of it by race distance (see [`deploy`]),
+    /// neither having just restarted,
     /// restarted), per car.
     pub overtakes: Vec<usize>,
-    /// Times the leader by race distance changed (a restart of the leader included).
+    /// Times the leader by race distance changed (a restart of the leader sending it behind
+    /// included).
     pub leader_changes: usize,
     /// Simulated time of the whole deployment, s.
     pub time_s: f64,
@@ -451,6 +453,11 @@ impl RaceResult {
 /// keeps driving (it is still on the track) but nothing more is counted for it. Collisions restart
 /// the car on its grid slot (the environment's rule) and are counted by kind.
 ///
+/// The race order is by race distance over the deployment: the track's lap length times the laps
+/// a car completed in earlier episodes, plus its race distance in the current episode (from its
+/// grid slot, negative behind the line). A car that crashes keeps its laps and falls back to the
+/// start of its lap.
+///
 /// # Errors
 /// A [`CliError`] if a policy's shape does not fit or a step fails.
 pub fn deploy(
@@ -476,14 +483,29 @@ pub fn deploy(
         overtakes: vec![0; n],
         ..RaceResult::default()
     };
-    let ahead = |env: &RacingEnv, i: usize, j: usize| {
-        env.cars()[i].race_distance() > env.cars()[j].race_distance()
+    let lap_length = env.track().lap_length();
+    // Race distance over the whole deployment: the laps of earlier episodes plus the race distance
+    // of the current one, so a car that crashes keeps its completed laps and restarts the lap
+    // from the grid.
+    let mut earlier = vec![0.0f64; n];
+    let distance =
+        |env: &RacingEnv, earlier: &[f64], i: usize| earlier[i] + env.cars()[i].race_distance();
+    let ahead = |env: &RacingEnv, earlier: &[f64], i: usize, j: usize| {
+        distance(env, earlier, i) > distance(env, earlier, j)
     };
-    let leader = |env: &RacingEnv| (0..n).find(|&i| env.position(i) == 1);
+    let leader = |env: &RacingEnv, earlier: &[f64]| {
+        (0..n).reduce(|best, i| {
+            if distance(env, earlier, i) > distance(env, earlier, best) {
+                i
+            } else {
+                best
+            }
+        })
+    };
     let mut order: Vec<bool> = (0..n * n)
-        .map(|k| k / n != k % n && ahead(env, k / n, k % n))
+        .map(|k| k / n != k % n && ahead(env, &earlier, k / n, k % n))
         .collect();
-    let mut current_leader = leader(env);
+    let mut current_leader = leader(env, &earlier);
     let done = |env: &RacingEnv, r: &RaceResult| {
         (0..n).all(|i| r.cars[i].finish_time_s.is_some() || env.cars()[i].lap_times().len() >= laps)
     };
@@ -509,11 +531,16 @@ pub fn deploy(
         }
         let restarted = b.terminated.iter().any(|&t| t) || b.truncated.iter().any(|&t| t);
         for i in 0..n {
+            if b.terminated[i] || b.truncated[i] {
+                earlier[i] = lap_length * env.cars()[i].lap_times().len() as f64;
+            }
+        }
+        for i in 0..n {
             for j in 0..n {
                 if i == j {
                     continue;
                 }
-                let now = ahead(env, i, j);
+                let now = ahead(env, &earlier, i, j);
                 if now && !order[i * n + j] && !restarted && result.cars[i].finish_time_s.is_none()
                 {
                     result.overtakes[i] += 1;
@@ -521,7 +548,7 @@ pub fn deploy(
                 order[i * n + j] = now;
             }
         }
-        let l = leader(env);
+        let l = leader(env, &earlier);
         if l != current_leader {
             result.leader_changes += 1;
             current_leader = l;

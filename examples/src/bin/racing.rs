@@ -315,7 +315,9 @@ fn train(args: &Args) -> Result<(), CliError> {
             for (car, metrics) in updates.iter().enumerate() {
                 let Some(metrics) = metrics else { continue };
                 csvs[car].row(metrics, progress.elapsed(), &windows[car])?;
-                if windows[car].episodes > 0 {
+                // Episodes last up to 60 s (3000 decisions), so an update of 128 decisions per
+                // copy sees few of them: report over at least one episode per copy.
+                if windows[car].episodes >= copies.max(1) {
                     last[car] = std::mem::take(&mut windows[car]);
                 }
                 tail.push_str(&format!(
