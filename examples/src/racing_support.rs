@@ -530,9 +530,9 @@ pub fn deploy(
             }
         }
         let restarted = b.terminated.iter().any(|&t| t) || b.truncated.iter().any(|&t| t);
-        for i in 0..n {
+        for (i, base) in earlier.iter_mut().enumerate() {
             if b.terminated[i] || b.truncated[i] {
-                earlier[i] = lap_length * env.cars()[i].lap_times().len() as f64;
+                *base = lap_length * env.cars()[i].lap_times().len() as f64;
             }
         }
         for i in 0..n {
