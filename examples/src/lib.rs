@@ -148,6 +148,7 @@ impl EpisodeWindow {
 #[derive(Debug)]
 pub struct Progress {
     start: Instant,
+    first: u64,
     total: u64,
     terminal: bool,
     last_line: Instant,
@@ -156,8 +157,14 @@ pub struct Progress {
 impl Progress {
     /// Progress towards `total` agent-steps.
     pub fn new(total: u64) -> Self {
+        Self::starting_at(0, total)
+    }
+
+    /// Progress towards `total` agent-steps of a run resumed at `first` (rates count from there).
+    pub fn starting_at(first: u64, total: u64) -> Self {
         Self {
             start: Instant::now(),
+            first,
             total,
             terminal: std::io::stdout().is_terminal(),
             last_line: Instant::now(),
@@ -172,7 +179,7 @@ impl Progress {
     /// Reports `steps` done, with a free-form tail (recent reward, success).
     pub fn report(&mut self, steps: u64, tail: &str) {
         let elapsed = self.elapsed().max(1e-9);
-        let rate = steps as f64 / elapsed;
+        let rate = steps.saturating_sub(self.first) as f64 / elapsed;
         let eta = (self.total.saturating_sub(steps)) as f64 / rate.max(1e-9);
         let fraction = (steps as f64 / self.total.max(1) as f64).min(1.0);
         if self.terminal {

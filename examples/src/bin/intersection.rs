@@ -2,29 +2,41 @@
 //! shared policy.
 //!
 //! ```text
-//! intersection train [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE]
-//!                    [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
-//! intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR]
+//! intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE]
+//!                      [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
+//!                      [--resume]
+//! intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR]
+//!                      [--envs M] [--throttle fixed|two-branch] [--sample]
+//! intersection figures [--single DIR] [--multi DIR] [--out FILE]
 //! ```
 //!
 //! `train` uses the original's PPO settings (batch 64, buffer 1024, 3 epochs, 3 × 128 policy,
-//! 1M steps) unless `--config` gives an ML-Agents-style TOML or JSON trainer config; it writes
-//! `metrics.csv` (one row per update), `policy.json` (the policy alone) and `train.json` (wall
-//! clock and throughput) to the output folder. `eval` runs the greedy policy (or, with `--sample`,
-//! actions sampled from it, as ML-Agents' inference does by default) for N episodes and prints a
-//! JSON summary (also written to `eval.json`).
+//! 1M steps) unless `--config` gives an ML-Agents-style TOML or JSON trainer config. It writes to
+//! the output folder `metrics.csv` (one row per update), TensorBoard event files, `policy.json`
+//! (the policy alone), `checkpoint.ckpt` (the whole training state), `training.png` (the paper's
+//! Fig. 3 charts for this run) and `train.json` (wall clock and throughput). Ctrl-C saves the
+//! checkpoint and exits cleanly; `--resume` continues from it (the trainer exactly, the
+//! environments from fresh episodes). `eval` runs the greedy policy (or, with `--sample`, actions
+//! sampled from it, as ML-Agents' inference does by default) for N episodes and prints a JSON
+//! summary (also written to `eval.json`). `figures` draws Fig. 3 for both scenarios from two runs.
 
 use std::path::{Path, PathBuf};
 
-use av_examples::{Args, CliError, CsvLog, EpisodeWindow, Progress, act, policy_spec, record};
+use av_examples::tensorboard::EventWriter;
+use av_examples::{
+    Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, plot, policy_spec, record,
+};
 use av_marl::{IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ThrottleMode, VecRunner};
 use av_ppo::{Policy, PpoConfig, Trainer};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 const USAGE: &str = "usage:
-  intersection train [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
-  intersection eval  --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M] [--throttle fixed|two-branch] [--sample]";
+  intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M]
+                       [--threads T] [--dense-shaping] [--throttle fixed|two-branch] [--resume]
+  intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M]
+                       [--throttle fixed|two-branch] [--sample]
+  intersection figures [--single DIR] [--multi DIR] [--out FILE]";
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -32,6 +44,7 @@ fn main() {
     let result = Args::parse(args).and_then(|args| match command.as_deref() {
         Some("train") => train(&args),
         Some("eval") => eval(&args),
+        Some("figures") => figures(&args),
         Some("--help" | "-h" | "help") | None => {
             println!("{USAGE}");
             Ok(())
@@ -118,10 +131,18 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--threads",
         "--dense-shaping",
         "--throttle",
+        "--resume",
     ])?;
     let env = env_config(args)?;
     let mode = env.mode;
     let seed: u64 = args.parsed("--seed", 0)?;
+    let resume = args.has("--resume");
+    if resume && (args.has("--steps") || args.has("--config")) {
+        return Err(CliError(
+            "`--resume` continues the saved run with its own settings: drop `--steps` and `--config`"
+                .into(),
+        ));
+    }
     let mut config = match args.value("--config")? {
         Some(path) => load_config(Path::new(path))?,
         None => PpoConfig::default(),
@@ -138,12 +159,55 @@ fn train(args: &Args) -> Result<(), CliError> {
     let out = out_dir(args, "runs/intersection")?;
 
     let mut runner = runner(&env, copies, threads)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let spec = policy_spec(&runner, 0)?;
-    let mut trainer = Trainer::new(config, spec, None, &mut rng).map_err(CliError::new)?;
-    let mut csv = CsvLog::create(&out.join("metrics.csv"), false)?;
-    runner.reset(seed);
-    let mut progress = Progress::new(steps);
+    let checkpoint = out.join("checkpoint.ckpt");
+    let run = serde_json::json!({
+        "study": "intersection",
+        "mode": format!("{mode:?}"),
+        "env_copies": copies,
+        "throttle": format!("{:?}", env.throttle),
+    });
+    let run_file = out.join("run.json");
+    if resume {
+        let saved = std::fs::read_to_string(&run_file)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+        if saved.as_ref() != Some(&run) {
+            return Err(CliError(format!(
+                "cannot resume in {}: it holds {}, not {run}",
+                out.display(),
+                saved.map_or("no intersection run".to_string(), |v| v.to_string())
+            )));
+        }
+    } else {
+        write_json(&run_file, &run)?;
+    }
+    let (mut trainer, mut rng) = if resume {
+        let (trainer, rng) = Trainer::load_checkpoint_for(&checkpoint, &spec).map_err(|e| {
+            CliError(format!(
+                "cannot resume from {}: {e} (was it written by `intersection train --mode {}` with the same --envs?)",
+                checkpoint.display(),
+                if mode == IntersectionMode::SingleAgent { "single" } else { "multi" }
+            ))
+        })?;
+        (trainer, rng)
+    } else {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let trainer = Trainer::new(config, spec, None, &mut rng).map_err(CliError::new)?;
+        (trainer, rng)
+    };
+    let steps = if resume {
+        trainer.config().max_steps
+    } else {
+        steps
+    };
+    let interrupt = interrupt::install().map_err(CliError::new)?;
+    let mut csv = CsvLog::create(&out.join("metrics.csv"), resume)?;
+    let mut events = EventWriter::create(&out).map_err(CliError::new)?;
+    // A resumed run restarts the environments' episodes; the trainer continues exactly.
+    runner.reset(av_marl::copy_seed(seed, trainer.updates() as usize));
+    let first_step = trainer.steps();
+    let mut progress = Progress::starting_at(first_step, steps);
     let mut window = EpisodeWindow::default();
     let mut last = EpisodeWindow::default();
     while trainer.steps() < steps {
@@ -157,6 +221,10 @@ fn train(args: &Args) -> Result<(), CliError> {
         }
         if let Some(metrics) = record(&mut trainer, batch, &mut rng)? {
             csv.row(&metrics, progress.elapsed(), &window)?;
+            events
+                .add_update(&metrics, &window)
+                .and_then(|()| events.flush())
+                .map_err(CliError::new)?;
             if window.episodes > 0 {
                 last = std::mem::take(&mut window);
             }
@@ -167,20 +235,48 @@ fn train(args: &Args) -> Result<(), CliError> {
                 metrics.entropy
             );
             progress.report(trainer.steps(), &tail);
+            if interrupt.requested() {
+                break;
+            }
         }
     }
     progress.finish();
     let wall = progress.elapsed();
     trainer
+        .save_checkpoint(&checkpoint, &rng)
+        .map_err(CliError::new)?;
+    trainer
         .policy()
         .save(out.join("policy.json"))
         .map_err(CliError::new)?;
+    if interrupt.requested() {
+        println!(
+            "interrupted at {} steps: checkpoint saved to {}; continue with `intersection train --resume --out {}`",
+            trainer.steps(),
+            checkpoint.display(),
+            out.display()
+        );
+        return Ok(());
+    }
+    let label = if mode == IntersectionMode::SingleAgent {
+        "single-agent"
+    } else {
+        "multi-agent"
+    };
+    plot::figure_from_csv(
+        &[(label, &out.join("metrics.csv"))],
+        &FIG3_COLUMNS,
+        "steps",
+        &out.join("training.png"),
+    )
+    .map_err(CliError::new)?;
     let summary = serde_json::json!({
         "mode": format!("{mode:?}"),
         "steps": trainer.steps(),
         "updates": trainer.updates(),
         "wall_clock_s": wall,
-        "agent_steps_per_s": trainer.steps() as f64 / wall,
+        "agent_steps_per_s": (trainer.steps() - first_step) as f64 / wall,
+        "resumed_at": resume.then_some(first_step),
         "seed": seed,
         "env_copies": copies,
     });
@@ -189,6 +285,35 @@ fn train(args: &Args) -> Result<(), CliError> {
         "{}",
         serde_json::to_string_pretty(&summary).map_err(CliError::new)?
     );
+    Ok(())
+}
+
+/// The charts of the paper's Fig. 3: cumulative reward, episode length and policy entropy against
+/// training steps.
+const FIG3_COLUMNS: [(&str, &str); 3] = [
+    ("mean_return", "Cumulative reward"),
+    ("mean_length", "Episode length (decisions)"),
+    ("entropy", "Policy entropy"),
+];
+
+/// `figures --single DIR --multi DIR [--out FILE]`: the paper's Fig. 3 for both scenarios.
+fn figures(args: &Args) -> Result<(), CliError> {
+    args.only(&["--single", "--multi", "--out"])?;
+    let mut runs = Vec::new();
+    for (flag, label) in [("--single", "single-agent"), ("--multi", "multi-agent")] {
+        if let Some(dir) = args.value(flag)? {
+            runs.push((label, Path::new(dir).join("metrics.csv")));
+        }
+    }
+    if runs.is_empty() {
+        return Err(CliError(
+            "figures needs `--single DIR` and/or `--multi DIR`".into(),
+        ));
+    }
+    let out = PathBuf::from(args.value("--out")?.unwrap_or("runs/intersection/fig3.png"));
+    let series: Vec<(&str, &Path)> = runs.iter().map(|(l, p)| (*l, p.as_path())).collect();
+    plot::figure_from_csv(&series, &FIG3_COLUMNS, "steps", &out).map_err(CliError::new)?;
+    println!("wrote {}", out.display());
     Ok(())
 }
 

@@ -1,0 +1,152 @@
+//! Smoke test of every `intersection` subcommand on a tiny budget: each runs end to end and
+//! writes its outputs; bad arguments and foreign files give a message and exit code 2.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn intersection(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_intersection"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "av-intersection-smoke-{}-{name}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+#[test]
+fn train_resume_eval_and_figures_run_end_to_end() {
+    let dir = scratch("run");
+    let out = dir.to_str().unwrap();
+    let trained = intersection(&["train", "--steps", "3000", "--out", out, "--envs", "4"]);
+    assert!(
+        trained.status.success(),
+        "{}",
+        String::from_utf8_lossy(&trained.stderr)
+    );
+    for file in [
+        "metrics.csv",
+        "policy.json",
+        "checkpoint.ckpt",
+        "train.json",
+        "training.png",
+        "run.json",
+    ] {
+        assert!(dir.join(file).exists(), "{file} missing");
+    }
+    assert!(std::fs::read_dir(&dir).unwrap().any(|e| {
+        e.unwrap()
+            .file_name()
+            .to_string_lossy()
+            .starts_with("events.out.tfevents")
+    }));
+    assert!(json(&dir.join("train.json"))["steps"].as_u64().unwrap() >= 3000);
+
+    // Resuming a finished run is a no-op that still succeeds; a different mode is refused.
+    let resumed = intersection(&["train", "--resume", "--out", out, "--envs", "4"]);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    let wrong = intersection(&["train", "--resume", "--out", out, "--mode", "multi"]);
+    assert_eq!(wrong.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("cannot resume"));
+
+    let policy = dir.join("policy.json");
+    let evaluated = intersection(&[
+        "eval",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--episodes",
+        "8",
+        "--out",
+        out,
+    ]);
+    assert!(
+        evaluated.status.success(),
+        "{}",
+        String::from_utf8_lossy(&evaluated.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&evaluated.stdout).unwrap();
+    assert_eq!(summary["episodes"], 8);
+    for key in [
+        "success_rate",
+        "collision_rate",
+        "lane_violation_rate",
+        "timeout_rate",
+        "mean_time_to_goal_s",
+    ] {
+        assert!(summary[key].is_number(), "{key} in {summary}");
+    }
+
+    let multi = intersection(&[
+        "eval",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--mode",
+        "multi",
+        "--episodes",
+        "8",
+        "--envs",
+        "2",
+        "--out",
+        out,
+    ]);
+    assert!(
+        multi.status.success(),
+        "{}",
+        String::from_utf8_lossy(&multi.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&multi.stdout).unwrap();
+    assert!(summary["all_cars_succeed_rate"].is_number(), "{summary}");
+
+    let figure = dir.join("fig3.png");
+    let drawn = intersection(&[
+        "figures",
+        "--single",
+        out,
+        "--multi",
+        out,
+        "--out",
+        figure.to_str().unwrap(),
+    ]);
+    assert!(
+        drawn.status.success(),
+        "{}",
+        String::from_utf8_lossy(&drawn.stderr)
+    );
+    assert!(figure.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_arguments_and_files_are_messages_not_panics() {
+    for args in [
+        vec!["train", "--mode", "triple"],
+        vec!["train", "--steps", "many"],
+        vec!["train", "--bogus"],
+        vec!["fly"],
+        vec!["eval"],
+        vec!["eval", "--policy", "/nonexistent/policy.json"],
+    ] {
+        let out = intersection(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.starts_with("intersection: ") && !stderr.contains("panicked"),
+            "{args:?}: {stderr}"
+        );
+    }
+}
