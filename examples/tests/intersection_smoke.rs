@@ -73,14 +73,21 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         "8",
         "--out",
         out,
+        "--snapshots",
     ]);
     assert!(
         evaluated.status.success(),
         "{}",
         String::from_utf8_lossy(&evaluated.stderr)
     );
-    let summary: serde_json::Value = serde_json::from_slice(&evaluated.stdout).unwrap();
+    // The JSON summary, then a line naming the snapshot files.
+    let stdout = String::from_utf8_lossy(&evaluated.stdout);
+    let json_end = stdout.rfind('}').unwrap() + 1;
+    let summary: serde_json::Value = serde_json::from_str(&stdout[..json_end]).unwrap();
     assert_eq!(summary["episodes"], 8);
+    for k in 1..=3 {
+        assert!(dir.join(format!("snapshot_{k}.png")).exists());
+    }
     for key in [
         "success_rate",
         "collision_rate",

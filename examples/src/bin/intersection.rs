@@ -6,7 +6,7 @@
 //!                      [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
 //!                      [--resume]
 //! intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR]
-//!                      [--envs M] [--throttle fixed|two-branch] [--sample]
+//!                      [--envs M] [--throttle fixed|two-branch] [--sample] [--snapshots]
 //! intersection figures [--single DIR] [--multi DIR] [--out FILE]
 //! ```
 //!
@@ -18,7 +18,8 @@
 //! checkpoint and exits cleanly; `--resume` continues from it (the trainer exactly, the
 //! environments from fresh episodes). `eval` runs the greedy policy (or, with `--sample`, actions
 //! sampled from it, as ML-Agents' inference does by default) for N episodes and prints a JSON
-//! summary (also written to `eval.json`). `figures` draws Fig. 3 for both scenarios from two runs.
+//! summary (also written to `eval.json`); `--snapshots` adds three top-down frames of one
+//! episode (the paper's Fig. 4) as `snapshot_{1,2,3}.png`. `figures` draws Fig. 3 for both scenarios from two runs.
 
 use std::path::{Path, PathBuf};
 
@@ -26,8 +27,12 @@ use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, plot, policy_spec, record,
 };
-use av_marl::{IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ThrottleMode, VecRunner};
+use av_marl::{
+    Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
+    ThrottleMode, VecRunner,
+};
 use av_ppo::{Policy, PpoConfig, Trainer};
+use av_scenario::{Canvas, Rgb};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -35,7 +40,7 @@ const USAGE: &str = "usage:
   intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M]
                        [--threads T] [--dense-shaping] [--throttle fixed|two-branch] [--resume]
   intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M]
-                       [--throttle fixed|two-branch] [--sample]
+                       [--throttle fixed|two-branch] [--sample] [--snapshots]
   intersection figures [--single DIR] [--multi DIR] [--out FILE]";
 
 fn main() {
@@ -327,6 +332,7 @@ fn eval(args: &Args) -> Result<(), CliError> {
         "--envs",
         "--throttle",
         "--sample",
+        "--snapshots",
     ])?;
     let sample = args.has("--sample");
     let path = args
@@ -421,7 +427,75 @@ fn eval(args: &Args) -> Result<(), CliError> {
         serde_json::to_string_pretty(&summary).map_err(CliError::new)?
     );
     let out = out_dir(args, "runs/intersection")?;
-    write_json(&out.join("eval.json"), &summary)
+    write_json(&out.join("eval.json"), &summary)?;
+    if args.has("--snapshots") {
+        let frames = snapshots(&eval_env, &mut policy, seed, &out)?;
+        println!("snapshots: {}", frames.join(", "));
+    }
+    Ok(())
+}
+
+/// The paper's Fig. 4: three top-down frames (early, middle, late) of one deployment episode of the
+/// greedy policy, with every car's trail so far, as `snapshot_{1,2,3}.png` in `out`. The episode is
+/// car 0's first one.
+fn snapshots(
+    config: &IntersectionEnvConfig,
+    policy: &mut Policy,
+    seed: u64,
+    out: &Path,
+) -> Result<Vec<String>, CliError> {
+    let mut env = IntersectionEnv::new(config.clone()).map_err(CliError::new)?;
+    let mut buffers = StepBuffers::new(env.spec());
+    env.reset(seed, &mut buffers.observations);
+    let poses = |env: &IntersectionEnv| -> Vec<av_scenario::Pose2> {
+        env.cars()
+            .map(|c| {
+                let p = c.pose();
+                av_scenario::Pose2::new(p.x, p.y, p.yaw)
+            })
+            .collect()
+    };
+    let mut history = vec![poses(&env)];
+    loop {
+        let obs = std::mem::take(&mut buffers.observations);
+        let mut actions = vec![0; env.spec().n_agents() * env.spec().discrete_width()];
+        policy
+            .act_greedy(&obs, &mut actions)
+            .map_err(CliError::new)?;
+        buffers.observations = obs;
+        env.step(Actions::discrete(&actions), buffers.output())
+            .map_err(CliError::new)?;
+        if buffers.terminated[0] || buffers.truncated[0] {
+            break;
+        }
+        history.push(poses(&env));
+    }
+    let footprint = env.intersection().config().footprint;
+    let mut written = Vec::new();
+    for (k, fraction) in [0.2, 0.55, 1.0].into_iter().enumerate() {
+        let last = ((history.len() - 1) as f64 * fraction).round() as usize;
+        let mut canvas = Canvas::for_intersection(env.intersection(), 120.0);
+        for car in 0..history[0].len() {
+            let trail: Vec<_> = history[..=last].iter().map(|p| p[car].position()).collect();
+            canvas.trail(&trail, Rgb::car(car));
+            canvas.car(&history[last][car], &footprint, Rgb::car(car));
+        }
+        let t = last as f64 * config.decision_period;
+        let corner = canvas.to_world(10, 10);
+        // The renderer's font has capitals and digits only.
+        canvas.text(
+            corner,
+            &format!("T {} MS", (t * 1000.0).round()),
+            3,
+            Rgb::WHITE,
+        );
+        let path = out.join(format!("snapshot_{}.png", k + 1));
+        canvas
+            .save_png(&path)
+            .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))?;
+        written.push(path.display().to_string());
+    }
+    Ok(written)
 }
 
 /// The runner seed of evaluation round `round`.
