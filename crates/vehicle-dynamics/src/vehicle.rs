@@ -343,8 +343,14 @@ impl<G: Ground> Vehicle<G> {
         let substeps = (dt / self.params.integrator.max_substep).ceil().max(1.0);
         let h = dt / substeps;
         // The steer angles are constant over the step: their unit headings once, not per substep.
-        let headings: [(f64, f64); 4] =
-            std::array::from_fn(|i| input.wheels[i].steer_angle.sin_cos());
+        let headings: [(f64, f64); 4] = std::array::from_fn(|i| {
+            let angle = input.wheels[i].steer_angle;
+            if angle == 0.0 {
+                (0.0, 1.0)
+            } else {
+                angle.sin_cos()
+            }
+        });
         for _ in 0..substeps as usize {
             self.substep(input, &headings, h);
         }
@@ -568,12 +574,33 @@ impl<G: Ground> Vehicle<G> {
         self.body.velocity = twist.fixed_rows::<3>(0).into_owned();
         self.body.angular_velocity = twist.fixed_rows::<3>(3).into_owned();
         self.body.position += h * self.body.velocity;
-        self.body.orientation = UnitQuaternion::from_scaled_axis(self.body.angular_velocity * h)
-            * self.body.orientation;
+        self.body.orientation =
+            rotation_exp(self.body.angular_velocity * h) * self.body.orientation;
         for s in &mut self.wheels {
             s.angle += h * s.spin;
         }
     }
+}
+
+/// The unit quaternion of the rotation vector `theta` (axis × angle, rad): the exact exponential
+/// map, from its Taylor series when the half angle is below 0.1 rad (truncation below 1e-16, as
+/// accurate as `from_scaled_axis` and without its `sin`, `cos` and square root), otherwise from
+/// `from_scaled_axis`.
+#[inline]
+fn rotation_exp(theta: Vector3<f64>) -> UnitQuaternion<f64> {
+    let half = theta * 0.5;
+    let p2 = half.norm_squared();
+    if p2 >= 0.01 {
+        return UnitQuaternion::from_scaled_axis(theta);
+    }
+    let w = 1.0 - p2 / 2.0 * (1.0 - p2 / 12.0 * (1.0 - p2 / 30.0 * (1.0 - p2 / 56.0)));
+    let s = 1.0 - p2 / 6.0 * (1.0 - p2 / 20.0 * (1.0 - p2 / 42.0 * (1.0 - p2 / 72.0)));
+    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+        w,
+        s * half.x,
+        s * half.y,
+        s * half.z,
+    ))
 }
 
 /// The row that maps a body twist `[v; ω]` to the velocity, along `direction`, of the point at
@@ -616,5 +643,24 @@ impl<G: Ground> VehicleModel for Vehicle<G> {
     fn reset(&mut self, pose: Pose2) {
         let settled = self.settled;
         self.place(pose, &settled);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rotation_exp;
+    use nalgebra::{UnitQuaternion, Vector3};
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn rotation_exp_matches_from_scaled_axis(
+            x in -0.3f64..0.3, y in -0.3f64..0.3, z in -0.3f64..0.3,
+        ) {
+            let theta = Vector3::new(x, y, z);
+            let ours = rotation_exp(theta);
+            let exact = UnitQuaternion::from_scaled_axis(theta);
+            prop_assert!((ours.coords - exact.coords).norm() < 1e-15);
+        }
     }
 }
