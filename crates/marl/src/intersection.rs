@@ -62,6 +62,9 @@ pub struct IntersectionEnvConfig {
     pub time_limit: f64,
     /// Range of the peers' throttle in single-agent mode, drawn uniformly per episode and car.
     pub peer_throttle: (f64, f64),
+    /// Each spawn moves forward along its lane by a distance drawn from U(0, `spawn_jitter`), m,
+    /// so that cars that restart together do not meet again in lockstep (0: the exact spawn pose).
+    pub spawn_jitter: f64,
 }
 
 impl Default for IntersectionEnvConfig {
@@ -113,6 +116,7 @@ impl Default for IntersectionEnvConfig {
             decision_period: 0.04,
             time_limit: 20.0,
             peer_throttle: (0.6, 1.0),
+            spawn_jitter: 0.0,
         }
     }
 }
@@ -315,6 +319,17 @@ impl IntersectionEnv {
                 requirement: "must be a whole multiple of physics_dt",
             });
         }
+        let jitter = config.spawn_jitter;
+        let room = config.intersection.approach_length
+            - config.intersection.corner_radius
+            - config.intersection.spawn_offset;
+        if !(jitter.is_finite() && (0.0..room).contains(&jitter)) {
+            return Err(IntersectionEnvError::Timing {
+                name: "spawn_jitter",
+                value: jitter,
+                requirement: "must be in [0, approach_length - corner_radius - spawn_offset)",
+            });
+        }
         let (lo, hi) = config.peer_throttle;
         if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= hi && hi <= 1.0) {
             return Err(IntersectionEnvError::Timing {
@@ -454,12 +469,18 @@ impl IntersectionEnv {
     fn respawn(&mut self, i: usize) {
         let spawn = self.routes[self.cars[i].route].spawn;
         let (lo, hi) = self.config.peer_throttle;
-        let slot = &mut self.cars[i];
-        slot.car.reset(
-            VehiclePose::new(spawn.x, spawn.y, spawn.yaw),
-            0.0,
-            &mut self.rng,
+        let ahead = if self.config.spawn_jitter > 0.0 {
+            self.rng.random_range(0.0..self.config.spawn_jitter)
+        } else {
+            0.0
+        };
+        let (x, y) = (
+            spawn.x + ahead * spawn.yaw.cos(),
+            spawn.y + ahead * spawn.yaw.sin(),
         );
+        let slot = &mut self.cars[i];
+        slot.car
+            .reset(VehiclePose::new(x, y, spawn.yaw), 0.0, &mut self.rng);
         slot.steps = 0;
         slot.time = 0.0;
         slot.total_reward = 0.0;

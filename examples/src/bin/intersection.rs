@@ -88,6 +88,7 @@ fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
         mode: mode(args)?,
         dense_shaping: args.has("--dense-shaping"),
         throttle,
+        spawn_jitter: args.parsed("--spawn-jitter", defaults.spawn_jitter)?,
         ..defaults
     })
 }
@@ -136,6 +137,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--threads",
         "--dense-shaping",
         "--throttle",
+        "--spawn-jitter",
         "--resume",
     ])?;
     let env = env_config(args)?;
@@ -331,6 +333,7 @@ fn eval(args: &Args) -> Result<(), CliError> {
         "--out",
         "--envs",
         "--throttle",
+        "--spawn-jitter",
         "--sample",
         "--snapshots",
     ])?;

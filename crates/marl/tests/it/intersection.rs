@@ -259,3 +259,32 @@ fn single_agent_scripted_ego_arrives() {
     println!("scripted ego: {successes}/{episodes} arrived");
     assert!(successes >= 19, "{successes}/{episodes}");
 }
+
+/// `spawn_jitter` moves each spawn forward along its lane, by a seeded amount within the bound;
+/// an out-of-range jitter is a typed error.
+#[test]
+fn spawn_jitter_moves_spawns_along_their_lane() {
+    let config = IntersectionEnvConfig {
+        spawn_jitter: 0.5,
+        ..IntersectionEnvConfig::default()
+    };
+    let mut env = IntersectionEnv::new(config.clone()).unwrap();
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(9, &mut b.observations);
+    for i in 0..4 {
+        let spawn = env.route(i).spawn;
+        let now = env.cars().nth(i).unwrap().pose();
+        let (dx, dy) = (now.x - spawn.x, now.y - spawn.y);
+        let along = dx * spawn.yaw.cos() + dy * spawn.yaw.sin();
+        let across = -dx * spawn.yaw.sin() + dy * spawn.yaw.cos();
+        assert!(
+            (0.0..0.5).contains(&along) && across.abs() < 1e-9,
+            "car {i}: {along}, {across}"
+        );
+    }
+    let bad = IntersectionEnvConfig {
+        spawn_jitter: 5.0,
+        ..config
+    };
+    assert!(IntersectionEnv::new(bad).is_err());
+}
