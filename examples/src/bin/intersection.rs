@@ -4,7 +4,7 @@
 //! ```text
 //! intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                      [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
-//!                      [--resume]
+//!                      [--spawn-jitter M] [--resume]
 //! intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR]
 //!                      [--envs M] [--throttle fixed|two-branch] [--sample] [--snapshots]
 //! intersection figures [--single DIR] [--multi DIR] [--out FILE]
@@ -38,7 +38,8 @@ use rand_chacha::ChaCha8Rng;
 
 const USAGE: &str = "usage:
   intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M]
-                       [--threads T] [--dense-shaping] [--throttle fixed|two-branch] [--resume]
+                       [--threads T] [--dense-shaping] [--throttle fixed|two-branch] [--spawn-jitter M]
+                       [--resume]
   intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M]
                        [--throttle fixed|two-branch] [--sample] [--snapshots]
   intersection figures [--single DIR] [--multi DIR] [--out FILE]";
