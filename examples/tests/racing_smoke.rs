@@ -117,6 +117,30 @@ fn record_train_race_and_solo_end_to_end() {
         }
     }
 
+    assert!(run.join("training.png").is_file());
+    for car in 0..2 {
+        let events = std::fs::read_dir(run.join(format!("car{car}")))
+            .unwrap()
+            .count();
+        assert_eq!(events, 1, "one TensorBoard event file per car");
+        assert!(run.join(format!("checkpoint_car{car}.ckpt")).is_file());
+    }
+    // A finished run resumes as a no-op with the same copies, and refuses other settings.
+    let resumed = ok(&racing(&[
+        "train",
+        "--resume",
+        "--envs",
+        "2",
+        "--out",
+        s(&run),
+    ]));
+    assert_eq!(resumed["resumed_at"], 2048);
+    fails_cleanly(&["train", "--resume", "--out", s(&run)], "cannot resume");
+    fails_cleanly(
+        &["train", "--resume", "--steps", "5", "--out", s(&run)],
+        "drop `--steps`",
+    );
+
     let race = ok(&racing(&[
         "race",
         "--policies",
@@ -224,5 +248,49 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         &["race", "--policies", s(&foreign)],
         "is it an intersection policy?",
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Sends SIGINT to `child` after `seconds` and waits for it.
+fn interrupt_after(child: std::process::Child, seconds: u64) -> Output {
+    std::thread::sleep(std::time::Duration::from_secs(seconds));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn ctrl_c_saves_checkpoints_and_resume_continues() {
+    let dir = temp_dir("interrupt");
+    let spawn = |extra: &[&str]| {
+        let mut args = vec!["train", "--envs", "1", "--out", s(&dir)];
+        args.extend_from_slice(extra);
+        Command::new(env!("CARGO_BIN_EXE_racing"))
+            .args(&args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let first = interrupt_after(spawn(&["--steps", "100000000"]), 4);
+    let stdout = String::from_utf8_lossy(&first.stdout);
+    assert!(first.status.success(), "{stdout}");
+    assert!(stdout.contains("interrupted at"), "{stdout}");
+    let saved = Trainer::load_checkpoint(dir.join("checkpoint_car0.ckpt"))
+        .unwrap()
+        .0
+        .steps();
+    assert!(saved > 0);
+    let second = interrupt_after(spawn(&["--resume"]), 3);
+    let stdout = String::from_utf8_lossy(&second.stdout);
+    assert!(second.status.success(), "{stdout}");
+    let resumed = Trainer::load_checkpoint(dir.join("checkpoint_car1.ckpt"))
+        .unwrap()
+        .0
+        .steps();
+    assert!(resumed > saved, "{resumed} after {saved}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -4,7 +4,7 @@
 //! ```text
 //! racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
-//!                     [--demos DIR] [--envs M] [--threads T]
+//!                     [--demos DIR] [--envs M] [--threads T] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //! ```
 //!
@@ -19,8 +19,12 @@
 //! 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config` gives an
 //! ML-Agents-style TOML or JSON trainer config. Without `--demos` it records the demonstrations
 //! first (into `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
-//! `policy_car0.json`, `policy_car1.json` and `train.json` (wall clock, throughput). The default
-//! budget is 1M agent-steps per car, the original's `max_steps`.
+//! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
+//! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
+//! `training.png` (the charts of the paper's Fig. 5 for both cars) and `train.json` (wall clock,
+//! throughput). The default budget is 1M agent-steps per car, the original's `max_steps` (about
+//! 6–10 minutes on 2 cores). Ctrl-C saves the checkpoints and exits cleanly; `--resume` continues
+//! from them.
 //!
 //! `race` loads both policies and deploys them greedily head to head from the phase-shifted start
 //! grid for K laps (10), printing a JSON summary (also written to `race.json`): per car laps, lap
@@ -36,7 +40,10 @@ use av_examples::racing_support::{
     LapRecord, RaceResult, check_policy, demo_path, deploy, load_track, ms, ms_all, policy_path,
     pursuit_baseline, record_demonstrations, solo_config, track_source,
 };
-use av_examples::{Args, CliError, CsvLog, EpisodeWindow, Progress, act, policy_spec, record};
+use av_examples::tensorboard::EventWriter;
+use av_examples::{
+    Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, plot, policy_spec, record,
+};
 use av_marl::{CarConfig, RacingConfig, RacingEnv, TrackSource, VecRunner, wall_grid};
 use av_ppo::demo::Demonstrations;
 use av_ppo::{Policy, PpoConfig, Trainer, UpdateMetrics};
@@ -47,7 +54,7 @@ use serde_json::json;
 
 const USAGE: &str = "usage:
   racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
-  racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T]
+  racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]";
 
 /// Cars in the race (one policy each).
@@ -232,6 +239,21 @@ fn record_all(
     })
 }
 
+/// The charts of the paper's Fig. 5: BC loss, GAIL reward, curiosity reward, extrinsic reward,
+/// policy entropy and episode length against training steps.
+const FIG5_COLUMNS: [(&str, &str); 6] = [
+    ("bc_loss", "Behavioural cloning loss"),
+    ("gail_reward", "GAIL reward"),
+    ("curiosity_reward", "Curiosity reward"),
+    ("extrinsic_reward", "Extrinsic reward (per step)"),
+    ("entropy", "Policy entropy"),
+    ("mean_length", "Episode length (decisions)"),
+];
+
+fn checkpoint_path(dir: &Path, car: usize) -> PathBuf {
+    dir.join(format!("checkpoint_car{car}.ckpt"))
+}
+
 fn train(args: &Args) -> Result<(), CliError> {
     args.only(&[
         "--track",
@@ -242,7 +264,16 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--demos",
         "--envs",
         "--threads",
+        "--resume",
     ])?;
+    let resume = args.has("--resume");
+    if resume && (args.has("--steps") || args.has("--config") || args.has("--demos")) {
+        return Err(CliError(
+            "`--resume` continues the saved run with its own settings and demonstrations: drop \
+             `--steps`, `--config` and `--demos`"
+                .into(),
+        ));
+    }
     let (source, track) = track(args)?;
     let seed: u64 = args.parsed("--seed", 0)?;
     let mut config = match args.value("--config")? {
@@ -256,16 +287,24 @@ fn train(args: &Args) -> Result<(), CliError> {
     let out = out_dir(args, "runs/racing")?;
     let race = race_config(&source);
 
-    let (demos, demos_dir) = match args.value("--demos")? {
-        Some(dir) => (load_demos(Path::new(dir))?, PathBuf::from(dir)),
-        None => {
-            let dir = out.join("demos");
-            println!("recording demonstrations into {}", dir.display());
-            let (demos, summary) = record_into(&dir, &track, &race, 5, seed)?;
-            write_json(&dir.join("demos.json"), &summary)?;
-            (demos, dir)
+    let run = json!({
+        "study": "racing",
+        "track": track_label(&source, &track),
+        "env_copies": copies,
+    });
+    let run_file = out.join("run.json");
+    if resume {
+        let saved = std::fs::read_to_string(&run_file)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+        if saved.as_ref() != Some(&run) {
+            return Err(CliError(format!(
+                "cannot resume in {}: it holds {}, not {run}",
+                out.display(),
+                saved.map_or("no racing run".to_string(), |v| v.to_string())
+            )));
         }
-    };
+    }
 
     let walls = Arc::new(wall_grid(&track).map_err(CliError::new)?);
     let envs = (0..copies.max(1))
@@ -280,21 +319,61 @@ fn train(args: &Args) -> Result<(), CliError> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(CliError::new)?;
     let mut runner = VecRunner::new(envs, threads).map_err(CliError::new)?;
-    let mut rngs: Vec<ChaCha8Rng> = (0..CARS)
-        .map(|car| ChaCha8Rng::seed_from_u64(av_marl::copy_seed(seed ^ 0x5eed, car)))
-        .collect();
     let mut trainers = Vec::new();
-    for (car, demos) in demos.into_iter().enumerate() {
-        let spec = policy_spec(&runner, car)?;
-        let trainer = Trainer::new(config.clone(), spec, Some(demos), &mut rngs[car])
-            .map_err(|e| CliError(format!("car {car}: {e}")))?;
-        trainers.push(trainer);
-    }
+    let mut rngs = Vec::new();
+    let demos_dir = if resume {
+        for car in 0..CARS {
+            let spec = policy_spec(&runner, car)?;
+            let path = checkpoint_path(&out, car);
+            let (trainer, rng) = Trainer::load_checkpoint_for(&path, &spec).map_err(|e| {
+                CliError(format!(
+                    "cannot resume from {}: {e} (was it written by `racing train` with the same --envs?)",
+                    path.display()
+                ))
+            })?;
+            trainers.push(trainer);
+            rngs.push(rng);
+        }
+        None
+    } else {
+        let (demos, dir) = match args.value("--demos")? {
+            Some(dir) => (load_demos(Path::new(dir))?, PathBuf::from(dir)),
+            None => {
+                let dir = out.join("demos");
+                println!("recording demonstrations into {}", dir.display());
+                let (demos, summary) = record_into(&dir, &track, &race, 5, seed)?;
+                write_json(&dir.join("demos.json"), &summary)?;
+                (demos, dir)
+            }
+        };
+        for (car, demos) in demos.into_iter().enumerate() {
+            let mut rng = ChaCha8Rng::seed_from_u64(av_marl::copy_seed(seed ^ 0x5eed, car));
+            let spec = policy_spec(&runner, car)?;
+            let trainer = Trainer::new(config.clone(), spec, Some(demos), &mut rng)
+                .map_err(|e| CliError(format!("car {car}: {e}")))?;
+            trainers.push(trainer);
+            rngs.push(rng);
+        }
+        write_json(&run_file, &run)?;
+        Some(dir)
+    };
+    let steps = if resume {
+        trainers[0].config().max_steps
+    } else {
+        steps
+    };
+    let interrupt = interrupt::install().map_err(CliError::new)?;
     let mut csvs = (0..CARS)
-        .map(|car| CsvLog::create(&out.join(format!("metrics_car{car}.csv")), false))
+        .map(|car| CsvLog::create(&out.join(format!("metrics_car{car}.csv")), resume))
         .collect::<Result<Vec<_>, _>>()?;
-    runner.reset(seed);
-    let mut progress = Progress::new(steps);
+    // One TensorBoard run per car, so both cars' curves share each panel.
+    let mut events = (0..CARS)
+        .map(|car| EventWriter::create(&out.join(format!("car{car}"))).map_err(CliError::new))
+        .collect::<Result<Vec<_>, _>>()?;
+    // A resumed run restarts the races; the trainers continue exactly.
+    runner.reset(av_marl::copy_seed(seed, trainers[0].updates() as usize));
+    let first_step = trainers[0].steps();
+    let mut progress = Progress::starting_at(first_step, steps);
     let mut windows = vec![EpisodeWindow::default(); CARS];
     let mut last = vec![EpisodeWindow::default(); CARS];
     while trainers[0].steps() < steps {
@@ -315,6 +394,10 @@ fn train(args: &Args) -> Result<(), CliError> {
             for (car, metrics) in updates.iter().enumerate() {
                 let Some(metrics) = metrics else { continue };
                 csvs[car].row(metrics, progress.elapsed(), &windows[car])?;
+                events[car]
+                    .add_update(metrics, &windows[car])
+                    .and_then(|()| events[car].flush())
+                    .map_err(CliError::new)?;
                 // Episodes last up to 60 s (3000 decisions), so an update of 128 decisions per
                 // copy sees few of them: report over at least one episode per copy.
                 if windows[car].episodes >= copies.max(1) {
@@ -328,19 +411,48 @@ fn train(args: &Args) -> Result<(), CliError> {
                 ));
             }
             progress.report(trainers[0].steps(), tail.trim_end_matches(" | "));
+            if interrupt.requested() {
+                break;
+            }
         }
     }
     progress.finish();
     let wall = progress.elapsed();
     for (car, trainer) in trainers.iter().enumerate() {
+        trainer
+            .save_checkpoint(checkpoint_path(&out, car), &rngs[car])
+            .map_err(CliError::new)?;
         let path = policy_path(&out, car);
         trainer
             .policy()
             .save(&path)
             .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
     }
+    if interrupt.requested() {
+        println!(
+            "interrupted at {} steps per car: checkpoints saved to {}; continue with `racing train --resume --out {}`",
+            trainers[0].steps(),
+            out.display(),
+            out.display()
+        );
+        return Ok(());
+    }
+    let csv_files: Vec<(String, PathBuf)> = (0..CARS)
+        .map(|car| {
+            (
+                format!("car {car}"),
+                out.join(format!("metrics_car{car}.csv")),
+            )
+        })
+        .collect();
+    let series: Vec<(&str, &Path)> = csv_files
+        .iter()
+        .map(|(label, path)| (label.as_str(), path.as_path()))
+        .collect();
+    plot::figure_from_csv(&series, &FIG5_COLUMNS, "steps", &out.join("training.png"))
+        .map_err(CliError::new)?;
     let per_car = trainers[0].steps();
-    let total: u64 = trainers.iter().map(Trainer::steps).sum();
+    let total: u64 = trainers.iter().map(|t| t.steps() - first_step).sum();
     let summary = json!({
         "track": track_label(&source, &track),
         "steps_per_car": per_car,
@@ -348,10 +460,11 @@ fn train(args: &Args) -> Result<(), CliError> {
         "updates_per_car": trainers[0].updates(),
         "wall_clock_s": wall,
         "agent_steps_per_s": total as f64 / wall,
-        "steps_per_car_per_s": per_car as f64 / wall,
+        "steps_per_car_per_s": (per_car - first_step) as f64 / wall,
+        "resumed_at": resume.then_some(first_step),
         "seed": seed,
         "env_copies": copies,
-        "demonstrations": demos_dir.display().to_string(),
+        "demonstrations": demos_dir.map(|d| d.display().to_string()),
         "last_window": (0..CARS).map(|car| json!({
             "car": car,
             "episodes": last[car].episodes,
