@@ -248,6 +248,17 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         &["race", "--policies", s(&foreign)],
         "is it an intersection policy?",
     );
+    // An intersection run folder: one shared `policy.json`.
+    let intersection_run = dir.join("intersection_run");
+    std::fs::create_dir_all(&intersection_run).unwrap();
+    trainer
+        .policy()
+        .save(intersection_run.join("policy.json"))
+        .unwrap();
+    fails_cleanly(
+        &["race", "--policies", s(&intersection_run)],
+        "is it an intersection run?",
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

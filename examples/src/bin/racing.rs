@@ -505,6 +505,12 @@ fn race(args: &Args) -> Result<(), CliError> {
     let mut policies = Vec::new();
     for car in 0..CARS {
         let path = policy_path(&dir, car);
+        if !path.exists() && dir.join("policy.json").exists() {
+            return Err(CliError(format!(
+                "{} holds `policy.json` but no `policy_car0.json`: is it an intersection run?",
+                dir.display()
+            )));
+        }
         let policy =
             Policy::load(&path).map_err(|e| CliError(format!("{}: {e}", path.display())))?;
         check_policy(&policy, &probe, &path)?;
