@@ -322,3 +322,34 @@ pub fn policy_spec<E: ParallelEnv + Send>(
         n_agents: runner.policy(policy).len(),
     })
 }
+
+/// The folder named by `--out` (or `default`), created if missing.
+pub fn out_dir(args: &Args, default: &str) -> Result<std::path::PathBuf, CliError> {
+    let dir = std::path::PathBuf::from(args.value("--out")?.unwrap_or(default));
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+    Ok(dir)
+}
+
+/// An ML-Agents-style trainer configuration from a TOML file, or JSON for a `.json` path,
+/// validated.
+pub fn load_config(path: &Path) -> Result<av_ppo::PpoConfig, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError(format!("cannot read {}: {e}", path.display())))?;
+    let config: av_ppo::PpoConfig = if path.extension().is_some_and(|e| e == "json") {
+        serde_json::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
+    } else {
+        toml::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
+    };
+    config
+        .validate()
+        .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+    Ok(config)
+}
+
+/// Writes `value` as pretty JSON to `path`.
+pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
+    let text = serde_json::to_string_pretty(value).map_err(CliError::new)?;
+    std::fs::write(path, text)
+        .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))
+}

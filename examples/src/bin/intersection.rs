@@ -25,7 +25,8 @@ use std::path::{Path, PathBuf};
 
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
-    Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, plot, policy_spec, record,
+    Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, load_config, out_dir, plot,
+    policy_spec, record, write_json,
 };
 use av_marl::{
     Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
@@ -104,27 +105,6 @@ fn runner(
         .collect::<Result<Vec<_>, _>>()
         .map_err(CliError::new)?;
     VecRunner::new(envs, threads).map_err(CliError::new)
-}
-
-fn out_dir(args: &Args, default: &str) -> Result<PathBuf, CliError> {
-    let dir = PathBuf::from(args.value("--out")?.unwrap_or(default));
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
-    Ok(dir)
-}
-
-fn load_config(path: &Path) -> Result<PpoConfig, CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError(format!("cannot read {}: {e}", path.display())))?;
-    let config: PpoConfig = if path.extension().is_some_and(|e| e == "json") {
-        serde_json::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
-    } else {
-        toml::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
-    };
-    config
-        .validate()
-        .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
-    Ok(config)
 }
 
 fn train(args: &Args) -> Result<(), CliError> {
@@ -505,10 +485,4 @@ fn snapshots(
 /// The runner seed of evaluation round `round`.
 fn copy_round_seed(seed: u64, round: u64) -> u64 {
     av_marl::copy_seed(seed, round as usize)
-}
-
-fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
-    let text = serde_json::to_string_pretty(value).map_err(CliError::new)?;
-    std::fs::write(path, text)
-        .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))
 }

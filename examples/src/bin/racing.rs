@@ -42,7 +42,8 @@ use av_examples::racing_support::{
 };
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
-    Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, plot, policy_spec, record,
+    Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, load_config, out_dir, plot,
+    policy_spec, record, write_json,
 };
 use av_marl::{CarConfig, RacingConfig, RacingEnv, TrackSource, VecRunner, wall_grid};
 use av_ppo::demo::Demonstrations;
@@ -99,33 +100,6 @@ fn race_config(source: &TrackSource) -> RacingConfig {
         cars: CARS,
         ..RacingConfig::default()
     }
-}
-
-fn out_dir(args: &Args, default: &str) -> Result<PathBuf, CliError> {
-    let dir = PathBuf::from(args.value("--out")?.unwrap_or(default));
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
-    Ok(dir)
-}
-
-fn load_config(path: &Path) -> Result<PpoConfig, CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError(format!("cannot read {}: {e}", path.display())))?;
-    let config: PpoConfig = if path.extension().is_some_and(|e| e == "json") {
-        serde_json::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
-    } else {
-        toml::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))?
-    };
-    config
-        .validate()
-        .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
-    Ok(config)
-}
-
-fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
-    let text = serde_json::to_string_pretty(value).map_err(CliError::new)?;
-    std::fs::write(path, text)
-        .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))
 }
 
 fn print_json(value: &serde_json::Value) -> Result<(), CliError> {
