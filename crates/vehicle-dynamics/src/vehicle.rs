@@ -281,7 +281,8 @@ impl<G: Ground> Vehicle<G> {
 
     /// Mechanical energy, J: kinetic energy of the body and the wheels' spin, gravitational
     /// potential energy of the sprung and unsprung masses, and the energy stored in the springs
-    /// and bump stops. With no drive or brake torque it never increases.
+    /// and bump stops. With no drive or brake torque it does not increase, beyond the substep's
+    /// frozen-geometry error (measured at most 2.5e-7 of itself per step).
     pub fn mechanical_energy(&self) -> f64 {
         let d = &self.derived;
         let v = self.body.velocity;
