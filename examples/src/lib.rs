@@ -353,3 +353,27 @@ pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError
     std::fs::write(path, text)
         .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))
 }
+
+/// Runs a study binary's command line: `dispatch(command, args)` runs a subcommand, or returns
+/// `None` for an unknown one; no command or `--help` prints `usage`. An error is printed as one line
+/// `program: message` and the process exits with code 2 (never a panic trace).
+pub fn run_cli(
+    program: &str,
+    usage: &str,
+    dispatch: impl FnOnce(&str, &Args) -> Option<Result<(), CliError>>,
+) {
+    let mut args = std::env::args().skip(1);
+    let command = args.next();
+    let result = Args::parse(args).and_then(|args| match command.as_deref() {
+        Some("--help" | "-h" | "help") | None => {
+            println!("{usage}");
+            Ok(())
+        }
+        Some(name) => dispatch(name, &args)
+            .unwrap_or_else(|| Err(CliError(format!("unknown command `{name}`\n{usage}")))),
+    });
+    if let Err(e) = result {
+        eprintln!("{program}: {e}");
+        std::process::exit(2);
+    }
+}

@@ -195,7 +195,11 @@ pub struct StepBuffers {
 impl StepBuffers {
     /// Zeroed buffers for the agents of `spec`.
     pub fn new(spec: &EnvSpec) -> Self {
-        let (n, d) = (spec.n_agents(), spec.obs_dim());
+        Self::with_rows(spec.n_agents(), spec.obs_dim())
+    }
+
+    /// Zeroed buffers of `n` rows with observations `d` wide.
+    pub(crate) fn with_rows(n: usize, d: usize) -> Self {
         Self {
             observations: vec![0.0; n * d],
             rewards: vec![0.0; n],

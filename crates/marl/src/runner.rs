@@ -4,7 +4,7 @@ use std::sync::Mutex;
 
 use rayon::prelude::*;
 
-use crate::{Actions, EnvSpec, Info, ParallelEnv, RunnerError, StepOutput};
+use crate::{Actions, EnvSpec, Info, ParallelEnv, RunnerError, StepBuffers, StepOutput};
 
 /// The rows of one policy: every agent, in every environment copy, that the policy controls.
 ///
@@ -58,12 +58,8 @@ impl PolicyBatch {
 /// Everything an environment copy reads and writes, environment-major and contiguous per copy.
 #[derive(Debug, Clone, Default)]
 struct EnvMajor {
-    observations: Vec<f32>,
-    rewards: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-    final_observations: Vec<f32>,
-    infos: Vec<Info>,
+    /// What the copies write, `copies × agents` rows.
+    outputs: StepBuffers,
     discrete: Vec<usize>,
     continuous: Vec<f32>,
 }
@@ -117,12 +113,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         let (m, n, d) = (envs.len(), spec.n_agents(), spec.obs_dim());
         let (dw, cw) = (spec.discrete_width(), spec.continuous_width());
         let scratch = EnvMajor {
-            observations: vec![0.0; m * n * d],
-            rewards: vec![0.0; m * n],
-            terminated: vec![false; m * n],
-            truncated: vec![false; m * n],
-            final_observations: vec![0.0; m * n * d],
-            infos: vec![Info::default(); m * n],
+            outputs: StepBuffers::with_rows(m * n, d),
             discrete: vec![0; m * n * dw],
             continuous: vec![0.0; m * n * cw],
         };
@@ -196,7 +187,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     pub fn reset(&mut self, seed: u64) {
         let d = self.spec.obs_dim() * self.spec.n_agents();
         let envs = &mut self.envs;
-        let observations = &mut self.scratch.observations;
+        let observations = &mut self.scratch.outputs.observations;
         self.pool.install(|| {
             envs.par_iter_mut()
                 .zip(observations.par_chunks_mut(d.max(1)))
@@ -236,12 +227,15 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         }
         let failure: Mutex<Option<(usize, crate::ActionError)>> = Mutex::new(None);
         let EnvMajor {
-            observations,
-            rewards,
-            terminated,
-            truncated,
-            final_observations,
-            infos,
+            outputs:
+                StepBuffers {
+                    observations,
+                    rewards,
+                    terminated,
+                    truncated,
+                    final_observations,
+                    infos,
+                },
             discrete,
             continuous,
         } = &mut self.scratch;
@@ -322,7 +316,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     fn scatter(&mut self) {
         let n = self.spec.n_agents();
         let d = self.spec.obs_dim();
-        let s = &mut self.scratch;
+        let s = &mut self.scratch.outputs;
         for batch in &mut self.batches {
             for (r, &(env, agent)) in batch.rows.iter().enumerate() {
                 let row = env * n + agent;

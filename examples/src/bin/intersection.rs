@@ -46,22 +46,12 @@ const USAGE: &str = "usage:
   intersection figures [--single DIR] [--multi DIR] [--out FILE]";
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let command = args.next();
-    let result = Args::parse(args).and_then(|args| match command.as_deref() {
-        Some("train") => train(&args),
-        Some("eval") => eval(&args),
-        Some("figures") => figures(&args),
-        Some("--help" | "-h" | "help") | None => {
-            println!("{USAGE}");
-            Ok(())
-        }
-        Some(other) => Err(CliError(format!("unknown command `{other}`\n{USAGE}"))),
+    av_examples::run_cli("intersection", USAGE, |command, args| match command {
+        "train" => Some(train(args)),
+        "eval" => Some(eval(args)),
+        "figures" => Some(figures(args)),
+        _ => None,
     });
-    if let Err(e) = result {
-        eprintln!("intersection: {e}");
-        std::process::exit(2);
-    }
 }
 
 fn mode(args: &Args) -> Result<IntersectionMode, CliError> {

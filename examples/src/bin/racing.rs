@@ -62,22 +62,12 @@ const USAGE: &str = "usage:
 const CARS: usize = 2;
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let command = args.next();
-    let result = Args::parse(args).and_then(|args| match command.as_deref() {
-        Some("record-demos") => record_demos(&args),
-        Some("train") => train(&args),
-        Some("race") => race(&args),
-        Some("--help" | "-h" | "help") | None => {
-            println!("{USAGE}");
-            Ok(())
-        }
-        Some(other) => Err(CliError(format!("unknown command `{other}`\n{USAGE}"))),
+    av_examples::run_cli("racing", USAGE, |command, args| match command {
+        "record-demos" => Some(record_demos(args)),
+        "train" => Some(train(args)),
+        "race" => Some(race(args)),
+        _ => None,
     });
-    if let Err(e) = result {
-        eprintln!("racing: {e}");
-        std::process::exit(2);
-    }
 }
 
 fn track(args: &Args) -> Result<(TrackSource, Arc<Track>), CliError> {
