@@ -42,7 +42,7 @@ fn intersection(c: &mut Criterion) {
                         *a = (i + k / 7) % 3;
                     }
                     runner.step().unwrap();
-                    black_box(runner.policy(0).rewards[0]);
+                    black_box(runner.policy(0).outputs.rewards[0]);
                 })
             });
         }

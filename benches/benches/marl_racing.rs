@@ -108,7 +108,7 @@ fn racing(c: &mut Criterion) {
                         k += 1;
                     }
                     runner.step().unwrap();
-                    black_box(&runner.policy(0).rewards);
+                    black_box(&runner.policy(0).outputs.rewards);
                 })
             },
         );

@@ -282,10 +282,13 @@ pub fn act<R: Rng + ?Sized>(
     batch: &mut PolicyBatch,
     rng: &mut R,
 ) -> Result<(), CliError> {
-    let obs = std::mem::take(&mut batch.observations);
-    let result = trainer.act(&obs, &mut batch.discrete_actions, rng);
-    batch.observations = obs;
-    result.map_err(CliError::new)
+    trainer
+        .act(
+            &batch.outputs.observations,
+            &mut batch.discrete_actions,
+            rng,
+        )
+        .map_err(CliError::new)
 }
 
 /// Hands the outcome of the last step in `batch` to `trainer`; returns the update's metrics if the
@@ -298,11 +301,11 @@ pub fn record<R: Rng + ?Sized>(
     trainer
         .record(
             StepResult {
-                rewards: &batch.rewards,
-                terminated: &batch.terminated,
-                truncated: &batch.truncated,
-                next_obs: &batch.observations,
-                final_obs: &batch.final_observations,
+                rewards: &batch.outputs.rewards,
+                terminated: &batch.outputs.terminated,
+                truncated: &batch.outputs.truncated,
+                next_obs: &batch.outputs.observations,
+                final_obs: &batch.outputs.final_observations,
             },
             rng,
         )
@@ -375,5 +378,27 @@ pub fn run_cli(
     if let Err(e) = result {
         eprintln!("{program}: {e}");
         std::process::exit(2);
+    }
+}
+
+/// The identity of a training run (`run` as JSON: study, mode, copies, ...) kept in `run.json` in
+/// its folder: a fresh run writes it, `--resume` checks it, so a folder holding another study's or
+/// another mode's run is refused with a message instead of resuming the wrong thing.
+pub fn check_run(out: &Path, run: &serde_json::Value, resume: bool) -> Result<(), CliError> {
+    let file = out.join("run.json");
+    if !resume {
+        return write_json(&file, run);
+    }
+    let saved = std::fs::read_to_string(&file)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    if saved.as_ref() == Some(run) {
+        Ok(())
+    } else {
+        Err(CliError(format!(
+            "cannot resume in {}: it holds {}, not {run}",
+            out.display(),
+            saved.map_or("no training run".to_string(), |v| v.to_string())
+        )))
     }
 }

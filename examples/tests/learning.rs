@@ -30,11 +30,9 @@ fn success_rate(
     let mut window = EpisodeWindow::default();
     while window.episodes < episodes {
         let batch = runner.policy_mut(0);
-        let obs = std::mem::take(&mut batch.observations);
-        choose(&obs, &mut batch.discrete_actions);
-        batch.observations = obs;
+        choose(&batch.outputs.observations, &mut batch.discrete_actions);
         runner.step().unwrap();
-        for info in &runner.policy(0).infos {
+        for info in &runner.policy(0).outputs.infos {
             if let Some(stats) = &info.episode {
                 window.add(stats);
             }

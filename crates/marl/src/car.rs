@@ -203,7 +203,7 @@ impl Car {
 
     /// The true planar pose (rear-axle centre, heading).
     pub fn pose(&self) -> Pose2 {
-        self.vehicle.state().pose2()
+        self.vehicle.pose2()
     }
 }
 

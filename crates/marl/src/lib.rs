@@ -17,7 +17,7 @@
 //! // Steer straight (index 1 of {−1, 0, 1}) for one decision.
 //! runner.policy_mut(0).discrete_actions.fill(1);
 //! runner.step()?;
-//! assert!(runner.policy(0).rewards.iter().all(|r| r.is_finite()));
+//! assert!(runner.policy(0).outputs.rewards.iter().all(|r| r.is_finite()));
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!

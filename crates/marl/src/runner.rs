@@ -10,23 +10,14 @@ use crate::{Actions, EnvSpec, Info, ParallelEnv, RunnerError, StepBuffers, StepO
 ///
 /// Rows are ordered environment-major (`(env 0, agent a₀), (env 0, agent a₁), …, (env 1, a₀), …`).
 /// A trainer writes the policy's actions into `discrete_actions` / `continuous_actions`, calls
-/// [`VecRunner::step`], and reads the results here without copying.
+/// [`VecRunner::step`], and reads the results in `outputs` without copying.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct PolicyBatch {
     rows: Vec<(usize, usize)>,
     obs_dim: usize,
-    /// Observations after the last step (`rows × obs_dim`), after auto-reset.
-    pub observations: Vec<f32>,
-    /// Rewards of the last step.
-    pub rewards: Vec<f32>,
-    /// Terminated flags of the last step.
-    pub terminated: Vec<bool>,
-    /// Truncated flags of the last step.
-    pub truncated: Vec<bool>,
-    /// Final observations of the episodes that ended on the last step (other rows stale).
-    pub final_observations: Vec<f32>,
-    /// Per-row information of the last step.
-    pub infos: Vec<Info>,
+    /// What the last step gave these rows (observations after auto-reset, rewards, flags, final
+    /// observations of the episodes that ended, infos), one row per agent as a [`StepBuffers`].
+    pub outputs: StepBuffers,
     /// The actions for the next step, `rows × discrete_width`, written by the trainer.
     pub discrete_actions: Vec<usize>,
     /// The actions for the next step, `rows × continuous_width`, written by the trainer.
@@ -79,7 +70,7 @@ struct EnvMajor {
 /// assert_eq!(batch.len(), 8); // 4 copies × 2 agents
 /// batch.discrete_actions.fill(0);
 /// runner.step()?;
-/// assert_eq!(runner.policy(0).rewards.len(), 8);
+/// assert_eq!(runner.policy(0).outputs.rewards.len(), 8);
 /// # Ok::<(), av_marl::RunnerError>(())
 /// ```
 #[derive(Debug)]
@@ -127,12 +118,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
                 PolicyBatch {
                     rows,
                     obs_dim: d,
-                    observations: vec![0.0; r * d],
-                    rewards: vec![0.0; r],
-                    terminated: vec![false; r],
-                    truncated: vec![false; r],
-                    final_observations: vec![0.0; r * d],
-                    infos: vec![Info::default(); r],
+                    outputs: StepBuffers::with_rows(r, d),
                     discrete_actions: vec![0; r * dw],
                     continuous_actions: vec![0.0; r * cw],
                 }
@@ -195,9 +181,9 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
                 .for_each(|(k, (env, obs))| env.reset(copy_seed(seed, k), obs));
         });
         for batch in &mut self.batches {
-            batch.terminated.fill(false);
-            batch.truncated.fill(false);
-            batch.rewards.fill(0.0);
+            batch.outputs.terminated.fill(false);
+            batch.outputs.truncated.fill(false);
+            batch.outputs.rewards.fill(0.0);
         }
         self.scatter();
     }
@@ -318,18 +304,19 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         let d = self.spec.obs_dim();
         let s = &mut self.scratch.outputs;
         for batch in &mut self.batches {
+            let b = &mut batch.outputs;
             for (r, &(env, agent)) in batch.rows.iter().enumerate() {
                 let row = env * n + agent;
-                batch.observations[r * d..(r + 1) * d]
+                b.observations[r * d..(r + 1) * d]
                     .copy_from_slice(&s.observations[row * d..(row + 1) * d]);
-                batch.rewards[r] = s.rewards[row];
-                batch.terminated[r] = s.terminated[row];
-                batch.truncated[r] = s.truncated[row];
+                b.rewards[r] = s.rewards[row];
+                b.terminated[r] = s.terminated[row];
+                b.truncated[r] = s.truncated[row];
                 if s.terminated[row] || s.truncated[row] {
-                    batch.final_observations[r * d..(r + 1) * d]
+                    b.final_observations[r * d..(r + 1) * d]
                         .copy_from_slice(&s.final_observations[row * d..(row + 1) * d]);
                 }
-                batch.infos[r] = std::mem::take(&mut s.infos[row]);
+                b.infos[r] = std::mem::take(&mut s.infos[row]);
             }
         }
     }

@@ -254,6 +254,15 @@ impl<G: Ground> Vehicle<G> {
         &self.wheels
     }
 
+    /// The planar pose of the vehicle frame: `state().pose2()` without building the whole state.
+    pub fn pose2(&self) -> Pose2 {
+        let q = self.body.orientation;
+        let origin = self.body.position - q * self.derived.com;
+        let c = q.quaternion();
+        let yaw = (2.0 * (c.w * c.k + c.i * c.j)).atan2(1.0 - 2.0 * (c.j * c.j + c.k * c.k));
+        Pose2::new(origin.x, origin.y, yaw)
+    }
+
     /// Forward speed of the vehicle frame's origin, m/s: `state().forward_speed()` without
     /// building the whole state.
     pub fn forward_speed(&self) -> f64 {

@@ -25,8 +25,8 @@ use std::path::{Path, PathBuf};
 
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
-    Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, load_config, out_dir, plot,
-    policy_spec, record, write_json,
+    Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
+    out_dir, plot, policy_spec, record, write_json,
 };
 use av_marl::{
     Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
@@ -145,21 +145,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "env_copies": copies,
         "throttle": format!("{:?}", env.throttle),
     });
-    let run_file = out.join("run.json");
-    if resume {
-        let saved = std::fs::read_to_string(&run_file)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-        if saved.as_ref() != Some(&run) {
-            return Err(CliError(format!(
-                "cannot resume in {}: it holds {}, not {run}",
-                out.display(),
-                saved.map_or("no intersection run".to_string(), |v| v.to_string())
-            )));
-        }
-    } else {
-        write_json(&run_file, &run)?;
-    }
+    check_run(&out, &run, resume)?;
     let (mut trainer, mut rng) = if resume {
         let (trainer, rng) = Trainer::load_checkpoint_for(&checkpoint, &spec).map_err(|e| {
             CliError(format!(
@@ -192,7 +178,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         act(&mut trainer, runner.policy_mut(0), &mut rng)?;
         runner.step().map_err(CliError::new)?;
         let batch = runner.policy(0);
-        for info in &batch.infos {
+        for info in &batch.outputs.infos {
             if let Some(stats) = &info.episode {
                 window.add(stats);
             }
@@ -346,16 +332,15 @@ fn eval(args: &Args) -> Result<(), CliError> {
     let mut per_car = vec![(0usize, 0usize); cars];
     while window.episodes < episodes {
         let batch = runner.policy_mut(0);
-        let obs = std::mem::take(&mut batch.observations);
+        let obs = &batch.outputs.observations;
         let acted = if sample {
-            policy.act(&obs, &mut batch.discrete_actions, None, &mut rng)
+            policy.act(obs, &mut batch.discrete_actions, None, &mut rng)
         } else {
-            policy.act_greedy(&obs, &mut batch.discrete_actions)
+            policy.act_greedy(obs, &mut batch.discrete_actions)
         };
         acted.map_err(CliError::new)?;
-        batch.observations = obs;
         runner.step().map_err(CliError::new)?;
-        for (row, info) in runner.policy(0).infos.iter().enumerate() {
+        for (row, info) in runner.policy(0).outputs.infos.iter().enumerate() {
             if let Some(stats) = &info.episode
                 && window.episodes < episodes
                 && !(rounds_mode && finished[row])
@@ -430,13 +415,11 @@ fn snapshots(
             .collect()
     };
     let mut history = vec![poses(&env)];
+    let mut actions = vec![0; env.spec().n_agents() * env.spec().discrete_width()];
     loop {
-        let obs = std::mem::take(&mut buffers.observations);
-        let mut actions = vec![0; env.spec().n_agents() * env.spec().discrete_width()];
         policy
-            .act_greedy(&obs, &mut actions)
+            .act_greedy(&buffers.observations, &mut actions)
             .map_err(CliError::new)?;
-        buffers.observations = obs;
         env.step(Actions::discrete(&actions), buffers.output())
             .map_err(CliError::new)?;
         if buffers.terminated[0] || buffers.truncated[0] {

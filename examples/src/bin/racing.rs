@@ -42,8 +42,8 @@ use av_examples::racing_support::{
 };
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
-    Args, CliError, CsvLog, EpisodeWindow, Progress, act, interrupt, load_config, out_dir, plot,
-    policy_spec, record, write_json,
+    Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
+    out_dir, plot, policy_spec, record, write_json,
 };
 use av_marl::{CarConfig, RacingConfig, RacingEnv, TrackSource, VecRunner, wall_grid};
 use av_ppo::demo::Demonstrations;
@@ -256,19 +256,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "track": track_label(&source, &track),
         "env_copies": copies,
     });
-    let run_file = out.join("run.json");
-    if resume {
-        let saved = std::fs::read_to_string(&run_file)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-        if saved.as_ref() != Some(&run) {
-            return Err(CliError(format!(
-                "cannot resume in {}: it holds {}, not {run}",
-                out.display(),
-                saved.map_or("no racing run".to_string(), |v| v.to_string())
-            )));
-        }
-    }
+    check_run(&out, &run, resume)?;
 
     let walls = Arc::new(wall_grid(&track).map_err(CliError::new)?);
     let envs = (0..copies.max(1))
@@ -318,7 +306,6 @@ fn train(args: &Args) -> Result<(), CliError> {
             trainers.push(trainer);
             rngs.push(rng);
         }
-        write_json(&run_file, &run)?;
         Some(dir)
     };
     let steps = if resume {
@@ -346,7 +333,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         }
         runner.step().map_err(CliError::new)?;
         for (car, window) in windows.iter_mut().enumerate() {
-            for info in &runner.policy(car).infos {
+            for info in &runner.policy(car).outputs.infos {
                 if let Some(stats) = &info.episode {
                     window.add(stats);
                 }

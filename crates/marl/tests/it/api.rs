@@ -30,7 +30,7 @@ fn trajectory(threads: usize, seed: u64) -> Vec<StepRecord> {
     for _ in 0..200 {
         for p in 0..runner.n_policies() {
             let d = runner.policy(p).obs_dim();
-            let obs = runner.policy(p).observations.clone();
+            let obs = runner.policy(p).outputs.observations.clone();
             noisy_answers(
                 &obs,
                 d,
@@ -42,10 +42,10 @@ fn trajectory(threads: usize, seed: u64) -> Vec<StepRecord> {
         for p in 0..runner.n_policies() {
             let b = runner.policy(p);
             out.push((
-                b.observations.clone(),
-                b.rewards.clone(),
-                b.terminated.clone(),
-                b.truncated.clone(),
+                b.outputs.observations.clone(),
+                b.outputs.rewards.clone(),
+                b.outputs.terminated.clone(),
+                b.outputs.truncated.clone(),
             ));
         }
     }
@@ -77,7 +77,7 @@ fn policies_batch_their_own_agents() {
         runner.policy(1).rows(),
         &[(0, 0), (0, 2), (1, 0), (1, 2), (2, 0), (2, 2)]
     );
-    assert_eq!(runner.policy(1).observations.len(), 6 * 2);
+    assert_eq!(runner.policy(1).outputs.observations.len(), 6 * 2);
 }
 
 #[test]

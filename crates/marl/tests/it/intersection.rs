@@ -220,9 +220,9 @@ fn same_seed_same_trajectories_for_one_and_two_threads() {
             runner.step().unwrap();
             let b = runner.policy(0);
             trace.push((
-                b.observations.clone(),
-                b.rewards.clone(),
-                b.terminated.clone(),
+                b.outputs.observations.clone(),
+                b.outputs.rewards.clone(),
+                b.outputs.terminated.clone(),
             ));
         }
         trace

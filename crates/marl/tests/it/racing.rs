@@ -502,11 +502,16 @@ fn rollout(threads: usize, copies: usize, steps: usize) -> (Vec<u32>, usize) {
         runner.step().unwrap();
         for p in 0..runner.n_policies() {
             let batch = runner.policy(p);
-            trace.extend(batch.observations.iter().map(|x| x.to_bits()));
-            trace.extend(batch.rewards.iter().map(|x| x.to_bits()));
-            trace.extend(batch.terminated.iter().map(|&x| u32::from(x)));
-            trace.extend(batch.truncated.iter().map(|&x| u32::from(x)));
-            ended += batch.infos.iter().filter(|i| i.episode.is_some()).count();
+            trace.extend(batch.outputs.observations.iter().map(|x| x.to_bits()));
+            trace.extend(batch.outputs.rewards.iter().map(|x| x.to_bits()));
+            trace.extend(batch.outputs.terminated.iter().map(|&x| u32::from(x)));
+            trace.extend(batch.outputs.truncated.iter().map(|&x| u32::from(x)));
+            ended += batch
+                .outputs
+                .infos
+                .iter()
+                .filter(|i| i.episode.is_some())
+                .count();
         }
     }
     (trace, ended)

@@ -175,3 +175,17 @@ fn back_emf_motor_settles_at_its_no_load_speed() {
         "speed {speed}, no-load {no_load}"
     );
 }
+
+/// The cheap planar pose agrees with the one derived from the full state.
+#[test]
+fn pose2_matches_the_state() {
+    let params = VehicleParams::f1tenth();
+    let mut car = Vehicle::new(params.clone()).unwrap();
+    car.set_forward_speed(2.0);
+    for _ in 0..150 {
+        car.step(&input(&params, 0.1, 0.0, 0.3), 0.01).unwrap();
+        let (a, b) = (car.pose2(), car.state().pose2());
+        assert!((a.x - b.x).abs() < 1e-12 && (a.y - b.y).abs() < 1e-12);
+        assert!((a.yaw - b.yaw).abs() < 1e-12);
+    }
+}
