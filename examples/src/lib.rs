@@ -381,14 +381,12 @@ pub fn run_cli(
     }
 }
 
-/// The identity of a training run (`run` as JSON: study, mode, copies, ...) kept in `run.json` in
-/// its folder: a fresh run writes it, `--resume` checks it, so a folder holding another study's or
-/// another mode's run is refused with a message instead of resuming the wrong thing.
-pub fn check_run(out: &Path, run: &serde_json::Value, resume: bool) -> Result<(), CliError> {
+/// The identity of a training run (`run` as JSON: study, mode, copies, ...) is kept in `run.json`
+/// in its folder: [`save_run`] writes it once a fresh run is set up, and `--resume` checks it
+/// here, so a folder holding another study's or another mode's run is refused with a message
+/// instead of resuming the wrong thing.
+pub fn check_run(out: &Path, run: &serde_json::Value) -> Result<(), CliError> {
     let file = out.join("run.json");
-    if !resume {
-        return write_json(&file, run);
-    }
     let saved = std::fs::read_to_string(&file)
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
@@ -401,4 +399,9 @@ pub fn check_run(out: &Path, run: &serde_json::Value, resume: bool) -> Result<()
             saved.map_or("no training run".to_string(), |v| v.to_string())
         )))
     }
+}
+
+/// Writes a fresh run's identity for [`check_run`].
+pub fn save_run(out: &Path, run: &serde_json::Value) -> Result<(), CliError> {
+    write_json(&out.join("run.json"), run)
 }

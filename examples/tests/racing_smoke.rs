@@ -225,8 +225,17 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     let empty = dir.join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     fails_cleanly(&["record-demos", "--track", s(&empty)], "holds no map YAML");
-    fails_cleanly(&["race", "--policies", s(&empty)], "policy_car0.json");
-    fails_cleanly(&["train", "--demos", s(&empty)], "demos_car0.json");
+    // Every case that gets as far as creating its output folder writes into the scratch folder,
+    // never into the source tree.
+    let out = dir.join("out");
+    fails_cleanly(
+        &["race", "--policies", s(&empty), "--out", s(&out)],
+        "policy_car0.json",
+    );
+    fails_cleanly(
+        &["train", "--demos", s(&empty), "--out", s(&out)],
+        "demos_car0.json",
+    );
 
     // A policy of the other study: the intersection's 14 observations and one steer branch.
     let mut rng = ChaCha8Rng::seed_from_u64(0);

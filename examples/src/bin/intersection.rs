@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
-    out_dir, plot, policy_spec, record, write_json,
+    out_dir, plot, policy_spec, record, save_run, write_json,
 };
 use av_marl::{
     Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
@@ -145,7 +145,9 @@ fn train(args: &Args) -> Result<(), CliError> {
         "env_copies": copies,
         "throttle": format!("{:?}", env.throttle),
     });
-    check_run(&out, &run, resume)?;
+    if resume {
+        check_run(&out, &run)?;
+    }
     let (mut trainer, mut rng) = if resume {
         let (trainer, rng) = Trainer::load_checkpoint_for(&checkpoint, &spec).map_err(|e| {
             CliError(format!(
@@ -158,6 +160,7 @@ fn train(args: &Args) -> Result<(), CliError> {
     } else {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let trainer = Trainer::new(config, spec, None, &mut rng).map_err(CliError::new)?;
+        save_run(&out, &run)?;
         (trainer, rng)
     };
     let steps = if resume {

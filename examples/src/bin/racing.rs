@@ -43,7 +43,7 @@ use av_examples::racing_support::{
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
-    out_dir, plot, policy_spec, record, write_json,
+    out_dir, plot, policy_spec, record, save_run, write_json,
 };
 use av_marl::{CarConfig, RacingConfig, RacingEnv, TrackSource, VecRunner, wall_grid};
 use av_ppo::demo::Demonstrations;
@@ -256,7 +256,9 @@ fn train(args: &Args) -> Result<(), CliError> {
         "track": track_label(&source, &track),
         "env_copies": copies,
     });
-    check_run(&out, &run, resume)?;
+    if resume {
+        check_run(&out, &run)?;
+    }
 
     let walls = Arc::new(wall_grid(&track).map_err(CliError::new)?);
     let envs = (0..copies.max(1))
@@ -306,6 +308,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             trainers.push(trainer);
             rngs.push(rng);
         }
+        save_run(&out, &run)?;
         Some(dir)
     };
     let steps = if resume {
