@@ -184,15 +184,14 @@ impl Progress {
         let fraction = (steps as f64 / self.total.max(1) as f64).min(1.0);
         if self.terminal {
             let filled = (fraction * 30.0) as usize;
-            print!(
+            write_stdout(format_args!(
                 "\r[{}{}] {steps}/{} {rate:.0} steps/s ETA {eta:.0}s {tail}   ",
                 "#".repeat(filled),
                 "-".repeat(30 - filled),
                 self.total
-            );
-            let _ = std::io::stdout().flush();
+            ));
         } else if self.last_line.elapsed().as_secs_f64() >= 5.0 || steps >= self.total {
-            println!(
+            outln!(
                 "steps {steps}/{} ({:.0}%) {rate:.0} steps/s ETA {eta:.0}s {tail}",
                 self.total,
                 100.0 * fraction
@@ -204,7 +203,7 @@ impl Progress {
     /// Ends the bar's line.
     pub fn finish(&self) {
         if self.terminal {
-            println!();
+            outln!();
         }
     }
 }
@@ -369,7 +368,7 @@ pub fn run_cli(
     let command = args.next();
     let result = Args::parse(args).and_then(|args| match command.as_deref() {
         Some("--help" | "-h" | "help") | None => {
-            println!("{usage}");
+            outln!("{usage}");
             Ok(())
         }
         Some(name) => dispatch(name, &args)
@@ -379,6 +378,28 @@ pub fn run_cli(
         eprintln!("{program}: {e}");
         std::process::exit(2);
     }
+}
+
+/// Writes to stdout and flushes. A closed stdout (`eval | head -3`) ends the program quietly with
+/// status 0, as a pipeline expects, where `print!` would panic.
+pub fn write_stdout(text: std::fmt::Arguments<'_>) {
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_fmt(text).and_then(|()| out.flush())
+        && e.kind() == std::io::ErrorKind::BrokenPipe
+    {
+        std::process::exit(0);
+    }
+}
+
+/// `println!` through [`write_stdout`]: a closed stdout ends the program quietly.
+#[macro_export]
+macro_rules! outln {
+    () => {
+        $crate::write_stdout(format_args!("\n"))
+    };
+    ($($arg:tt)*) => {
+        $crate::write_stdout(format_args!("{}\n", format_args!($($arg)*)))
+    };
 }
 
 /// The identity of a training run (`run` as JSON: study, mode, copies, ...) is kept in `run.json`

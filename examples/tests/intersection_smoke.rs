@@ -98,19 +98,26 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         assert!(summary[key].is_number(), "{key} in {summary}");
     }
 
-    let multi = intersection(&[
-        "eval",
-        "--policy",
-        policy.to_str().unwrap(),
-        "--mode",
-        "multi",
-        "--episodes",
-        "8",
-        "--envs",
-        "2",
-        "--out",
-        out,
-    ]);
+    // The single-agent policy has the paper's observation: it drives the paper's multi-agent
+    // setting, and the default multi-agent setting (own state observed) refuses it.
+    let eval_multi = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--policy",
+            policy.to_str().unwrap(),
+            "--mode",
+            "multi",
+            "--episodes",
+            "8",
+            "--envs",
+            "2",
+            "--out",
+            out,
+        ];
+        args.extend_from_slice(extra);
+        intersection(&args)
+    };
+    let multi = eval_multi(&["--paper"]);
     assert!(
         multi.status.success(),
         "{}",
@@ -118,6 +125,47 @@ fn train_resume_eval_and_figures_run_end_to_end() {
     );
     let summary: serde_json::Value = serde_json::from_slice(&multi.stdout).unwrap();
     assert!(summary["all_cars_succeed_rate"].is_number(), "{summary}");
+    let refused = eval_multi(&[]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("observes 14 values") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+
+    // The default multi-agent setting trains and evaluates end to end.
+    let multi_dir = dir.join("multi");
+    let multi_out = multi_dir.to_str().unwrap();
+    let trained = intersection(&[
+        "train", "--mode", "multi", "--steps", "2048", "--envs", "1", "--out", multi_out,
+    ]);
+    assert!(
+        trained.status.success(),
+        "{}",
+        String::from_utf8_lossy(&trained.stderr)
+    );
+    let multi_policy = multi_dir.join("policy.json");
+    let evaluated = intersection(&[
+        "eval",
+        "--policy",
+        multi_policy.to_str().unwrap(),
+        "--mode",
+        "multi",
+        "--episodes",
+        "8",
+        "--out",
+        multi_out,
+    ]);
+    assert!(
+        evaluated.status.success(),
+        "{}",
+        String::from_utf8_lossy(&evaluated.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&evaluated.stdout).unwrap();
+    assert_eq!(
+        summary["success_rate_per_car"].as_array().map(Vec::len),
+        Some(4)
+    );
 
     let figure = dir.join("fig3.png");
     let drawn = intersection(&[

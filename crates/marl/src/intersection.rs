@@ -29,14 +29,22 @@ pub enum IntersectionMode {
 }
 
 /// How the throttle is chosen.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum ThrottleMode {
     /// The paper: throttle fixed (80 %); the action is the steering alone, `Discrete(3)`.
     Fixed(f64),
-    /// The original code's variant: throttle {0.5, 1.0} × steering {−1, 0, 1},
-    /// `MultiDiscrete([2, 3])`.
-    TwoBranch,
+    /// The throttle is chosen from these levels (each in [0, 1]; 0 applies the holding brake)
+    /// and the steering from {−1, 0, 1}: `MultiDiscrete([levels.len(), 3])`, throttle first.
+    /// [`ThrottleMode::two_branch`] is the original code's variant.
+    Choice(Vec<f64>),
+}
+
+impl ThrottleMode {
+    /// The original code's variant: throttle {0.5, 1.0}.
+    pub fn two_branch() -> Self {
+        Self::Choice(vec![0.5, 1.0])
+    }
 }
 
 /// Configuration of the [`IntersectionEnv`], with the paper's choices as defaults.
@@ -65,6 +73,40 @@ pub struct IntersectionEnvConfig {
     /// Each spawn moves forward along its lane by a distance drawn from U(0, `spawn_jitter`), m,
     /// so that cars that restart together do not meet again in lockstep (0: the exact spawn pose).
     pub spawn_jitter: f64,
+    /// Append the car's own state to its observation: its speed (encoder estimate, m/s), its
+    /// signed lateral offset from its route's reference path (m, positive left) and its heading
+    /// relative to the path (rad, wrapped to (−π, π]), from the IPS and IMU readings. The paper's
+    /// observation leaves them out: a goal vector (two numbers) cannot tell a car where it is in
+    /// its lane (three degrees of freedom), which one policy shared by cars on four routes needs
+    /// to know; and with a throttle choice the car cannot otherwise tell whether it is moving.
+    pub observe_ego: bool,
+}
+
+impl IntersectionEnvConfig {
+    /// The multi-agent scenario with the changes under which one shared policy learns it (the
+    /// paper's own setting, [`IntersectionEnvConfig::default`], leaves two crossing cars no way
+    /// to let each other pass: with the throttle fixed they meet at the same moment every time):
+    ///
+    /// * throttle {0.5, 1.0} × steering {−1, 0, 1} ([`ThrottleMode::two_branch`], the original
+    ///   code's variant), so a car can slow down for another; a full stop was tried and is a trap
+    ///   (the cars learn to wait until the time limit);
+    /// * the car's own speed and its offset and heading from its route observed
+    ///   ([`IntersectionEnvConfig::observe_ego`]);
+    /// * decisions at 10 Hz, ML-Agents' default (`DecisionRequester.DecisionPeriod` = 5 Unity
+    ///   steps of 0.02 s), where a single decision changes the timing of a crossing enough to be
+    ///   learnt from; at 25 Hz the same training fails;
+    /// * spawns jittered by up to 0.3 m along the lane, so that cars which restart together meet
+    ///   at varied timings.
+    pub fn multi_agent() -> Self {
+        Self {
+            mode: IntersectionMode::MultiAgent,
+            throttle: ThrottleMode::two_branch(),
+            observe_ego: true,
+            decision_period: 0.1,
+            spawn_jitter: 0.3,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for IntersectionEnvConfig {
@@ -117,6 +159,7 @@ impl Default for IntersectionEnvConfig {
             time_limit: 20.0,
             peer_throttle: (0.6, 1.0),
             spawn_jitter: 0.0,
+            observe_ego: false,
         }
     }
 }
@@ -164,6 +207,14 @@ pub enum IntersectionEnvError {
     /// There must be at least one car.
     #[error("the intersection needs at least one car")]
     NoCars,
+    /// A throttle level is not in [0, 1], or a throttle choice has no levels.
+    #[error(
+        "throttle {throttle:?} is invalid: every level must be in [0, 1], and a choice needs one"
+    )]
+    Throttle {
+        /// The throttle asked for.
+        throttle: ThrottleMode,
+    },
 }
 
 /// How an episode of one car ended.
@@ -249,8 +300,10 @@ struct CarSlot {
 ///   speed (1 each), in that order, peers in index order. Relative vectors are in the ego's frame
 ///   (x forward, y left), from the IPS positions and IMU yaws; speeds are the peers' encoder
 ///   estimates. The goal is the centre of the route's goal region. Units: m, rad, m/s.
-/// * Action: steering {−1, 0, 1} as `Discrete(3)` (index 0, 1, 2), throttle fixed; or the
-///   two-branch variant ([`ThrottleMode::TwoBranch`]).
+///   With [`IntersectionEnvConfig::observe_ego`] the car's own speed, lateral offset and heading
+///   relative to its route follow (17 values).
+/// * Action: steering {−1, 0, 1} as `Discrete(3)` (index 0, 1, 2), throttle fixed; or a
+///   throttle level and the steering ([`ThrottleMode::Choice`]).
 /// * Reward: +1 on arriving: the rear-axle centre reaches the far end of the exit arm, in the route's
 ///   goal region widened to both outgoing lanes (a car that turns into the neighbouring outgoing
 ///   lane has still crossed the intersection; crossing the lane divider later is a violation); `−0.425·‖g‖` on a
@@ -338,6 +391,15 @@ impl IntersectionEnv {
                 requirement: "must be a range within (0, 1]",
             });
         }
+        let levels = match &config.throttle {
+            ThrottleMode::Fixed(throttle) => std::slice::from_ref(throttle),
+            ThrottleMode::Choice(levels) => levels.as_slice(),
+        };
+        if levels.is_empty() || !levels.iter().all(|t| (0.0..=1.0).contains(t)) {
+            return Err(IntersectionEnvError::Throttle {
+                throttle: config.throttle.clone(),
+            });
+        }
         let intersection = Intersection::new(config.intersection)
             .map_err(|e| IntersectionEnvError::Intersection(e.to_string()))?;
         let mut routes = Vec::new();
@@ -365,15 +427,15 @@ impl IntersectionEnv {
             IntersectionMode::SingleAgent => 1,
             IntersectionMode::MultiAgent => n,
         };
-        let action_space = match config.throttle {
+        let action_space = match &config.throttle {
             ThrottleMode::Fixed(_) => Space::Discrete(3),
-            ThrottleMode::TwoBranch => Space::MultiDiscrete(vec![2, 3]),
+            ThrottleMode::Choice(levels) => Space::MultiDiscrete(vec![levels.len(), 3]),
         };
         let spec = EnvSpec {
             agents: (0..learners).map(|i| format!("nigel_{i}")).collect(),
             policies: vec![0; learners],
             observation_space: Space::uniform_box(
-                2 + 4 * (n - 1),
+                2 + 4 * (n - 1) + 3 * usize::from(config.observe_ego),
                 f32::NEG_INFINITY,
                 f32::INFINITY,
             ),
@@ -493,7 +555,8 @@ impl IntersectionEnv {
         };
     }
 
-    /// The observation of car `i`, written into `row` (length `2 + 4(N−1)`).
+    /// The observation of car `i`, written into `row` (length `2 + 4(N−1)`, plus three with
+    /// [`IntersectionEnvConfig::observe_ego`]).
     pub fn observe(&self, i: usize, row: &mut [f32]) {
         let ego = self.cars[i].car.readings();
         let (sin, cos) = ego.yaw.sin_cos();
@@ -515,6 +578,15 @@ impl IntersectionEnv {
             row[2 + 2 * (n - 1) + k] = wrap_angle(peer.yaw - ego.yaw) as f32;
             row[2 + 3 * (n - 1) + k] = peer.speed as f32;
         }
+        if self.config.observe_ego {
+            let slot = &self.cars[i];
+            let reference = self.routes[slot.route].poses[slot.progress];
+            let (dx, dy) = (ego.position[0] - reference.x, ego.position[1] - reference.y);
+            let base = 2 + 4 * (n - 1);
+            row[base] = ego.speed as f32;
+            row[base + 1] = (-reference.yaw.sin() * dx + reference.yaw.cos() * dy) as f32;
+            row[base + 2] = wrap_angle(ego.yaw - reference.yaw) as f32;
+        }
     }
 
     fn distance_to_goal(&self, i: usize) -> f64 {
@@ -531,9 +603,9 @@ impl IntersectionEnv {
             Some(agent) => {
                 let width = self.spec.discrete_width();
                 let row = actions.discrete_row(agent, width);
-                match self.config.throttle {
-                    ThrottleMode::Fixed(throttle) => (throttle, row[0] as f64 - 1.0),
-                    ThrottleMode::TwoBranch => ([0.5, 1.0][row[0]], row[1] as f64 - 1.0),
+                match &self.config.throttle {
+                    ThrottleMode::Fixed(throttle) => (*throttle, row[0] as f64 - 1.0),
+                    ThrottleMode::Choice(levels) => (levels[row[0]], row[1] as f64 - 1.0),
                 }
             }
             None => self.peer_command(i),
@@ -768,7 +840,8 @@ impl ParallelEnv for IntersectionEnv {
                 .drive(throttle, steer, dt, self.physics_steps, &mut self.rng);
             slot.time += self.config.decision_period;
             slot.steps += 1;
-            if self.config.mode == IntersectionMode::SingleAgent && i > 0 {
+            let peer = self.config.mode == IntersectionMode::SingleAgent && i > 0;
+            if peer || self.config.observe_ego {
                 self.advance_progress(i);
             }
         }

@@ -3,12 +3,19 @@
 //!
 //! ```text
 //! intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE]
-//!                      [--envs M] [--threads T] [--dense-shaping] [--throttle fixed|two-branch]
-//!                      [--spawn-jitter M] [--resume]
+//!                      [--envs M] [--threads T] [ENVIRONMENT OPTIONS] [--resume]
 //! intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR]
-//!                      [--envs M] [--throttle fixed|two-branch] [--sample] [--snapshots]
+//!                      [--envs M] [ENVIRONMENT OPTIONS] [--sample] [--snapshots]
+//!
+//! ENVIRONMENT OPTIONS: [--paper] [--throttle fixed|two-branch|LEVELS] [--observe-ego]
+//!                      [--decision-period S] [--spawn-jitter M] [--dense-shaping]
 //! intersection figures [--single DIR] [--multi DIR] [--out FILE]
 //! ```
+//!
+//! `--mode single` is the paper's single-agent scenario; `--mode multi` is the multi-agent one
+//! with the changes under which a shared policy learns it
+//! ([`av_marl::IntersectionEnvConfig::multi_agent`], and γ = 0.995), or with `--paper` the
+//! paper's own setting. `eval` must be given the environment options the policy was trained with.
 //!
 //! `train` uses the original's PPO settings (batch 64, buffer 1024, 3 epochs, 3 × 128 policy,
 //! 1M steps) unless `--config` gives an ML-Agents-style TOML or JSON trainer config. It writes to
@@ -39,11 +46,12 @@ use rand_chacha::ChaCha8Rng;
 
 const USAGE: &str = "usage:
   intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M]
-                       [--threads T] [--dense-shaping] [--throttle fixed|two-branch] [--spawn-jitter M]
-                       [--resume]
+                       [--threads T] [ENVIRONMENT OPTIONS] [--resume]
   intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M]
-                       [--throttle fixed|two-branch] [--sample] [--snapshots]
-  intersection figures [--single DIR] [--multi DIR] [--out FILE]";
+                       [ENVIRONMENT OPTIONS] [--sample] [--snapshots]
+  intersection figures [--single DIR] [--multi DIR] [--out FILE]
+ENVIRONMENT OPTIONS: [--paper] [--throttle fixed|two-branch|LEVELS] [--observe-ego] [--decision-period S]
+                     [--spawn-jitter M] [--dense-shaping]";
 
 fn main() {
     av_examples::run_cli("intersection", USAGE, |command, args| match command {
@@ -64,25 +72,59 @@ fn mode(args: &Args) -> Result<IntersectionMode, CliError> {
     }
 }
 
-/// The environment options a command line can change.
+/// The environment a command line asks for: the paper's single-agent scenario for `--mode single`;
+/// for `--mode multi` the scenario with the changes that let a shared policy learn it
+/// ([`IntersectionEnvConfig::multi_agent`]), or with `--paper` the paper's own setting; then the
+/// options given.
 fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
-    let defaults = IntersectionEnvConfig::default();
-    let throttle = match args.value("--throttle")? {
-        None | Some("fixed") => defaults.throttle,
-        Some("two-branch") => ThrottleMode::TwoBranch,
-        Some(other) => {
-            return Err(CliError(format!(
-                "`--throttle` is `fixed` (the paper's 80 %) or `two-branch`, got `{other}`"
-            )));
+    let mode = mode(args)?;
+    let defaults = match mode {
+        IntersectionMode::MultiAgent if !args.has("--paper") => {
+            IntersectionEnvConfig::multi_agent()
         }
+        _ => IntersectionEnvConfig {
+            mode,
+            ..IntersectionEnvConfig::default()
+        },
+    };
+    let throttle = match args.value("--throttle")? {
+        None => defaults.throttle.clone(),
+        Some("fixed") => ThrottleMode::Fixed(0.8),
+        Some("two-branch") => ThrottleMode::two_branch(),
+        Some(levels) => levels
+            .split(',')
+            .map(|level| level.trim().parse::<f64>().ok().filter(|t| (0.0..=1.0).contains(t)))
+            .collect::<Option<Vec<f64>>>()
+            .map(ThrottleMode::Choice)
+            .ok_or_else(|| {
+                CliError(format!(
+                    "`--throttle` is `fixed` (the paper's 80 %), `two-branch` ({{0.5, 1}}) or a list of levels in [0, 1] such as `0,0.5,1`, got `{levels}`"
+                ))
+            })?,
     };
     Ok(IntersectionEnvConfig {
-        mode: mode(args)?,
         dense_shaping: args.has("--dense-shaping"),
         throttle,
         spawn_jitter: args.parsed("--spawn-jitter", defaults.spawn_jitter)?,
+        decision_period: args.parsed("--decision-period", defaults.decision_period)?,
+        observe_ego: defaults.observe_ego || args.has("--observe-ego"),
         ..defaults
     })
+}
+
+/// The trainer settings: `--config FILE`, or the original's; the multi-agent scenario (unless
+/// `--paper`) discounts less, γ = 0.995 instead of 0.99: at 10 Hz decisions, waiting a second for
+/// another car then costs 5 % of the arrival reward instead of 10 %, and with 0.99 most seeds
+/// never learn to let a crossing car pass.
+fn trainer_config(args: &Args, env: &IntersectionEnvConfig) -> Result<PpoConfig, CliError> {
+    if let Some(path) = args.value("--config")? {
+        return load_config(Path::new(path));
+    }
+    let mut config = PpoConfig::default();
+    if env.mode == IntersectionMode::MultiAgent && !args.has("--paper") {
+        config.reward_signals.extrinsic.gamma = 0.995;
+    }
+    Ok(config)
 }
 
 fn runner(
@@ -109,6 +151,9 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--dense-shaping",
         "--throttle",
         "--spawn-jitter",
+        "--decision-period",
+        "--observe-ego",
+        "--paper",
         "--resume",
     ])?;
     let env = env_config(args)?;
@@ -121,10 +166,7 @@ fn train(args: &Args) -> Result<(), CliError> {
                 .into(),
         ));
     }
-    let mut config = match args.value("--config")? {
-        Some(path) => load_config(Path::new(path))?,
-        None => PpoConfig::default(),
-    };
+    let mut config = trainer_config(args, &env)?;
     let steps: u64 = args.parsed("--steps", config.max_steps)?;
     config.max_steps = steps;
     // Single-agent copies carry one learner each, multi-agent copies four.
@@ -143,7 +185,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "study": "intersection",
         "mode": format!("{mode:?}"),
         "env_copies": copies,
-        "throttle": format!("{:?}", env.throttle),
+        "environment": format!("{env:?}"),
     });
     if resume {
         check_run(&out, &run)?;
@@ -217,7 +259,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         .save(out.join("policy.json"))
         .map_err(CliError::new)?;
     if interrupt.requested() {
-        println!(
+        av_examples::outln!(
             "interrupted at {} steps: checkpoint saved to {}; continue with `intersection train --resume --out {}`",
             trainer.steps(),
             checkpoint.display(),
@@ -248,7 +290,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "env_copies": copies,
     });
     write_json(&out.join("train.json"), &summary)?;
-    println!(
+    av_examples::outln!(
         "{}",
         serde_json::to_string_pretty(&summary).map_err(CliError::new)?
     );
@@ -280,7 +322,7 @@ fn figures(args: &Args) -> Result<(), CliError> {
     let out = PathBuf::from(args.value("--out")?.unwrap_or("runs/intersection/fig3.png"));
     let series: Vec<(&str, &Path)> = runs.iter().map(|(l, p)| (*l, p.as_path())).collect();
     plot::figure_from_csv(&series, &FIG3_COLUMNS, "steps", &out).map_err(CliError::new)?;
-    println!("wrote {}", out.display());
+    av_examples::outln!("wrote {}", out.display());
     Ok(())
 }
 
@@ -294,6 +336,10 @@ fn eval(args: &Args) -> Result<(), CliError> {
         "--envs",
         "--throttle",
         "--spawn-jitter",
+        "--decision-period",
+        "--observe-ego",
+        "--paper",
+        "--dense-shaping",
         "--sample",
         "--snapshots",
     ])?;
@@ -384,7 +430,7 @@ fn eval(args: &Args) -> Result<(), CliError> {
             .map(|&(n, k)| if n > 0 { k as f64 / n as f64 } else { 0.0 })
             .collect::<Vec<_>>(),
     });
-    println!(
+    av_examples::outln!(
         "{}",
         serde_json::to_string_pretty(&summary).map_err(CliError::new)?
     );
@@ -392,7 +438,7 @@ fn eval(args: &Args) -> Result<(), CliError> {
     write_json(&out.join("eval.json"), &summary)?;
     if args.has("--snapshots") {
         let frames = snapshots(&eval_env, &mut policy, seed, &out)?;
-        println!("snapshots: {}", frames.join(", "));
+        av_examples::outln!("snapshots: {}", frames.join(", "));
     }
     Ok(())
 }

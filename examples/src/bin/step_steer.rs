@@ -136,25 +136,30 @@ fn run() -> Result<(), Box<dyn Error>> {
         k += 1;
     }
 
-    println!(
+    av_examples::outln!(
         "step steer {:.3} rad at {:.2} m/s (F1TENTH), after {:.1} s:",
         options.steer,
         options.speed,
         duration - step_at
     );
-    println!(
+    av_examples::outln!(
         "{:<28} {:>14} {:>14} {:>14} {:>14}",
-        "model", "yaw rate", "peak yaw rate", "lateral acc", "peak lat acc"
+        "model",
+        "yaw rate",
+        "peak yaw rate",
+        "lateral acc",
+        "peak lat acc"
     );
     let reference = response(&*models[0].1);
     for (m, (name, model)) in models.iter().enumerate() {
         let (yaw_rate, lateral) = response(&**model);
-        println!(
+        av_examples::outln!(
             "{name:<28} {yaw_rate:>10.4} rad/s {:>8.4} rad/s {lateral:>9.4} m/s² {:>9.4} m/s²",
-            peaks[m].0, peaks[m].1
+            peaks[m].0,
+            peaks[m].1
         );
         if m > 0 {
-            println!(
+            av_examples::outln!(
                 "{:<28} {:>+13.1}% {:>29.1}%",
                 "  vs full model",
                 100.0 * (yaw_rate - reference.0) / reference.0,
@@ -164,7 +169,7 @@ fn run() -> Result<(), Box<dyn Error>> {
     }
     if let Some(path) = options.csv {
         std::fs::write(&path, csv).map_err(|e| format!("cannot write {path}: {e}"))?;
-        println!("time series written to {path}");
+        av_examples::outln!("time series written to {path}");
     }
     Ok(())
 }

@@ -195,7 +195,7 @@ fn bad_actions_are_refused() {
     let result = env.step(Actions::discrete(&[1, 1, 3, 1]), b.output());
     assert!(result.is_err());
     let two_branch = IntersectionEnv::new(IntersectionEnvConfig {
-        throttle: ThrottleMode::TwoBranch,
+        throttle: ThrottleMode::two_branch(),
         ..IntersectionEnvConfig::default()
     })
     .unwrap();
@@ -287,4 +287,75 @@ fn spawn_jitter_moves_spawns_along_their_lane() {
         ..config
     };
     assert!(IntersectionEnv::new(bad).is_err());
+}
+
+/// The own-state features: a car at its spawn reads its speed 0, lateral offset 0 and heading
+/// error 0; one placed 0.1 m left of its lane centre, turned 0.2 rad left, reads (0.1, 0.2).
+#[test]
+fn ego_features_give_speed_and_offset_from_the_route() {
+    let config = IntersectionEnvConfig {
+        observe_ego: true,
+        ..IntersectionEnvConfig::default()
+    };
+    let mut env = IntersectionEnv::new(config).unwrap();
+    let d = env.spec().obs_dim();
+    assert_eq!(d, 17);
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(3, &mut b.observations);
+    for i in 0..4 {
+        let own = &b.observations[i * d + 14..(i + 1) * d];
+        assert!(own.iter().all(|v| v.abs() < 0.02), "car {i}: {own:?}");
+    }
+    let spawn = env.route(0).spawn;
+    let left = (-spawn.yaw.sin(), spawn.yaw.cos());
+    env.place_car(
+        0,
+        Pose2::new(
+            spawn.x + 0.1 * left.0,
+            spawn.y + 0.1 * left.1,
+            spawn.yaw + 0.2,
+        ),
+    );
+    let mut row = vec![0.0; d];
+    env.observe(0, &mut row);
+    assert!((row[15] - 0.1).abs() < 0.02, "lateral offset {}", row[15]);
+    assert!((row[16] - 0.2).abs() < 0.02, "heading error {}", row[16]);
+    // Driving on: the speed feature follows the car.
+    for _ in 0..20 {
+        step(&mut env, &mut b, &[1, 1, 1, 1]);
+    }
+    let speed = env.cars().nth(1).unwrap().readings().speed as f32;
+    assert!(speed > 0.3 && (b.observations[d + 14] - speed).abs() < 1e-6);
+}
+
+/// A throttle choice is a `MultiDiscrete([levels, 3])` action, throttle first: level 0 of
+/// {0, 0.8} holds the car, level 1 drives it; levels outside [0, 1] or none are typed errors.
+#[test]
+fn throttle_choice_maps_levels_and_rejects_bad_ones() {
+    let config = IntersectionEnvConfig {
+        throttle: ThrottleMode::Choice(vec![0.0, 0.8]),
+        ..IntersectionEnvConfig::default()
+    };
+    let mut env = IntersectionEnv::new(config.clone()).unwrap();
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(1, &mut b.observations);
+    // Cars 0 and 1 wait (level 0), cars 2 and 3 go (level 1), all steering straight.
+    let actions = [0, 1, 0, 1, 1, 1, 1, 1];
+    for _ in 0..25 {
+        step(&mut env, &mut b, &actions);
+    }
+    let travelled = |env: &IntersectionEnv, i: usize| {
+        let spawn = env.route(i).spawn;
+        let now = env.cars().nth(i).unwrap().pose();
+        (now.x - spawn.x).hypot(now.y - spawn.y)
+    };
+    assert!(travelled(&env, 0) < 1e-3 && travelled(&env, 1) < 1e-3);
+    assert!(travelled(&env, 2) > 0.3 && travelled(&env, 3) > 0.3);
+    for levels in [vec![], vec![0.5, 1.5], vec![f64::NAN]] {
+        let bad = IntersectionEnvConfig {
+            throttle: ThrottleMode::Choice(levels),
+            ..config.clone()
+        };
+        assert!(IntersectionEnv::new(bad).is_err());
+    }
 }
