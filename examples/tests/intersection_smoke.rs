@@ -137,14 +137,30 @@ fn train_resume_eval_and_figures_run_end_to_end() {
     let multi_dir = dir.join("multi");
     let multi_out = multi_dir.to_str().unwrap();
     let trained = intersection(&[
-        "train", "--mode", "multi", "--steps", "2048", "--envs", "1", "--out", multi_out,
+        "train",
+        "--mode",
+        "multi",
+        "--steps",
+        "2048",
+        "--envs",
+        "1",
+        "--select-every",
+        "1024",
+        "--out",
+        multi_out,
     ]);
     assert!(
         trained.status.success(),
         "{}",
         String::from_utf8_lossy(&trained.stderr)
     );
-    let multi_policy = multi_dir.join("policy.json");
+    let best = &json(&multi_dir.join("train.json"))["best_policy"];
+    assert!(best["steps"].as_u64().is_some_and(|s| s >= 1024), "{best}");
+    assert!(
+        best["validation_worst_car_success_rate"].is_number(),
+        "{best}"
+    );
+    let multi_policy = multi_dir.join("best_policy.json");
     let evaluated = intersection(&[
         "eval",
         "--policy",

@@ -39,6 +39,7 @@ use av_marl::{
     Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
     ThrottleMode, VecRunner,
 };
+use av_ppo::config::Schedule;
 use av_ppo::{Policy, PpoConfig, Trainer};
 use av_scenario::{Canvas, Rgb};
 use rand::SeedableRng;
@@ -112,10 +113,16 @@ fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
     })
 }
 
-/// The trainer settings: `--config FILE`, or the original's; the multi-agent scenario (unless
-/// `--paper`) discounts less, γ = 0.995 instead of 0.99: at 10 Hz decisions, waiting a second for
-/// another car then costs 5 % of the arrival reward instead of 10 %, and with 0.99 most seeds
-/// never learn to let a crossing car pass.
+/// The trainer settings: `--config FILE`, or the original's. The multi-agent scenario (unless
+/// `--paper`) changes two of them, measured over four seeds (examples/README.md):
+///
+/// * γ = 0.995 instead of 0.99: at 10 Hz decisions, waiting a second for another car then costs
+///   5 % of the arrival reward instead of 10 %, and with 0.99 most seeds never learn to let a
+///   crossing car pass;
+/// * constant learning rate, β and ε instead of ML-Agents' linear decay: the cars learn against
+///   each other, and a schedule that decays to zero freezes whatever convention they had at the
+///   time, often one in which two cars collide; held constant, training keeps finding the
+///   conventions again, and `--select-every` keeps the best policy it passes through.
 fn trainer_config(args: &Args, env: &IntersectionEnvConfig) -> Result<PpoConfig, CliError> {
     if let Some(path) = args.value("--config")? {
         return load_config(Path::new(path));
@@ -123,6 +130,10 @@ fn trainer_config(args: &Args, env: &IntersectionEnvConfig) -> Result<PpoConfig,
     let mut config = PpoConfig::default();
     if env.mode == IntersectionMode::MultiAgent && !args.has("--paper") {
         config.reward_signals.extrinsic.gamma = 0.995;
+        let h = &mut config.hyperparameters;
+        h.learning_rate_schedule = Schedule::Constant;
+        h.beta_schedule = Schedule::Constant;
+        h.epsilon_schedule = Schedule::Constant;
     }
     Ok(config)
 }
@@ -154,6 +165,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--decision-period",
         "--observe-ego",
         "--paper",
+        "--select-every",
         "--resume",
     ])?;
     let env = env_config(args)?;
@@ -176,6 +188,11 @@ fn train(args: &Args) -> Result<(), CliError> {
     };
     let copies: usize = args.parsed("--envs", default_copies)?;
     let threads: usize = args.parsed("--threads", 0)?;
+    let default_selection = match mode {
+        IntersectionMode::SingleAgent => 0,
+        IntersectionMode::MultiAgent => 50_000,
+    };
+    let select_every: u64 = args.parsed("--select-every", default_selection)?;
     let out = out_dir(args, "runs/intersection")?;
 
     let mut runner = runner(&env, copies, threads)?;
@@ -219,6 +236,25 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut progress = Progress::starting_at(first_step, steps);
     let mut window = EpisodeWindow::default();
     let mut last = EpisodeWindow::default();
+    let selection_env = IntersectionEnvConfig {
+        dense_shaping: false,
+        ..env.clone()
+    };
+    let mut next_selection = first_step + select_every;
+    // A resumed run competes with the best policy saved before the interruption.
+    let mut best: Option<(u64, (f64, f64))> = resume
+        .then(|| std::fs::read_to_string(out.join("best_policy_score.json")).ok())
+        .flatten()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .and_then(|v| {
+            Some((
+                v["steps"].as_u64()?,
+                (
+                    v["validation_worst_car_success_rate"].as_f64()?,
+                    v["validation_success_rate"].as_f64()?,
+                ),
+            ))
+        });
     while trainer.steps() < steps {
         act(&mut trainer, runner.policy_mut(0), &mut rng)?;
         runner.step().map_err(CliError::new)?;
@@ -244,6 +280,32 @@ fn train(args: &Args) -> Result<(), CliError> {
                 metrics.entropy
             );
             progress.report(trainer.steps(), &tail);
+            if select_every > 0 && trainer.steps() >= next_selection {
+                next_selection += select_every;
+                let mut candidate = trainer.policy().clone();
+                let summary = evaluate(
+                    &mut candidate,
+                    &selection_env,
+                    8,
+                    256,
+                    seed + SELECTION_SEED,
+                    false,
+                )?;
+                // The worst car's success rate decides (the study's target is per car), then the mean.
+                let worst = summary["success_rate_per_car"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter_map(serde_json::Value::as_f64)
+                    .fold(f64::INFINITY, f64::min);
+                let success = (worst, summary["success_rate"].as_f64().unwrap_or(0.0));
+                if best.as_ref().is_none_or(|&(_, s)| success >= s) {
+                    candidate
+                        .save(out.join("best_policy.json"))
+                        .map_err(CliError::new)?;
+                    best = Some((trainer.steps(), success));
+                }
+            }
             if interrupt.requested() {
                 break;
             }
@@ -288,6 +350,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "resumed_at": resume.then_some(first_step),
         "seed": seed,
         "env_copies": copies,
+        "best_policy": best_score(best),
     });
     write_json(&out.join("train.json"), &summary)?;
     av_examples::outln!(
@@ -349,7 +412,6 @@ fn eval(args: &Args) -> Result<(), CliError> {
         .ok_or_else(|| CliError("eval needs `--policy FILE`".into()))?;
     let mut policy = Policy::load(path).map_err(|e| CliError(format!("{path}: {e}")))?;
     let env = env_config(args)?;
-    let mode = env.mode;
     let episodes: usize = args.parsed("--episodes", 1000)?;
     let seed: u64 = args.parsed("--seed", 1)?;
     let copies: usize = args.parsed("--envs", 8)?;
@@ -357,17 +419,50 @@ fn eval(args: &Args) -> Result<(), CliError> {
         dense_shaping: false,
         ..env
     };
-    let mut runner = runner(&eval_env, copies, 0)?;
-    if policy.obs_dim() != runner.spec().obs_dim() {
+    if policy.obs_dim() != eval_env_obs_dim(&eval_env)? {
         return Err(CliError(format!(
-            "{path}: the policy observes {} values, the intersection gives {}: is it a racing policy?",
+            "{path}: the policy observes {} values, the intersection gives {}: is it a racing policy, or one trained with other environment options?",
             policy.obs_dim(),
-            runner.spec().obs_dim()
+            eval_env_obs_dim(&eval_env)?
         )));
     }
-    // Multi-agent evaluation runs in rounds: every copy starts all its cars together and a round
-    // ends when each car has finished its first episode (later episodes of the round are not
-    // counted), so the rate at which all cars of a round arrive is defined.
+    let summary = evaluate(&mut policy, &eval_env, copies, episodes, seed, sample)?;
+    av_examples::outln!(
+        "{}",
+        serde_json::to_string_pretty(&summary).map_err(CliError::new)?
+    );
+    let out = out_dir(args, "runs/intersection")?;
+    write_json(&out.join("eval.json"), &summary)?;
+    if args.has("--snapshots") {
+        let frames = snapshots(&eval_env, &mut policy, seed, &out)?;
+        av_examples::outln!("snapshots: {}", frames.join(", "));
+    }
+    Ok(())
+}
+
+/// The observation size of an environment configuration.
+fn eval_env_obs_dim(env: &IntersectionEnvConfig) -> Result<usize, CliError> {
+    Ok(IntersectionEnv::new(env.clone())
+        .map_err(CliError::new)?
+        .spec()
+        .obs_dim())
+}
+
+/// Runs `policy` (greedy, or sampled with `sample`) for `episodes` episodes in `copies` copies of
+/// `env` and summarises them as JSON (the `eval` summary). Multi-agent evaluation runs in rounds:
+/// every copy starts all its cars together and a round ends when each car has finished its first
+/// episode (later episodes of the round are not counted), so the rate at which all cars of a round
+/// arrive is defined.
+fn evaluate(
+    policy: &mut Policy,
+    env: &IntersectionEnvConfig,
+    copies: usize,
+    episodes: usize,
+    seed: u64,
+    sample: bool,
+) -> Result<serde_json::Value, CliError> {
+    let mode = env.mode;
+    let mut runner = runner(env, copies, 0)?;
     let rounds_mode = mode == IntersectionMode::MultiAgent;
     let cars = runner.spec().n_agents();
     let mut round = 0u64;
@@ -430,17 +525,7 @@ fn eval(args: &Args) -> Result<(), CliError> {
             .map(|&(n, k)| if n > 0 { k as f64 / n as f64 } else { 0.0 })
             .collect::<Vec<_>>(),
     });
-    av_examples::outln!(
-        "{}",
-        serde_json::to_string_pretty(&summary).map_err(CliError::new)?
-    );
-    let out = out_dir(args, "runs/intersection")?;
-    write_json(&out.join("eval.json"), &summary)?;
-    if args.has("--snapshots") {
-        let frames = snapshots(&eval_env, &mut policy, seed, &out)?;
-        av_examples::outln!("snapshots: {}", frames.join(", "));
-    }
-    Ok(())
+    Ok(summary)
 }
 
 /// The paper's Fig. 4: three top-down frames (early, middle, late) of one deployment episode of the
@@ -505,6 +590,21 @@ fn snapshots(
 }
 
 /// The runner seed of evaluation round `round`.
+/// The JSON record of the best policy so far: its step and validation scores.
+fn best_score(best: Option<(u64, (f64, f64))>) -> serde_json::Value {
+    best.map_or(serde_json::Value::Null, |(steps, (worst, mean))| {
+        serde_json::json!({
+            "steps": steps,
+            "validation_success_rate": mean,
+            "validation_worst_car_success_rate": worst,
+        })
+    })
+}
+
+/// Added to the training seed for the validation episodes of `--select-every`, so that they are
+/// neither the training episodes nor those of `eval` (seed 1 by default).
+const SELECTION_SEED: u64 = 1_000_003;
+
 fn copy_round_seed(seed: u64, round: u64) -> u64 {
     av_marl::copy_seed(seed, round as usize)
 }
