@@ -3,9 +3,10 @@
 //! and the head-to-head race tally.
 //!
 //! Demonstrations: the original recorded five laps of **manual** driving per car; here a scripted
-//! driver stands in for the human: [`PurePursuit`] with Gaussian steer and throttle noise and a
-//! deliberately sub-optimal line (wide in corners, late apex, [`demo_driver_config`]), discretised
-//! into the racing action space, so the demonstrations are in the policy's own action space.
+//! driver stands in for the human: [`PurePursuit`] with Gaussian steer noise, a deliberately
+//! sub-optimal line (wide in corners, late apex) and a cautious speed profile
+//! ([`demo_driver_config`]), in the racing action space (bang-bang throttle on the speed), so the
+//! demonstrations are in the policy's own action space.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -18,7 +19,7 @@ use av_ppo::Policy;
 use av_ppo::demo::{DemoRecorder, Demonstrations};
 use av_ppo::heads::ActionBranches;
 use av_scenario::{Pose2, Track};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use serde_json::json;
 
 use crate::CliError;
@@ -121,16 +122,39 @@ pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
     }
 }
 
-/// The demonstration driver: pure pursuit of the centerline with steer noise σ 0.2 and throttle
-/// noise σ 0.05, a line 0.1 m towards the outside in corners whose offset lags the curvature by
-/// 0.3 m (turns in late, apexes late). It laps Porto without a collision, more slowly than the
-/// clean driver (av-marl's `noisy_sub_optimal_demonstration_laps_are_slower_but_clean` test).
+/// The demonstration driver: pure pursuit of the centerline with steer noise σ 0.1, a line 0.1 m
+/// towards the outside in corners whose offset lags the curvature by 0.3 m (turns in late, apexes
+/// late), and a cautious speed profile (friction 0.25 against the baseline's 0.3) held with the
+/// bang-bang throttle of [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) and a
+/// 0.2 s speed preview, as a human pressing and releasing the throttle key would. It laps Porto
+/// without a collision, more slowly than the discretised driver of
+/// [`discretised_driver_config`].
+///
+/// An earlier version rounded the continuous throttle to the nearest level, which on the F1TENTH
+/// drive is the lowest level (0.1, about 2.3 m/s) nearly everywhere on Porto: those demonstrations
+/// crawled round in 13.3 s and behavioural cloning (strength 0.5, constant as in the original's
+/// `steps: 0`) held the policies near that pace. The steer noise was 0.2, which with a driver at
+/// racing speed runs into the walls.
 pub fn demo_driver_config() -> PurePursuitConfig {
     PurePursuitConfig {
-        steer_noise: 0.2,
-        throttle_noise: 0.05,
+        steer_noise: 0.1,
+        throttle_noise: 0.0,
         corner_offset: 0.1,
         apex_delay: 0.3,
+        friction: 0.25,
+        speed_preview: 0.2,
+        ..PurePursuitConfig::default()
+    }
+}
+
+/// The discretised reference driver: the baseline's settings ([`PurePursuitConfig::default`]) with
+/// a 0.2 s speed preview, through the racing action space with the bang-bang throttle of
+/// [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) on the car's true speed: what a
+/// scripted driver achieves with the policy's actions (without the preview it brakes too late for
+/// Porto's tight bends).
+pub fn discretised_driver_config() -> PurePursuitConfig {
+    PurePursuitConfig {
+        speed_preview: 0.2,
         ..PurePursuitConfig::default()
     }
 }
@@ -179,17 +203,23 @@ impl Buffers {
     }
 }
 
-/// The command of `driver` for car `i` of `env`, from its true pose and its measured speed.
+/// The command of `driver` for car `i` of `env`, from its true pose and its measured (encoder)
+/// speed, or with `true_speed` its true forward speed.
 fn pursue<R: Rng + ?Sized>(
     driver: &mut PurePursuit,
     env: &RacingEnv,
     i: usize,
+    true_speed: bool,
     rng: Option<&mut R>,
 ) -> av_marl::PursuitCommand {
     let car = env.cars()[i].car();
     let p = car.pose();
     let pose = Pose2::new(p.x, p.y, p.yaw);
-    let speed = car.readings().speed;
+    let speed = if true_speed {
+        car.state().forward_speed()
+    } else {
+        car.readings().speed
+    };
     match rng {
         Some(rng) => driver.control_noisy(&pose, speed, rng),
         None => driver.control(&pose, speed),
@@ -248,7 +278,9 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
             )));
         }
         obs.copy_from_slice(&b.obs[..d]);
-        let action = pursue(&mut driver, &env, 0, Some(&mut *rng)).discretize(STEER_DEADBAND);
+        let speed = env.cars()[0].car().state().forward_speed();
+        let action = pursue(&mut driver, &env, 0, true, Some(&mut *rng))
+            .discretize_on_speed(speed, STEER_DEADBAND);
         let laps_before = env.cars()[0].lap_times().len();
         env.step(Actions::discrete(&action), b.out())
             .map_err(CliError::new)?;
@@ -347,9 +379,11 @@ impl LapRecord {
     }
 }
 
-/// The pure-pursuit baseline: car 0 alone on `track`, following the centerline with the default
-/// [`PurePursuitConfig`] for `laps` laps (at most 60 s of simulated time per lap), with continuous
-/// controls ([`RacingEnv::step_controls`]) or, with `discretized`, through the racing action space.
+/// The pure-pursuit baseline: car 0 alone on `track`, following the centerline with `driver`'s
+/// settings (the baseline is [`PurePursuitConfig::default`]) for `laps` laps (at most 60 s of
+/// simulated time per lap), with continuous controls ([`RacingEnv::step_controls`]) from the
+/// encoder speed or, with `discretized`, through the racing action space with the bang-bang
+/// throttle on the true speed ([`discretised_driver_config`]).
 ///
 /// # Errors
 /// A [`CliError`] if the environment or driver cannot be built.
@@ -357,6 +391,7 @@ pub fn pursuit_baseline(
     track: &Arc<Track>,
     race: &RacingConfig,
     laps: usize,
+    driver: PurePursuitConfig,
     discretized: bool,
 ) -> Result<LapRecord, CliError> {
     let max_time = 60.0 * laps.max(1) as f64;
@@ -365,15 +400,15 @@ pub fn pursuit_baseline(
         ..solo_config(race, 0)
     };
     let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
-    let mut driver = PurePursuit::new(track.centerline(), PurePursuitConfig::default())
-        .map_err(CliError::new)?;
+    let mut driver = PurePursuit::new(track.centerline(), driver).map_err(CliError::new)?;
     let mut b = Buffers::new(&env);
     env.reset(0, &mut b.obs);
     let mut record = LapRecord::default();
     while env.cars()[0].lap_times().len() < laps && env.time() < max_time {
-        let command = pursue::<rand_chacha::ChaCha8Rng>(&mut driver, &env, 0, None);
+        let command = pursue::<rand_chacha::ChaCha8Rng>(&mut driver, &env, 0, discretized, None);
         if discretized {
-            let action = command.discretize(STEER_DEADBAND);
+            let speed = env.cars()[0].car().state().forward_speed();
+            let action = command.discretize_on_speed(speed, STEER_DEADBAND);
             env.step(Actions::discrete(&action), b.out())
         } else {
             env.step_controls(&[[command.throttle, command.steer]], b.out())
@@ -387,6 +422,57 @@ pub fn pursuit_baseline(
     record.lap_times = env.cars()[0].lap_times().to_vec();
     record.finish_time_s = (record.lap_times.len() >= laps).then(|| env.time());
     Ok(record)
+}
+
+/// Friction coefficients and shortest lookaheads of the [`tuned_baseline`] search.
+pub const TUNING_FRICTION: [f64; 5] = [0.3, 0.35, 0.4, 0.45, 0.5];
+/// Shortest lookaheads, m, of the [`tuned_baseline`] search.
+pub const TUNING_LOOKAHEAD: [f64; 3] = [1.0, 1.3, 1.6];
+
+/// The continuous pure-pursuit baseline tuned for `track`: of the settings
+/// [`TUNING_FRICTION`] × [`TUNING_LOOKAHEAD`] (the rest as [`PurePursuitConfig::default`]), the
+/// one with the fastest best lap among those that drive `laps` laps without a collision **and**
+/// stay clean with both neighbouring lookaheads (a setting that crashes when the lookahead moves
+/// by 0.3 m is on the edge, not tuned). The default baseline is deliberately conservative (it must
+/// work on every track); this is the stronger reference for one track. Returns the settings and
+/// their record, or `None` if no setting qualifies.
+///
+/// # Errors
+/// A [`CliError`] if an environment or driver cannot be built.
+pub fn tuned_baseline(
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    laps: usize,
+) -> Result<Option<(PurePursuitConfig, LapRecord)>, CliError> {
+    let mut best: Option<(PurePursuitConfig, LapRecord)> = None;
+    for friction in TUNING_FRICTION {
+        let mut records = Vec::new();
+        for lookahead_min in TUNING_LOOKAHEAD {
+            let config = PurePursuitConfig {
+                friction,
+                lookahead_min,
+                ..PurePursuitConfig::default()
+            };
+            let record = pursuit_baseline(track, race, laps, config, false)?;
+            let clean = record.lap_times.len() >= laps && record.collisions() == 0;
+            records.push((config, record, clean));
+        }
+        for k in 0..records.len() {
+            let robust = records[k.saturating_sub(1)..(k + 2).min(records.len())]
+                .iter()
+                .all(|r| r.2);
+            let (config, record, _) = &records[k];
+            let faster = match (&best, record.best_lap()) {
+                (_, None) => false,
+                (None, Some(_)) => true,
+                (Some((_, b)), Some(lap)) => b.best_lap().is_none_or(|bl| lap < bl),
+            };
+            if robust && faster {
+                best = Some((*config, record.clone()));
+            }
+        }
+    }
+    Ok(best)
 }
 
 /// Checks that `policy` (loaded from `path`) is a racing policy for `env`.
@@ -409,14 +495,34 @@ pub fn check_policy(policy: &Policy, env: &RacingEnv, path: &Path) -> Result<(),
     Ok(())
 }
 
-/// A deployment of greedy policies for `laps` laps.
+/// One car passing another by race distance (see [`deploy`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Overtake {
+    /// Decision after which the order changed (0 = the first step).
+    pub step: usize,
+    /// The car that moved ahead.
+    pub car: usize,
+    /// The car it passed.
+    pub passed: usize,
+}
+
+/// How [`deploy`] chooses actions and what it keeps.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DeployOptions {
+    /// Sample the policies' actions (as ML-Agents' inference does) from a generator seeded with
+    /// the deployment seed, instead of taking the most likely ones.
+    pub sample: bool,
+    /// Keep every car's pose after every decision ([`RaceResult::history`]).
+    pub record_poses: bool,
+}
+
+/// A deployment of policies for `laps` laps.
 #[derive(Debug, Clone, Default)]
 pub struct RaceResult {
     /// Per car.
     pub cars: Vec<LapRecord>,
     /// Times a car went from behind another to ahead of it by race distance (see [`deploy`]),
-    /// neither having just restarted,
-    /// restarted), per car.
+    /// neither having just restarted, per car.
     pub overtakes: Vec<usize>,
     /// Times the leader by race distance changed (a restart of the leader sending it behind
     /// included).
@@ -425,6 +531,13 @@ pub struct RaceResult {
     pub time_s: f64,
     /// Whether every car completed its laps before the time cap.
     pub finished: bool,
+    /// Every counted overtake, in order.
+    pub overtake_log: Vec<Overtake>,
+    /// With [`DeployOptions::record_poses`]: every car's pose at the start (entry 0) and after
+    /// every decision; empty otherwise.
+    pub history: Vec<Vec<Pose2>>,
+    /// Race distance of every car at the same instants as [`history`](Self::history), m.
+    pub distances: Vec<Vec<f64>>,
 }
 
 impl RaceResult {
@@ -448,7 +561,8 @@ impl RaceResult {
     }
 }
 
-/// Drives every car of `env` with its greedy policy (`policies[i]` for car `i`) until every car has
+/// Drives every car of `env` with its policy (`policies[i]` for car `i`; greedy unless
+/// `options.sample`) until every car has
 /// completed `laps` laps or `max_time_s` of simulated time has passed. A car that has finished
 /// keeps driving (it is still on the track) but nothing more is counted for it. Collisions restart
 /// the car on its grid slot (the environment's rule) and are counted by kind.
@@ -466,6 +580,7 @@ pub fn deploy(
     laps: usize,
     max_time_s: f64,
     seed: u64,
+    options: DeployOptions,
 ) -> Result<RaceResult, CliError> {
     let n = env.spec().n_agents();
     let d = env.spec().obs_dim();
@@ -477,6 +592,7 @@ pub fn deploy(
     }
     let mut b = Buffers::new(env);
     env.reset(seed, &mut b.obs);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5a3b1e);
     let mut actions = vec![0usize; 2 * n];
     let mut result = RaceResult {
         cars: vec![LapRecord::default(); n],
@@ -506,14 +622,37 @@ pub fn deploy(
         .map(|k| k / n != k % n && ahead(env, &earlier, k / n, k % n))
         .collect();
     let mut current_leader = leader(env, &earlier);
+    let poses = |env: &RacingEnv| -> Vec<Pose2> {
+        env.cars()
+            .iter()
+            .map(|c| {
+                let p = c.car().pose();
+                Pose2::new(p.x, p.y, p.yaw)
+            })
+            .collect()
+    };
+    let keep = |result: &mut RaceResult, env: &RacingEnv, earlier: &[f64]| {
+        if options.record_poses {
+            result.history.push(poses(env));
+            result
+                .distances
+                .push((0..n).map(|i| distance(env, earlier, i)).collect());
+        }
+    };
+    keep(&mut result, env, &earlier);
+    let mut step = 0;
     let done = |env: &RacingEnv, r: &RaceResult| {
         (0..n).all(|i| r.cars[i].finish_time_s.is_some() || env.cars()[i].lap_times().len() >= laps)
     };
     while !done(env, &result) && env.time() < max_time_s {
         for (i, policy) in policies.iter_mut().enumerate() {
-            policy
-                .act_greedy(&b.obs[i * d..(i + 1) * d], &mut actions[2 * i..2 * i + 2])
-                .map_err(CliError::new)?;
+            let (obs, act) = (&b.obs[i * d..(i + 1) * d], &mut actions[2 * i..2 * i + 2]);
+            if options.sample {
+                policy.act(obs, act, None, &mut rng)
+            } else {
+                policy.act_greedy(obs, act)
+            }
+            .map_err(CliError::new)?;
         }
         env.step(Actions::discrete(&actions), b.out())
             .map_err(CliError::new)?;
@@ -544,6 +683,11 @@ pub fn deploy(
                 if now && !order[i * n + j] && !restarted && result.cars[i].finish_time_s.is_none()
                 {
                     result.overtakes[i] += 1;
+                    result.overtake_log.push(Overtake {
+                        step,
+                        car: i,
+                        passed: j,
+                    });
                 }
                 order[i * n + j] = now;
             }
@@ -553,6 +697,8 @@ pub fn deploy(
             result.leader_changes += 1;
             current_leader = l;
         }
+        keep(&mut result, env, &earlier);
+        step += 1;
     }
     result.time_s = env.time();
     result.finished = (0..n).all(|i| result.cars[i].finish_time_s.is_some());

@@ -147,6 +147,7 @@ fn record_train_race_and_solo_end_to_end() {
         s(&run),
         "--laps",
         "2",
+        "--snapshots",
         "--out",
         s(&run),
     ]));
@@ -162,18 +163,42 @@ fn record_train_race_and_solo_end_to_end() {
         assert_eq!(car["lap_times_s"].as_array().unwrap().len() as u64, laps);
         assert!(car["collisions"]["wall"].is_u64() && car["collisions"]["opponent"].is_u64());
     }
+    assert_eq!(race["actions"], "greedy");
+    // Snapshots: three frames of the first overtake, or none and a message saying why.
+    let shots = &race["snapshots"];
+    let files = shots["files"].as_array().unwrap();
+    if race["race"]["overtakes"] == 0 {
+        assert!(files.is_empty() && shots["message"].is_string(), "{shots}");
+    } else {
+        assert_eq!(files.len(), 3, "{shots}");
+        for f in files {
+            assert!(Path::new(f.as_str().unwrap()).is_file());
+        }
+    }
     // The baseline laps Porto cleanly: three laps of about 11 s (a 31 m lap at the
-    // friction-limited profile; av-marl's pure-pursuit test).
+    // friction-limited profile; av-marl's pure-pursuit test); the tuned one is no slower, and
+    // the discretised driver laps cleanly too.
     let baseline = &race["baseline"];
     assert_eq!(baseline["lap_times_s"].as_array().unwrap().len(), 3);
     assert_eq!(baseline["collisions"], 0);
     let best = baseline["best_lap_s"].as_f64().unwrap();
     assert!(best > 5.0 && best < 15.0, "{best}");
-    assert!(baseline["discretised_best_lap_s"].as_f64().unwrap() >= best);
+    assert!(baseline["tuned"]["best_lap_s"].as_f64().unwrap() <= best);
+    let discretised = &baseline["discretised"];
+    assert_eq!(discretised["lap_times_s"].as_array().unwrap().len(), 3);
+    assert_eq!(discretised["collisions"], 0);
+    for car in race["cars"].as_array().unwrap() {
+        assert!(car["vs"].get("best_lap_vs_tuned_baseline").is_some());
+    }
 
+    fails_cleanly(
+        &["race", "--solo", "--snapshots", "--policies", s(&run)],
+        "drop `--solo`",
+    );
     let solo = ok(&racing(&[
         "race",
         "--solo",
+        "--sample",
         "--policies",
         s(&run),
         "--laps",
@@ -183,6 +208,7 @@ fn record_train_race_and_solo_end_to_end() {
     ]));
     assert_eq!(json_file(&run.join("solo.json")), solo);
     assert_eq!(solo["mode"], "solo");
+    assert_eq!(solo["actions"], "sampled");
     for car in solo["cars"].as_array().unwrap() {
         assert!(car["clean"].is_boolean());
     }
@@ -204,8 +230,8 @@ fn train_records_its_own_demonstrations() {
     assert_eq!(train["updates_per_car"], 1);
     for car in 0..2 {
         let d = Demonstrations::load(dir.join(format!("demos/demos_car{car}.json"))).unwrap();
-        // Five laps of about 13.5 s at 50 decisions per second.
-        assert!(d.len() > 5 * 500, "{}", d.len());
+        // Five laps of about 11.5 s at 50 decisions per second.
+        assert!(d.len() > 5 * 450, "{}", d.len());
         assert_eq!(d.dones().iter().filter(|&&x| x).count(), 5);
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -235,6 +261,14 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--demos", s(&empty), "--out", s(&out)],
         "demos_car0.json",
+    );
+    fails_cleanly(
+        &["train", "--speed-observation", "gps", "--out", s(&out)],
+        "takes `true` or `encoder`",
+    );
+    fails_cleanly(
+        &["train", "--collision-penalty", "-1", "--out", s(&out)],
+        "non-negative",
     );
 
     // A policy of the other study: the intersection's 14 observations and one steer branch.

@@ -37,6 +37,11 @@ pub struct PurePursuitConfig {
     pub max_speed: f64,
     /// Multiplies the whole profile (1; below 1 for slower, safer laps).
     pub speed_scale: f64,
+    /// Speed preview, s (0): the target speed is the lowest of the profile over the next
+    /// `speed_preview·v` metres of the line, so that a controller that can only brake at the
+    /// tires' limit (the discretised driver of [`PursuitCommand::discretize_on_speed`]) starts
+    /// braking before the corner rather than in it. 0 reads the profile at the car's place.
+    pub speed_preview: f64,
     /// Throttle per m/s of speed error (0.02). The measured speed is the rear encoders': on the
     /// back-EMF drive the wheels follow the throttle almost at once (u·v_top), so the loop gain is
     /// about `speed_gain·top_speed` and must stay below 1 (0.46 here) or the loop oscillates; the
@@ -78,6 +83,7 @@ impl Default for PurePursuitConfig {
             max_brake: 4.0,
             max_speed: 8.0,
             speed_scale: 1.0,
+            speed_preview: 0.0,
             speed_gain: 0.02,
             top_speed: 22.88,
             spacing: 0.1,
@@ -140,6 +146,25 @@ impl PursuitCommand {
         } else {
             0
         };
+        [throttle, steer]
+    }
+
+    /// The racing action with the throttle as a bang-bang speed controller on the car's speed
+    /// `speed`, m/s: the middle level (0.5, whose no-load wheel speed of about 11 m/s is above
+    /// every corner speed) while `speed` is below [`target_speed`](Self::target_speed), the lowest
+    /// (0.1, which brakes towards about 2.3 m/s) otherwise; the top level is never used (a full
+    /// throttle step spins the wheels up so fast that the car lurches forward). The steer is as in
+    /// [`discretize`](Self::discretize).
+    ///
+    /// This is how a driver with only these three throttle levels holds a speed, as a human with
+    /// a keyboard does; [`discretize`](Self::discretize) instead rounds the continuous throttle to
+    /// the nearest level, which on the F1TENTH drive (throttle ≈ no-load speed / 22.88 m/s) is
+    /// the lowest level at every speed below about 6 m/s, so that driver crawls at 2.3 m/s.
+    /// `speed` should be the car's true speed: the rear encoders read the wheels', which follow
+    /// the throttle and slip.
+    pub fn discretize_on_speed(&self, speed: f64, deadband: f64) -> [usize; 2] {
+        let [_, steer] = self.discretize(deadband);
+        let throttle = if speed < self.target_speed { 1 } else { 0 };
         [throttle, steer]
     }
 }
@@ -238,6 +263,7 @@ impl PurePursuit {
             ("steer_noise", c.steer_noise),
             ("throttle_noise", c.throttle_noise),
             ("apex_delay", c.apex_delay),
+            ("speed_preview", c.speed_preview),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(PursuitError::BadSetting { name, value });
@@ -367,7 +393,10 @@ impl PurePursuit {
         let alpha = y.atan2(x);
         let delta = (2.0 * c.wheelbase * alpha.sin() / distance).atan();
         let steer = (delta / c.max_steer).clamp(-1.0, 1.0);
-        let target_speed = self.speed[i];
+        let preview = (c.speed_preview * v.max(0.0) / self.spacing).round() as usize;
+        let target_speed = (0..=preview.min(n - 1))
+            .map(|k| self.speed[(i + k) % n])
+            .fold(f64::INFINITY, f64::min);
         let throttle =
             (target_speed / c.top_speed + c.speed_gain * (target_speed - v)).clamp(-1.0, 1.0);
         PursuitCommand {
@@ -545,6 +574,48 @@ mod tests {
         assert_eq!(c(0.3, 0.05).discretize(0.1), [0, 1]);
         assert_eq!(c(0.31, 0.5).discretize(0.1), [1, 2]);
         assert_eq!(c(0.9, -0.5).discretize(0.1), [2, 0]);
+    }
+
+    #[test]
+    fn bang_bang_throttle_and_speed_preview() {
+        let c = PursuitCommand {
+            throttle: 0.2,
+            steer: -0.5,
+            target_speed: 4.0,
+        };
+        assert_eq!(c.discretize_on_speed(3.9, 0.1), [1, 0]);
+        assert_eq!(c.discretize_on_speed(4.1, 0.1), [0, 0]);
+        // A straight into a tight circle: with a preview the target drops before the bend.
+        let mut pts: Vec<Point2<f64>> = (0..100)
+            .map(|k| Point2::new(f64::from(k) * 0.2 - 20.0, -2.0))
+            .collect();
+        for k in 0..60 {
+            let a = -std::f64::consts::FRAC_PI_2 + f64::from(k) * std::f64::consts::PI / 60.0;
+            pts.push(Point2::new(2.0 * a.cos(), 2.0 * a.sin()));
+        }
+        for k in 0..100 {
+            pts.push(Point2::new(-f64::from(k) * 0.2, 2.0));
+        }
+        for k in 0..60 {
+            let a = std::f64::consts::FRAC_PI_2 + f64::from(k) * std::f64::consts::PI / 60.0;
+            pts.push(Point2::new(-20.0 + 2.0 * a.cos(), 2.0 * a.sin()));
+        }
+        let path = ClosedPath::new(pts).unwrap();
+        let pose = Pose2::new(-3.0, -2.0, 0.0);
+        let mut plain = PurePursuit::new(&path, PurePursuitConfig::default()).unwrap();
+        let mut preview = PurePursuit::new(
+            &path,
+            PurePursuitConfig {
+                speed_preview: 1.0,
+                ..PurePursuitConfig::default()
+            },
+        )
+        .unwrap();
+        let at = plain.control(&pose, 5.0).target_speed;
+        let ahead = preview.control(&pose, 5.0).target_speed;
+        let corner = (0.3 * G * 2.0f64).sqrt();
+        assert!(ahead < at - 0.5, "{ahead} vs {at}");
+        assert!(ahead >= corner - 0.1, "{ahead} vs {corner}");
     }
 
     #[test]

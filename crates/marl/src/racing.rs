@@ -109,6 +109,22 @@ impl Default for RacingRewards {
     }
 }
 
+/// Which speed the first observation entry holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum SpeedObservation {
+    /// The rear encoders' estimate (the default). On the F1TENTH twin's drive the wheels follow
+    /// the throttle almost at once (no-load speed ≈ throttle × 22.88 m/s) and slip against the
+    /// road, so this reads about the commanded level's wheel speed (2.3, 11.4 or 22.9 m/s) rather
+    /// than the car's speed.
+    #[default]
+    Encoder,
+    /// The body's true forward speed, m/s (what the original's Unity agent could read from its
+    /// rigid body; the paper's "velocity").
+    True,
+}
+
 /// Configuration of a [`RacingEnv`].
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -141,6 +157,8 @@ pub struct RacingConfig {
     pub grid_spacing: f64,
     /// Lateral offset of the slots, m, alternating left and right (0.3).
     pub grid_lateral_offset: f64,
+    /// The observed speed (the encoders').
+    pub speed_observation: SpeedObservation,
 }
 
 impl Default for RacingConfig {
@@ -161,6 +179,7 @@ impl Default for RacingConfig {
             grid_first_s: grid.first_s,
             grid_spacing: grid.spacing,
             grid_lateral_offset: grid.lateral_offset,
+            speed_observation: SpeedObservation::Encoder,
         }
     }
 }
@@ -448,7 +467,8 @@ impl RayCast2d for LidarView<'_> {
 /// o_t^i = [v_t^i, m_t^i] ∈ R^{1 + beams} (R^28 by default), `f32`:
 ///
 /// * `v` — the car's forward speed as its rear-wheel encoders estimate it
-///   ([`CarReadings::speed`](crate::CarReadings::speed), m/s), not the true speed;
+///   ([`CarReadings::speed`](crate::CarReadings::speed), m/s), not the true speed, or with
+///   [`SpeedObservation::True`] the true forward speed;
 /// * `m` — the LIDAR ranges, m: 27 beams evenly over −135°..+135° (13 per side and one straight
 ///   ahead), to 10 m, a miss reading 10 m (PARAMETERS.md, "racing in the code"). Beams are cast
 ///   from the F1TENTH LIDAR mount (0.2733, 0, 0.096) m against the track walls **and the other
@@ -751,7 +771,10 @@ impl RacingEnv {
     /// If `i` is not a car index or `row` is too short.
     pub fn write_observation(&self, i: usize, row: &mut [f32]) {
         let car = &self.cars[i];
-        row[0] = car.car.readings().speed as f32;
+        row[0] = match self.config.speed_observation {
+            SpeedObservation::Encoder => car.car.readings().speed,
+            SpeedObservation::True => car.car.state().forward_speed(),
+        } as f32;
         let range = self.config.lidar_range;
         for (o, &r) in row[1..].iter_mut().zip(&car.ranges) {
             *o = r.min(range) as f32;

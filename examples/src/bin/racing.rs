@@ -4,62 +4,93 @@
 //! ```text
 //! racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
-//!                     [--demos DIR] [--envs M] [--threads T] [--resume]
+//!                     [--demos DIR] [--envs M] [--threads T] [--collision-penalty P]
+//!                     [--speed-observation true|encoder] [--bc-steps N] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
+//!                     [--sample] [--snapshots]
 //! ```
 //!
 //! `record-demos` drives each car alone (a single-car session in its own grid slot) for 5 laps with
-//! the scripted pure-pursuit driver, with steer and throttle noise and a deliberately sub-optimal
-//! line, discretised into the racing action space, and saves `demos_car0.json`, `demos_car1.json`
+//! the scripted pure-pursuit driver, with steer noise, a deliberately sub-optimal line and a
+//! cautious speed profile, in the racing action space (bang-bang throttle on the speed), and saves `demos_car0.json`, `demos_car1.json`
 //! in av-ppo's demonstration format. The original recorded 5 laps of **manual** driving per car; the
 //! noisy scripted driver stands in for the human here.
 //!
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
-//! with the original's settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3 epochs, 3 ×
-//! 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config` gives an
-//! ML-Agents-style TOML or JSON trainer config. Without `--demos` it records the demonstrations
-//! first (into `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
+//! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
+//! epochs, 3 × 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config`
+//! gives an ML-Agents-style TOML or JSON trainer config. Three defaults deviate from the original,
+//! each measured in examples/README.md and one flag away from it: the collision reward is −10
+//! (`--collision-penalty 1` for the paper's −1, see `DEFAULT_COLLISION_PENALTY`), the policies
+//! observe their true speed (`--speed-observation encoder` for the rear encoders', see
+//! `DEFAULT_SPEED_OBSERVATION`), and behavioural cloning fades out linearly over the run
+//! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
+//! `behavioral_cloning.steps` is kept). Without `--demos` it records the demonstrations first (into
+//! `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
-//! `training.png` (the charts of the paper's Fig. 5 for both cars) and `train.json` (wall clock,
-//! throughput). The default budget is 1M agent-steps per car, the original's `max_steps` (about
-//! 6–10 minutes on 2 cores). Ctrl-C saves the checkpoints and exits cleanly; `--resume` continues
-//! from them.
+//! `training.png` (the charts of the paper's Fig. 5 for both cars), `run.json` (the run's identity:
+//! what `--resume` and `race` read back) and `train.json` (wall clock, throughput, settings). The
+//! default budget is 1M agent-steps per car, the original's `max_steps` (about 7–12 minutes on 2
+//! cores, depending on their load). Ctrl-C saves the checkpoints and exits cleanly; `--resume`
+//! continues from them with the run's own settings.
 //!
-//! `race` loads both policies and deploys them greedily head to head from the phase-shifted start
-//! grid for K laps (10), printing a JSON summary (also written to `race.json`): per car laps, lap
-//! times, best lap and collisions (wall, opponent); for the race overtakes, leader changes and the
-//! winner; and the pure-pursuit baseline's best lap on the same track (one car, centerline). With
-//! `--solo` each car runs alone for K laps instead (the study's target: 10 clean laps, best lap
-//! within 5% of the baseline), written to `solo.json`.
+//! `race` loads both policies and deploys them head to head from the phase-shifted start grid for
+//! K laps (10), greedily or with `--sample` sampling their actions (as ML-Agents' inference does),
+//! printing a JSON summary (also written to `race.json`): per car laps, lap times, best lap and
+//! collisions (wall, opponent); for the race overtakes, leader changes and the winner; and three
+//! references on the same track (one car, centerline): the pure-pursuit baseline, the baseline
+//! tuned for the track and the discretised driver (`racing_support::tuned_baseline`,
+//! `discretised_driver_config`). With `--solo` each car runs alone for K laps instead (the
+//! study's target: 10 clean laps, best lap within 5% of the baseline), written to `solo.json`.
+//! `--snapshots` draws the first overtake of the race (the paper's Fig. 6, see
+//! `overtake_snapshots`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use av_examples::racing_support::{
-    LapRecord, RaceResult, check_policy, demo_path, deploy, load_track, ms, ms_all, policy_path,
-    pursuit_baseline, record_demonstrations, solo_config, track_source,
+    DeployOptions, LapRecord, RaceResult, check_policy, demo_path, deploy,
+    discretised_driver_config, load_track, ms, ms_all, policy_path, pursuit_baseline,
+    record_demonstrations, solo_config, track_source, tuned_baseline,
 };
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
     out_dir, plot, policy_spec, record, save_run, write_json,
 };
-use av_marl::{CarConfig, RacingConfig, RacingEnv, TrackSource, VecRunner, wall_grid};
+use av_marl::{
+    CarConfig, PurePursuitConfig, RacingConfig, RacingEnv, SpeedObservation, TrackSource,
+    VecRunner, wall_grid,
+};
 use av_ppo::demo::Demonstrations;
 use av_ppo::{Policy, PpoConfig, Trainer, UpdateMetrics};
-use av_scenario::Track;
+use av_scenario::{Canvas, Rgb, Track};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
 const USAGE: &str = "usage:
   racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
-  racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T] [--resume]
-  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]";
+  racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T]
+                      [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--resume]
+  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--snapshots]";
 
 /// Cars in the race (one policy each).
 const CARS: usize = 2;
+
+/// The collision penalty `train` uses unless `--collision-penalty` says otherwise: 10, against the
+/// paper's 1. The speed term pays 0.01·v per 50 Hz decision (about 1.4 per second at Porto's
+/// 2.8 m/s), so a penalty of 1 costs less than a second of driving and the policies learned to
+/// trade crashes for pace (measured with 1: one car crashed 9 times in 10 solo laps, and
+/// head-to-head the cars ran into each other at the same bend after every restart).
+const DEFAULT_COLLISION_PENALTY: f64 = 10.0;
+
+/// The speed observation `train` uses unless `--speed-observation` says otherwise: the true speed.
+/// On this drive model the rear encoders read about the commanded throttle level's wheel speed
+/// (the wheels follow the throttle and slip), not the car's speed, so with the encoders' reading
+/// the policy cannot tell how fast it enters a corner ([`SpeedObservation`]).
+const DEFAULT_SPEED_OBSERVATION: SpeedObservation = SpeedObservation::True;
 
 fn main() {
     av_examples::run_cli("racing", USAGE, |command, args| match command {
@@ -89,6 +120,30 @@ fn race_config(source: &TrackSource) -> RacingConfig {
         track: source.clone(),
         cars: CARS,
         ..RacingConfig::default()
+    }
+}
+
+/// The identity (`run.json`) of the training run in `dir`, if there is one.
+fn saved_run(dir: &Path) -> Option<serde_json::Value> {
+    std::fs::read_to_string(dir.join("run.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+}
+
+/// The speed a run's policies observe (`speed_observation` in its `run.json`; the encoders' if
+/// absent).
+fn run_speed_observation(run: &serde_json::Value) -> SpeedObservation {
+    if run["speed_observation"] == "true" {
+        SpeedObservation::True
+    } else {
+        SpeedObservation::Encoder
+    }
+}
+
+fn speed_label(observation: SpeedObservation) -> &'static str {
+    match observation {
+        SpeedObservation::Encoder => "encoder",
+        SpeedObservation::True => "true",
     }
 }
 
@@ -131,8 +186,9 @@ fn record_into(
         all.push(session.demos);
     }
     let summary = json!({
-        "driver": "pure pursuit of the centerline with steer noise 0.2, throttle noise 0.05, \
-                   corner offset 0.1 m, apex delay 0.3 m, discretised (stands in for the original's manual driving)",
+        "driver": "pure pursuit of the centerline with steer noise 0.1, corner offset 0.1 m, apex delay \
+                   0.3 m, friction 0.25, bang-bang throttle {0.1, 0.5} on the speed with a 0.2 s \
+                   preview (stands in for the original's manual driving)",
         "seed": seed,
         "cars": cars,
     });
@@ -229,12 +285,27 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--envs",
         "--threads",
         "--resume",
+        "--collision-penalty",
+        "--speed-observation",
+        "--bc-steps",
     ])?;
     let resume = args.has("--resume");
-    if resume && (args.has("--steps") || args.has("--config") || args.has("--demos")) {
+    if resume
+        && [
+            "--steps",
+            "--config",
+            "--demos",
+            "--collision-penalty",
+            "--speed-observation",
+            "--bc-steps",
+        ]
+        .iter()
+        .any(|f| args.has(f))
+    {
         return Err(CliError(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
-             `--steps`, `--config` and `--demos`"
+             `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation` and \
+             `--bc-steps`"
                 .into(),
         ));
     }
@@ -246,16 +317,59 @@ fn train(args: &Args) -> Result<(), CliError> {
     };
     let steps: u64 = args.parsed("--steps", config.max_steps)?;
     config.max_steps = steps;
+    // Behavioural cloning fades out linearly over the run (ML-Agents' `behavioral_cloning.steps`)
+    // unless a config file or `--bc-steps` says otherwise; the original kept it constant
+    // (`steps: 0`), which holds the policies at the demonstrations' pace.
+    let from_file = args.has("--config");
+    if let Some(bc) = config.behavioral_cloning.as_mut() {
+        let default = if from_file { bc.steps } else { steps };
+        bc.steps = args.parsed("--bc-steps", default)?;
+    }
     let copies: usize = args.parsed("--envs", 8)?;
     let threads: usize = args.parsed("--threads", 0)?;
     let out = out_dir(args, "runs/racing")?;
-    let race = race_config(&source);
+    let mut race = race_config(&source);
+    // A resumed run keeps the penalty and observation it was started with.
+    let saved = if resume { saved_run(&out) } else { None };
+    // (A run without the key was trained with the paper's reward.)
+    let paper = -av_marl::RacingRewards::default().collision;
+    let penalty: f64 = match &saved {
+        Some(run) => run["collision_penalty"].as_f64().unwrap_or(paper),
+        None => args.parsed("--collision-penalty", DEFAULT_COLLISION_PENALTY)?,
+    };
+    if !(penalty.is_finite() && penalty >= 0.0) {
+        return Err(CliError(format!(
+            "`--collision-penalty` must be a non-negative number, got {penalty}"
+        )));
+    }
+    race.rewards.collision = -penalty;
+    race.speed_observation = match &saved {
+        Some(run) => run_speed_observation(run),
+        None => match args.value("--speed-observation")? {
+            None => DEFAULT_SPEED_OBSERVATION,
+            Some("true") => SpeedObservation::True,
+            Some("encoder") => SpeedObservation::Encoder,
+            Some(other) => {
+                return Err(CliError(format!(
+                    "`--speed-observation` takes `true` or `encoder`, got `{other}`"
+                )));
+            }
+        },
+    };
 
-    let run = json!({
+    let mut run = json!({
         "study": "racing",
         "track": track_label(&source, &track),
         "env_copies": copies,
     });
+    // Recorded only when it differs from the paper's, so that runs of the paper's reward keep
+    // their identity.
+    if race.rewards != av_marl::RacingRewards::default() {
+        run["collision_penalty"] = json!(penalty);
+    }
+    if race.speed_observation == SpeedObservation::True {
+        run["speed_observation"] = json!("true");
+    }
     if resume {
         check_run(&out, &run)?;
     }
@@ -418,6 +532,9 @@ fn train(args: &Args) -> Result<(), CliError> {
         "resumed_at": resume.then_some(first_step),
         "seed": seed,
         "env_copies": copies,
+        "collision_penalty": penalty,
+        "speed_observation": speed_label(race.speed_observation),
+        "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
         "demonstrations": demos_dir.map(|d| d.display().to_string()),
         "last_window": (0..CARS).map(|car| json!({
             "car": car,
@@ -439,6 +556,8 @@ fn race(args: &Args) -> Result<(), CliError> {
         "--seed",
         "--out",
         "--solo",
+        "--sample",
+        "--snapshots",
     ])?;
     let (source, track) = track(args)?;
     let laps: usize = args.parsed("--laps", 10)?;
@@ -448,7 +567,20 @@ fn race(args: &Args) -> Result<(), CliError> {
     let seed: u64 = args.parsed("--seed", 1)?;
     let dir = PathBuf::from(args.value("--policies")?.unwrap_or("runs/racing"));
     let solo = args.has("--solo");
-    let race = race_config(&source);
+    let snapshots = args.has("--snapshots");
+    if solo && snapshots {
+        return Err(CliError(
+            "`--snapshots` draws the first overtake of a head-to-head race: drop `--solo`".into(),
+        ));
+    }
+    let options = DeployOptions {
+        sample: args.has("--sample"),
+        record_poses: snapshots,
+    };
+    let mut race = race_config(&source);
+    // The policies observe the speed they were trained with.
+    race.speed_observation =
+        saved_run(&dir).map_or(SpeedObservation::Encoder, |run| run_speed_observation(&run));
     // A generous cap: a lap of 60 s is slower than a policy that merely creeps round.
     let max_time = 60.0 * laps as f64;
     let long_race = RacingConfig {
@@ -470,24 +602,41 @@ fn race(args: &Args) -> Result<(), CliError> {
         check_policy(&policy, &probe, &path)?;
         policies.push(policy);
     }
-    let baseline = pursuit_baseline(&track, &race, 3, false)?;
-    let baseline_discrete = pursuit_baseline(&track, &race, 3, true)?;
+    let baseline = pursuit_baseline(&track, &race, 3, PurePursuitConfig::default(), false)?;
+    let baseline_discrete = pursuit_baseline(&track, &race, 3, discretised_driver_config(), true)?;
+    let tuned = tuned_baseline(&track, &race, 3)?;
     let reference = baseline.best_lap();
     let reference_discrete = baseline_discrete.best_lap();
+    let reference_tuned = tuned.as_ref().and_then(|(_, r)| r.best_lap());
     let ratio = |record: &LapRecord, base: Option<f64>| match (record.best_lap(), base) {
         (Some(best), Some(base)) => Some((best / base * 1e4).round() / 1e4),
         _ => None,
     };
-    let vs_baseline = |record: &LapRecord| ratio(record, reference);
-    let vs_discrete = |record: &LapRecord| ratio(record, reference_discrete);
+    let ratios = |record: &LapRecord| {
+        json!({
+            "best_lap_vs_baseline": ratio(record, reference),
+            "best_lap_vs_tuned_baseline": ratio(record, reference_tuned),
+            "best_lap_vs_discretised_baseline": ratio(record, reference_discrete),
+        })
+    };
     let baseline_json = json!({
         "driver": "pure pursuit of the centerline, one car alone, default settings, continuous controls",
         "best_lap_s": reference.map(ms),
         "lap_times_s": ms_all(&baseline.lap_times),
         "collisions": baseline.collisions(),
-        "discretised_best_lap_s": reference_discrete.map(ms),
-        "discretised_lap_times_s": ms_all(&baseline_discrete.lap_times),
-        "discretised_collisions": baseline_discrete.collisions(),
+        "tuned": tuned.as_ref().map(|(config, record)| json!({
+            "driver": "the same, with the fastest friction x lookahead of the search that stays clean with its neighbouring lookaheads",
+            "friction": config.friction,
+            "lookahead_min_m": config.lookahead_min,
+            "best_lap_s": record.best_lap().map(ms),
+            "lap_times_s": ms_all(&record.lap_times),
+        })),
+        "discretised": {
+            "driver": "the default settings with a 0.2 s speed preview through the racing action space, bang-bang throttle {0.1, 0.5} on the true speed",
+            "best_lap_s": reference_discrete.map(ms),
+            "lap_times_s": ms_all(&baseline_discrete.lap_times),
+            "collisions": baseline_discrete.collisions(),
+        },
     });
     let out = out_dir(args, "runs/racing")?;
     let summary = if solo {
@@ -498,20 +647,20 @@ fn race(args: &Args) -> Result<(), CliError> {
                 ..solo_config(&race, car)
             };
             let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
-            let result = deploy(&mut env, &mut [policy], laps, max_time, seed)?;
+            let result = deploy(&mut env, &mut [policy], laps, max_time, seed, options)?;
             let record = &result.cars[0];
-            let ratio = vs_baseline(record);
+            let r = ratio(record, reference);
             let mut value = record.to_json();
             value["car"] = json!(car);
             value["clean"] = json!(record.lap_times.len() >= laps && record.collisions() == 0);
-            value["best_lap_vs_baseline"] = json!(ratio);
-            value["best_lap_vs_discretised_baseline"] = json!(vs_discrete(record));
-            value["within_5_percent_of_baseline"] = json!(ratio.map(|r| r <= 1.05));
+            value["vs"] = ratios(record);
+            value["within_5_percent_of_baseline"] = json!(r.map(|r| r <= 1.05));
             cars.push(value);
         }
         json!({
             "track": track_label(&source, &track),
             "mode": "solo",
+            "actions": if options.sample { "sampled" } else { "greedy" },
             "laps": laps,
             "seed": seed,
             "cars": cars,
@@ -519,18 +668,17 @@ fn race(args: &Args) -> Result<(), CliError> {
         })
     } else {
         let mut env = RacingEnv::with_track(long_race, track.clone()).map_err(CliError::new)?;
-        let result = deploy(&mut env, &mut policies, laps, max_time, seed)?;
-        race_json(
-            &result,
-            laps,
-            &vs_baseline,
-            &vs_discrete,
-            seed,
-            baseline_json,
-        )?
+        let result = deploy(&mut env, &mut policies, laps, max_time, seed, options)?;
+        let mut summary = race_json(&result, laps, &ratios, seed, baseline_json)?;
+        summary["actions"] = json!(if options.sample { "sampled" } else { "greedy" });
+        if snapshots {
+            summary["snapshots"] = overtake_snapshots(&env, &result, &out)?;
+        }
+        summary
     };
     let mut summary = summary;
     summary["track"] = track_label(&source, &track);
+    summary["speed_observation"] = json!(speed_label(race.speed_observation));
     print_json(&summary)?;
     let file = if solo { "solo.json" } else { "race.json" };
     write_json(&out.join(file), &summary)
@@ -539,8 +687,7 @@ fn race(args: &Args) -> Result<(), CliError> {
 fn race_json(
     result: &RaceResult,
     laps: usize,
-    vs_baseline: &dyn Fn(&LapRecord) -> Option<f64>,
-    vs_discrete: &dyn Fn(&LapRecord) -> Option<f64>,
+    ratios: &dyn Fn(&LapRecord) -> serde_json::Value,
     seed: u64,
     baseline: serde_json::Value,
 ) -> Result<serde_json::Value, CliError> {
@@ -552,8 +699,7 @@ fn race_json(
             let mut value = record.to_json();
             value["car"] = json!(car);
             value["overtakes"] = json!(result.overtakes[car]);
-            value["best_lap_vs_baseline"] = json!(vs_baseline(record));
-            value["best_lap_vs_discretised_baseline"] = json!(vs_discrete(record));
+            value["vs"] = ratios(record);
             value
         })
         .collect();
@@ -574,5 +720,97 @@ fn race_json(
             "collisions_per_lap": collisions as f64 / laps_driven.max(1) as f64,
         },
         "baseline": baseline,
+    }))
+}
+
+/// Gap, m of race distance, that counts as "behind" and "ahead" in the overtake snapshots (about
+/// a car length).
+const SNAPSHOT_GAP: f64 = 0.5;
+/// How far, decisions, the snapshots look before and after the overtake for that gap (3 s).
+const SNAPSHOT_REACH: usize = 150;
+/// Decisions of trail drawn behind each car in the snapshots (1.5 s).
+const SNAPSHOT_TRAIL: usize = 75;
+
+/// The paper's Fig. 6: three top-down frames of the race's first overtake, written to `out` as
+/// `overtake_{1,2,3}.png`: before (the overtaking car last a car length or more behind, at most
+/// 3 s earlier), alongside (the first instant it is ahead by race distance) and after (first a car
+/// length or more ahead, at most 3 s later), each car with its last 1.5 s of trail, in one window
+/// framing both cars in all three frames. Without an overtake nothing is drawn and the JSON says
+/// so.
+fn overtake_snapshots(
+    env: &RacingEnv,
+    result: &RaceResult,
+    out: &Path,
+) -> Result<serde_json::Value, CliError> {
+    let Some(first) = result.overtake_log.first() else {
+        return Ok(json!({
+            "files": [],
+            "message": "no overtake happened in this race: no snapshots were written",
+        }));
+    };
+    let (a, b) = (first.car, first.passed);
+    let d = &result.distances;
+    let last = d.len() - 1;
+    let along = (first.step + 1).min(last);
+    let before = (along.saturating_sub(SNAPSHOT_REACH)..along)
+        .rev()
+        .find(|&k| d[k][b] - d[k][a] >= SNAPSHOT_GAP)
+        .unwrap_or(along.saturating_sub(SNAPSHOT_REACH / 3));
+    let after = (along..=(along + SNAPSHOT_REACH).min(last))
+        .find(|&k| d[k][a] - d[k][b] >= SNAPSHOT_GAP)
+        .unwrap_or((along + SNAPSHOT_REACH / 3).min(last));
+    let frames = [(before, "BEFORE"), (along, "ALONGSIDE"), (after, "AFTER")];
+    let mut lo = result.history[before][a].position();
+    let mut hi = lo;
+    for &(k, _) in &frames {
+        for car in [a, b] {
+            let p = result.history[k][car].position();
+            lo = lo.inf(&p);
+            hi = hi.sup(&p);
+        }
+    }
+    // 2 m round the cars, and 0.5 m more at the top for the label.
+    (lo.x, lo.y, hi.x, hi.y) = (lo.x - 2.0, lo.y - 2.0, hi.x + 2.0, hi.y + 2.5);
+    let period = env.config().decision_period;
+    let mut files = Vec::new();
+    for (n, &(k, label)) in frames.iter().enumerate() {
+        let mut canvas = Canvas::for_track_window(env.track(), lo, hi, 80.0);
+        for car in 0..result.history[k].len() {
+            let trail: Vec<_> = result.history[k.saturating_sub(SNAPSHOT_TRAIL)..=k]
+                .iter()
+                .map(|p| p[car].position())
+                .collect();
+            canvas.trail(&trail, Rgb::car(car));
+            canvas.car(&result.history[k][car], env.footprint(), Rgb::car(car));
+        }
+        let band = [
+            canvas.to_world(0, 0),
+            canvas.to_world(canvas.width() - 1, 0),
+            canvas.to_world(canvas.width() - 1, 30),
+            canvas.to_world(0, 30),
+        ];
+        canvas.fill_polygon(&band, Rgb::WHITE, 1.0);
+        // The renderer's font has capitals and digits only.
+        canvas.text(
+            canvas.to_world(8, 8),
+            &format!("{label} T {} MS", (k as f64 * period * 1000.0).round()),
+            2,
+            Rgb::BLACK,
+        );
+        let path = out.join(format!("overtake_{}.png", n + 1));
+        canvas
+            .save_png(&path)
+            .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))?;
+        files.push(path.display().to_string());
+    }
+    Ok(json!({
+        "files": files,
+        "overtake": {
+            "car": format!("car{a}"),
+            "passed": format!("car{b}"),
+            "time_s": ms(along as f64 * period),
+            "frames_s": frames.iter().map(|&(k, _)| ms(k as f64 * period)).collect::<Vec<_>>(),
+            "gaps_m": frames.iter().map(|&(k, _)| ms(d[k][a] - d[k][b])).collect::<Vec<_>>(),
+        },
     }))
 }

@@ -573,6 +573,54 @@ fn discretised_pure_pursuit_laps_porto_through_the_action_space() {
 }
 
 #[test]
+fn bang_bang_throttle_laps_porto_faster_than_nearest_level_rounding() {
+    // Rounding the pure-pursuit throttle to the nearest of {0.1, 0.5, 1.0} picks 0.1 nearly
+    // everywhere on Porto (the drive's throttle is about the no-load speed / 22.88 m/s), so that
+    // driver crawls at about 2.3 m/s; holding the profile's speed with a bang-bang throttle
+    // {0.1, 0.5} on the true speed and a 0.2 s speed preview laps cleanly and much faster.
+    let track = Arc::new(Track::porto().unwrap());
+    let lap = |bang_bang: bool| {
+        let mut env = env_on(&track, 1);
+        let config = PurePursuitConfig {
+            speed_preview: if bang_bang { 0.2 } else { 0.0 },
+            ..PurePursuitConfig::default()
+        };
+        let mut driver = PurePursuit::new(track.centerline(), config).unwrap();
+        let mut b = StepBuffers::new(env.spec());
+        env.reset(1, &mut b.observations);
+        let mut collisions = 0;
+        while env.cars()[0].lap_times().len() < 3 && env.time() < 60.0 {
+            let car = env.cars()[0].car();
+            let p = car.pose();
+            let pose = Pose2::new(p.x, p.y, p.yaw);
+            let a = if bang_bang {
+                let v = car.state().forward_speed();
+                driver.control(&pose, v).discretize_on_speed(v, 0.1)
+            } else {
+                driver.control(&pose, car.readings().speed).discretize(0.1)
+            };
+            env.step(Actions::discrete(&a), b.output()).unwrap();
+            collisions += usize::from(b.terminated[0]);
+        }
+        (env.cars()[0].lap_times().to_vec(), collisions)
+    };
+    let (rounded_laps, c0) = lap(false);
+    let (bang_laps, c1) = lap(true);
+    println!(
+        "Porto through the action space: nearest level {:?} s, bang-bang {:?} s",
+        rounded(&rounded_laps),
+        rounded(&bang_laps)
+    );
+    assert_eq!((c0, c1), (0, 0));
+    assert_eq!((rounded_laps.len(), bang_laps.len()), (3, 3));
+    let best = |l: &[f64]| l.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(
+        best(&bang_laps) < 0.85 * best(&rounded_laps),
+        "{bang_laps:?} vs {rounded_laps:?}"
+    );
+}
+
+#[test]
 fn noisy_sub_optimal_demonstration_laps_are_slower_but_clean() {
     // The demonstration driver: steer and throttle noise from a seeded generator, and a line that
     // swings wide in corners and apexes late. It still laps Porto without a collision, more slowly
