@@ -159,3 +159,34 @@ fn fit_circle_radius(points: &[(f64, f64)]) -> f64 {
     let vc = (suu * b2 - suv * b1) / det;
     (uc * uc + vc * vc + (suu + svv) / n).sqrt()
 }
+
+/// A launch from rest at the paper's full F1TENTH drive torque (85.6 N·m, PARAMETERS.md) cannot
+/// accelerate the body faster than the tires grip: over the first 10 ms and the first 100 ms the
+/// mean acceleration stays below 1.5 g (the friction curve's peak is about 1 g; no aerodynamics).
+///
+/// Known failure, kept to pin it: the tire force is linearised with the secant stiffness at the
+/// start of each substep (slip ≈ 0 at rest, the steepest part of the curve). The drive torque
+/// spins the wheel up within the substep, and the linear force then far exceeds μ·F_z. The body
+/// reaches 6.4 m/s after one 10 ms step, about 640 m/s². The fix is to cap the longitudinal
+/// secant at the predicted slip, a predictor-corrector on the spin.
+#[test]
+#[ignore = "known bug: the tire force is not limited to the friction curve within a substep"]
+fn launch_acceleration_is_limited_by_tire_grip() {
+    let params = VehicleParams::f1tenth();
+    let mut car = Vehicle::new(params.clone()).unwrap();
+    car.reset(Pose2::new(0.0, 0.0, 0.0));
+    let full = input(&params, 85.6, 0.0, 0.0);
+    let limit = 1.5 * STANDARD_GRAVITY;
+    let mut elapsed = 0.0;
+    for steps in [1, 9] {
+        for _ in 0..steps {
+            car.step(&full, 0.01).unwrap();
+            elapsed += 0.01;
+        }
+        let mean_acceleration = car.forward_speed() / elapsed;
+        assert!(
+            mean_acceleration < limit,
+            "{mean_acceleration:.0} m/s² over the first {elapsed:.2} s"
+        );
+    }
+}
