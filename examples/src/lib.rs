@@ -402,6 +402,18 @@ macro_rules! outln {
     };
 }
 
+/// Saves a rendered frame as PNG at `path` and returns the path as text (for the list of frames a
+/// command prints).
+///
+/// # Errors
+/// A [`CliError`] naming the file if it cannot be written.
+pub fn save_frame(canvas: &av_scenario::Canvas, path: &Path) -> Result<String, CliError> {
+    canvas
+        .save_png(path)
+        .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))?;
+    Ok(path.display().to_string())
+}
+
 /// The identity of a training run (`run` as JSON: study, mode, copies, ...) is kept in `run.json`
 /// in its folder: [`save_run`] writes it once a fresh run is set up, and `--resume` checks it
 /// here, so a folder holding another study's or another mode's run is refused with a message

@@ -521,9 +521,6 @@ pub struct DeployOptions {
 pub struct RaceResult {
     /// Per car.
     pub cars: Vec<LapRecord>,
-    /// Times a car went from behind another to ahead of it by race distance (see [`deploy`]),
-    /// neither having just restarted, per car.
-    pub overtakes: Vec<usize>,
     /// Times the leader by race distance changed (a restart of the leader sending it behind
     /// included).
     pub leader_changes: usize,
@@ -531,7 +528,8 @@ pub struct RaceResult {
     pub time_s: f64,
     /// Whether every car completed its laps before the time cap.
     pub finished: bool,
-    /// Every counted overtake, in order.
+    /// Every counted overtake, in order: a car going from behind another to ahead of it by race
+    /// distance (see [`deploy`]), neither having just restarted.
     pub overtake_log: Vec<Overtake>,
     /// With [`DeployOptions::record_poses`]: every car's pose at the start (entry 0) and after
     /// every decision; empty otherwise.
@@ -596,7 +594,6 @@ pub fn deploy(
     let mut actions = vec![0usize; 2 * n];
     let mut result = RaceResult {
         cars: vec![LapRecord::default(); n],
-        overtakes: vec![0; n],
         ..RaceResult::default()
     };
     let lap_length = env.track().lap_length();
@@ -682,7 +679,6 @@ pub fn deploy(
                 let now = ahead(env, &earlier, i, j);
                 if now && !order[i * n + j] && !restarted && result.cars[i].finish_time_s.is_none()
                 {
-                    result.overtakes[i] += 1;
                     result.overtake_log.push(Overtake {
                         step,
                         car: i,

@@ -11,6 +11,15 @@ fn intersection(args: &[&str]) -> Output {
         .expect("the binary runs")
 }
 
+/// Asserts that a run of the binary exited with success, showing its stderr otherwise.
+fn succeeded(run: &Output) {
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+}
+
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!(
         "av-intersection-smoke-{}-{name}",
@@ -30,11 +39,7 @@ fn train_resume_eval_and_figures_run_end_to_end() {
     let dir = scratch("run");
     let out = dir.to_str().unwrap();
     let trained = intersection(&["train", "--steps", "3000", "--out", out, "--envs", "4"]);
-    assert!(
-        trained.status.success(),
-        "{}",
-        String::from_utf8_lossy(&trained.stderr)
-    );
+    succeeded(&trained);
     for file in [
         "metrics.csv",
         "policy.json",
@@ -55,11 +60,7 @@ fn train_resume_eval_and_figures_run_end_to_end() {
 
     // Resuming a finished run is a no-op that still succeeds; a different mode is refused.
     let resumed = intersection(&["train", "--resume", "--out", out, "--envs", "4"]);
-    assert!(
-        resumed.status.success(),
-        "{}",
-        String::from_utf8_lossy(&resumed.stderr)
-    );
+    succeeded(&resumed);
     let wrong = intersection(&["train", "--resume", "--out", out, "--mode", "multi"]);
     assert_eq!(wrong.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&wrong.stderr).contains("cannot resume"));
@@ -75,11 +76,7 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         out,
         "--snapshots",
     ]);
-    assert!(
-        evaluated.status.success(),
-        "{}",
-        String::from_utf8_lossy(&evaluated.stderr)
-    );
+    succeeded(&evaluated);
     // The JSON summary, then a line naming the snapshot files.
     let stdout = String::from_utf8_lossy(&evaluated.stdout);
     let json_end = stdout.rfind('}').unwrap() + 1;
@@ -118,11 +115,7 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         intersection(&args)
     };
     let multi = eval_multi(&["--paper"]);
-    assert!(
-        multi.status.success(),
-        "{}",
-        String::from_utf8_lossy(&multi.stderr)
-    );
+    succeeded(&multi);
     let summary: serde_json::Value = serde_json::from_slice(&multi.stdout).unwrap();
     assert!(summary["all_cars_succeed_rate"].is_number(), "{summary}");
     let refused = eval_multi(&[]);
@@ -149,11 +142,7 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         "--out",
         multi_out,
     ]);
-    assert!(
-        trained.status.success(),
-        "{}",
-        String::from_utf8_lossy(&trained.stderr)
-    );
+    succeeded(&trained);
     let best = &json(&multi_dir.join("train.json"))["best_policy"];
     assert!(best["steps"].as_u64().is_some_and(|s| s >= 1024), "{best}");
     assert!(
@@ -172,11 +161,7 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         "--out",
         multi_out,
     ]);
-    assert!(
-        evaluated.status.success(),
-        "{}",
-        String::from_utf8_lossy(&evaluated.stderr)
-    );
+    succeeded(&evaluated);
     let summary: serde_json::Value = serde_json::from_slice(&evaluated.stdout).unwrap();
     assert_eq!(
         summary["success_rate_per_car"].as_array().map(Vec::len),
@@ -193,21 +178,21 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         "--out",
         figure.to_str().unwrap(),
     ]);
-    assert!(
-        drawn.status.success(),
-        "{}",
-        String::from_utf8_lossy(&drawn.stderr)
-    );
+    succeeded(&drawn);
     assert!(figure.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn bad_arguments_and_files_are_messages_not_panics() {
+    let scratch_dir = scratch("bad-arguments");
+    let scratch_out = scratch_dir.to_str().unwrap();
     for args in [
         vec!["train", "--mode", "triple"],
         vec!["train", "--steps", "many"],
         vec!["train", "--bogus"],
+        vec!["train", "--throttle", "0.5,1.5", "--out", scratch_out],
+        vec!["train", "--throttle", "fast"],
         vec!["fly"],
         vec!["eval"],
         vec!["eval", "--policy", "/nonexistent/policy.json"],

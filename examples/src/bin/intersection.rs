@@ -33,7 +33,7 @@ use std::path::{Path, PathBuf};
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
-    out_dir, plot, policy_spec, record, save_run, write_json,
+    out_dir, plot, policy_spec, record, save_frame, save_run, write_json,
 };
 use av_marl::{
     Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
@@ -80,7 +80,7 @@ fn mode(args: &Args) -> Result<IntersectionMode, CliError> {
 fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
     let mode = mode(args)?;
     let defaults = match mode {
-        IntersectionMode::MultiAgent if !args.has("--paper") => {
+        IntersectionMode::MultiAgent if tuned_multi_agent(args, mode) => {
             IntersectionEnvConfig::multi_agent()
         }
         _ => IntersectionEnvConfig {
@@ -94,7 +94,7 @@ fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
         Some("two-branch") => ThrottleMode::two_branch(),
         Some(levels) => levels
             .split(',')
-            .map(|level| level.trim().parse::<f64>().ok().filter(|t| (0.0..=1.0).contains(t)))
+            .map(|level| level.trim().parse::<f64>().ok())
             .collect::<Option<Vec<f64>>>()
             .map(ThrottleMode::Choice)
             .ok_or_else(|| {
@@ -113,6 +113,12 @@ fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
     })
 }
 
+/// Whether the run uses this toolkit's multi-agent setting (environment, trainer, best-policy
+/// selection) rather than the paper's: `--mode multi` without `--paper`.
+fn tuned_multi_agent(args: &Args, mode: IntersectionMode) -> bool {
+    mode == IntersectionMode::MultiAgent && !args.has("--paper")
+}
+
 /// The trainer settings: `--config FILE`, or the original's. The multi-agent scenario (unless
 /// `--paper`) changes two of them, measured over four seeds (examples/README.md):
 ///
@@ -128,7 +134,7 @@ fn trainer_config(args: &Args, env: &IntersectionEnvConfig) -> Result<PpoConfig,
         return load_config(Path::new(path));
     }
     let mut config = PpoConfig::default();
-    if env.mode == IntersectionMode::MultiAgent && !args.has("--paper") {
+    if tuned_multi_agent(args, env.mode) {
         config.reward_signals.extrinsic.gamma = 0.995;
         let h = &mut config.hyperparameters;
         h.learning_rate_schedule = Schedule::Constant;
@@ -188,9 +194,10 @@ fn train(args: &Args) -> Result<(), CliError> {
     };
     let copies: usize = args.parsed("--envs", default_copies)?;
     let threads: usize = args.parsed("--threads", 0)?;
-    let default_selection = match mode {
-        IntersectionMode::SingleAgent => 0,
-        IntersectionMode::MultiAgent => 50_000,
+    let default_selection = if tuned_multi_agent(args, mode) {
+        50_000
+    } else {
+        0
     };
     let select_every: u64 = args.parsed("--select-every", default_selection)?;
     let out = out_dir(args, "runs/intersection")?;
@@ -419,11 +426,14 @@ fn eval(args: &Args) -> Result<(), CliError> {
         dense_shaping: false,
         ..env
     };
-    if policy.obs_dim() != eval_env_obs_dim(&eval_env)? {
+    let expected = IntersectionEnv::new(eval_env.clone())
+        .map_err(CliError::new)?
+        .spec()
+        .obs_dim();
+    if policy.obs_dim() != expected {
         return Err(CliError(format!(
-            "{path}: the policy observes {} values, the intersection gives {}: is it a racing policy, or one trained with other environment options?",
+            "{path}: the policy observes {} values, the intersection gives {expected}: is it a racing policy, or one trained with other environment options?",
             policy.obs_dim(),
-            eval_env_obs_dim(&eval_env)?
         )));
     }
     let summary = evaluate(&mut policy, &eval_env, copies, episodes, seed, sample)?;
@@ -438,14 +448,6 @@ fn eval(args: &Args) -> Result<(), CliError> {
         av_examples::outln!("snapshots: {}", frames.join(", "));
     }
     Ok(())
-}
-
-/// The observation size of an environment configuration.
-fn eval_env_obs_dim(env: &IntersectionEnvConfig) -> Result<usize, CliError> {
-    Ok(IntersectionEnv::new(env.clone())
-        .map_err(CliError::new)?
-        .spec()
-        .obs_dim())
 }
 
 /// Runs `policy` (greedy, or sampled with `sample`) for `episodes` episodes in `copies` copies of
@@ -580,11 +582,10 @@ fn snapshots(
             3,
             Rgb::WHITE,
         );
-        let path = out.join(format!("snapshot_{}.png", k + 1));
-        canvas
-            .save_png(&path)
-            .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))?;
-        written.push(path.display().to_string());
+        written.push(save_frame(
+            &canvas,
+            &out.join(format!("snapshot_{}.png", k + 1)),
+        )?);
     }
     Ok(written)
 }

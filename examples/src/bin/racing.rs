@@ -57,7 +57,7 @@ use av_examples::racing_support::{
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
-    out_dir, plot, policy_spec, record, save_run, write_json,
+    out_dir, plot, policy_spec, record, save_frame, save_run, write_json,
 };
 use av_marl::{
     CarConfig, PurePursuitConfig, RacingConfig, RacingEnv, SpeedObservation, TrackSource,
@@ -698,7 +698,7 @@ fn race_json(
         .map(|(car, record)| {
             let mut value = record.to_json();
             value["car"] = json!(car);
-            value["overtakes"] = json!(result.overtakes[car]);
+            value["overtakes"] = json!(result.overtake_log.iter().filter(|o| o.car == car).count());
             value["vs"] = ratios(record);
             value
         })
@@ -711,7 +711,7 @@ fn race_json(
         "seed": seed,
         "cars": cars,
         "race": {
-            "overtakes": result.overtakes.iter().sum::<usize>(),
+            "overtakes": result.overtake_log.len(),
             "leader_changes": result.leader_changes,
             "winner": result.winner().map(|w| format!("car{w}")),
             "finished": result.finished,
@@ -797,11 +797,10 @@ fn overtake_snapshots(
             2,
             Rgb::BLACK,
         );
-        let path = out.join(format!("overtake_{}.png", n + 1));
-        canvas
-            .save_png(&path)
-            .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))?;
-        files.push(path.display().to_string());
+        files.push(save_frame(
+            &canvas,
+            &out.join(format!("overtake_{}.png", n + 1)),
+        )?);
     }
     Ok(json!({
         "files": files,
