@@ -10,6 +10,8 @@ use crate::{
 };
 
 /// Stiffness of the bump stop, as a multiple of the spring stiffness.
+/// Corrections of the longitudinal secant per wheel and substep (see `substep`).
+const SPIN_CORRECTIONS: usize = 4;
 const BUMP_STOP_STIFFNESS_RATIO: f64 = 20.0;
 /// A suspension axis tilted more than this from the ground normal (cosine) cannot touch the ground.
 const MIN_CONTACT_COSINE: f64 = 0.2;
@@ -470,17 +472,38 @@ impl<G: Ground> Vehicle<G> {
                         .ground
                         .friction_scale(hardpoint.x, hardpoint.y)
                         .max(0.0);
-                    let (kx, ky) = wp.tire.secant_stiffness(slip, normal_load * grip);
+                    let load = normal_load * grip;
+                    let (kx, ky) = wp.tire.secant_stiffness(slip, load);
                     let denominator = v_long.abs().max(v_min);
-                    let (k_long, k_lat) = (kx / denominator, ky / denominator);
+                    let (mut k_long, k_lat) = (kx / denominator, ky / denominator);
                     let j_long = twist_jacobian(&e_long, &contact_arm);
                     let j_lat = twist_jacobian(&e_lat, &contact_arm);
 
                     let motor = h * command.drive_damping.max(0.0) * inv_i;
-                    let coupling = 1.0 + h * wp.radius * wp.radius * k_long * inv_i + motor;
                     let mut spin_free = state.spin + h * command.drive_torque * inv_i;
-                    let predicted_spin =
-                        (spin_free + h * wp.radius * k_long * inv_i * v_long) / coupling;
+                    let spin_after = |k: f64| {
+                        let coupling = 1.0 + h * wp.radius * wp.radius * k * inv_i + motor;
+                        (
+                            (spin_free + h * wp.radius * k * inv_i * v_long) / coupling,
+                            coupling,
+                        )
+                    };
+                    // Predictor-corrector on the spin: the secant at the start slip is the
+                    // curve's steepest part when the slip is small, and a drive torque that spins
+                    // the wheel up within the substep would then push far more than μ·F_z. The
+                    // secant at the slip the predicted spin gives bounds the force by the curve.
+                    for _ in 0..SPIN_CORRECTIONS {
+                        let (spin, _) = spin_after(k_long);
+                        let predicted =
+                            Slip::from_velocities(v_long, v_lat, wp.radius * spin, v_min);
+                        let (kx, _) = wp.tire.secant_stiffness(predicted, load);
+                        let corrected = kx / denominator;
+                        if corrected >= k_long {
+                            break;
+                        }
+                        k_long = corrected;
+                    }
+                    let (predicted_spin, coupling) = spin_after(k_long);
                     let brake = h * command.brake_torque.max(0.0) * inv_i;
                     t.locked = predicted_spin.abs() * coupling <= brake;
                     if t.locked {
