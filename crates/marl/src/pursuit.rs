@@ -152,8 +152,9 @@ impl PursuitCommand {
     /// The racing action with the throttle as a bang-bang speed controller on the car's speed
     /// `speed`, m/s: the middle level (0.5, whose no-load wheel speed of about 11 m/s is above
     /// every corner speed) while `speed` is below [`target_speed`](Self::target_speed), the lowest
-    /// (0.1, which brakes towards about 2.3 m/s) otherwise; the top level is never used (a full
-    /// throttle step spins the wheels up so fast that the car lurches forward). The steer is as in
+    /// (0.1, which brakes towards about 2.3 m/s) otherwise; the top level is never used (it
+    /// accelerates no faster: at either level the wheels spin and the tires' grip sets the
+    /// drive force; measured on Porto, the same lap within 0.1 %). The steer is as in
     /// [`discretize`](Self::discretize).
     ///
     /// This is how a driver with only these three throttle levels holds a speed, as a human with

@@ -10,9 +10,9 @@ use crate::{
 };
 
 /// Stiffness of the bump stop, as a multiple of the spring stiffness.
-/// Corrections of the longitudinal secant per wheel and substep (see `substep`).
-const SPIN_CORRECTIONS: usize = 4;
 const BUMP_STOP_STIFFNESS_RATIO: f64 = 20.0;
+/// Corrections of the longitudinal secant per wheel and substep (see `Vehicle::substep`).
+const SPIN_CORRECTIONS: usize = 4;
 /// A suspension axis tilted more than this from the ground normal (cosine) cannot touch the ground.
 const MIN_CONTACT_COSINE: f64 = 0.2;
 /// Simulated time the constructor lets the vehicle settle to find its rest state, s.

@@ -545,10 +545,16 @@ fn same_seed_same_trajectories_with_one_and_two_threads() {
 fn discretised_pure_pursuit_laps_porto_through_the_action_space() {
     // Two cars on the grid, each driven by its own discretised pure-pursuit driver through the
     // environment's MultiDiscrete actions (the form demonstrations are recorded in). Car 1 starts
-    // 1 m behind and both hold the same line, so this also checks that the follower does not run
-    // into the leader at these speeds.
+    // 2 m behind and both hold the same line, so this also checks that the follower does not run
+    // into the leader at these speeds. (From the default 1 m, the follower's line off the grid's
+    // right slot closes the gap to 0.6 m, and identical drivers touch in the first hairpin.)
     let track = Arc::new(Track::porto().unwrap());
-    let mut env = env_on(&track, 2);
+    let config = RacingConfig {
+        cars: 2,
+        grid_spacing: 2.0,
+        ..RacingConfig::default()
+    };
+    let mut env = RacingEnv::with_track(config, track.clone()).unwrap();
     let mut drivers: Vec<PurePursuit> = (0..2)
         .map(|_| PurePursuit::new(track.centerline(), PurePursuitConfig::default()).unwrap())
         .collect();

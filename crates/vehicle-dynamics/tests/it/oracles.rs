@@ -164,13 +164,11 @@ fn fit_circle_radius(points: &[(f64, f64)]) -> f64 {
 /// accelerate the body faster than the tires grip: over the first 10 ms and the first 100 ms the
 /// mean acceleration stays below 1.5 g (the friction curve's peak is about 1 g; no aerodynamics).
 ///
-/// Known failure, kept to pin it: the tire force is linearised with the secant stiffness at the
-/// start of each substep (slip ≈ 0 at rest, the steepest part of the curve). The drive torque
-/// spins the wheel up within the substep, and the linear force then far exceeds μ·F_z. The body
-/// reaches 6.4 m/s after one 10 ms step, about 640 m/s². The fix is to cap the longitudinal
-/// secant at the predicted slip, a predictor-corrector on the spin.
+/// Regression: with the secant stiffness taken only at the start of each substep (slip ≈ 0 at
+/// rest, the steepest part of the curve), the drive torque spun the wheel up within the substep
+/// and the linearised force far exceeded μ·F_z: 6.4 m/s after one 10 ms step, about 640 m/s².
+/// The step now re-evaluates the secant at the slip the predicted spin gives.
 #[test]
-#[ignore = "known bug: the tire force is not limited to the friction curve within a substep"]
 fn launch_acceleration_is_limited_by_tire_grip() {
     let params = VehicleParams::f1tenth();
     let mut car = Vehicle::new(params.clone()).unwrap();
