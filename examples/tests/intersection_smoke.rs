@@ -134,7 +134,7 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         "--mode",
         "multi",
         "--steps",
-        "2048",
+        "2500",
         "--envs",
         "1",
         "--select-every",
@@ -143,11 +143,30 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         multi_out,
     ]);
     succeeded(&trained);
-    let best = &json(&multi_dir.join("train.json"))["best_policy"];
+    let summary = json(&multi_dir.join("train.json"));
+    let best = &summary["best_policy"];
     assert!(best["steps"].as_u64().is_some_and(|s| s >= 1024), "{best}");
     assert!(
         best["validation_worst_car_success_rate"].is_number(),
         "{best}"
+    );
+    assert_eq!(
+        &json(&multi_dir.join("best_policy_score.json")),
+        best,
+        "the score a resumed run competes with"
+    );
+    // Validated at 1024 and 2048 steps, and the final policy (2500 steps, off the interval).
+    let validated: Vec<u64> = summary["validations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["steps"].as_u64().unwrap())
+        .collect();
+    assert_eq!(validated.len(), 3, "{validated:?}");
+    assert_eq!(
+        Some(validated[2]),
+        summary["steps"].as_u64(),
+        "{validated:?}"
     );
     let multi_policy = multi_dir.join("best_policy.json");
     let evaluated = intersection(&[

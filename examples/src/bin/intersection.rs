@@ -243,25 +243,23 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut progress = Progress::starting_at(first_step, steps);
     let mut window = EpisodeWindow::default();
     let mut last = EpisodeWindow::default();
-    let selection_env = IntersectionEnvConfig {
-        dense_shaping: false,
-        ..env.clone()
+    let mut selection = Selection {
+        every: select_every,
+        next: first_step + select_every,
+        env: IntersectionEnvConfig {
+            dense_shaping: false,
+            ..env.clone()
+        },
+        seed: seed + SELECTION_SEED,
+        out: out.clone(),
+        // A resumed run competes with the best policy saved before the interruption.
+        best: if resume {
+            Selection::saved_best(&out)
+        } else {
+            None
+        },
+        history: Vec::new(),
     };
-    let mut next_selection = first_step + select_every;
-    // A resumed run competes with the best policy saved before the interruption.
-    let mut best: Option<(u64, (f64, f64))> = resume
-        .then(|| std::fs::read_to_string(out.join("best_policy_score.json")).ok())
-        .flatten()
-        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
-        .and_then(|v| {
-            Some((
-                v["steps"].as_u64()?,
-                (
-                    v["validation_worst_car_success_rate"].as_f64()?,
-                    v["validation_success_rate"].as_f64()?,
-                ),
-            ))
-        });
     while trainer.steps() < steps {
         act(&mut trainer, runner.policy_mut(0), &mut rng)?;
         runner.step().map_err(CliError::new)?;
@@ -287,36 +285,20 @@ fn train(args: &Args) -> Result<(), CliError> {
                 metrics.entropy
             );
             progress.report(trainer.steps(), &tail);
-            if select_every > 0 && trainer.steps() >= next_selection {
-                next_selection += select_every;
-                let mut candidate = trainer.policy().clone();
-                let summary = evaluate(
-                    &mut candidate,
-                    &selection_env,
-                    8,
-                    256,
-                    seed + SELECTION_SEED,
-                    false,
-                )?;
-                // The worst car's success rate decides (the study's target is per car), then the mean.
-                let worst = summary["success_rate_per_car"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .filter_map(serde_json::Value::as_f64)
-                    .fold(f64::INFINITY, f64::min);
-                let success = (worst, summary["success_rate"].as_f64().unwrap_or(0.0));
-                if best.as_ref().is_none_or(|&(_, s)| success >= s) {
-                    candidate
-                        .save(out.join("best_policy.json"))
-                        .map_err(CliError::new)?;
-                    best = Some((trainer.steps(), success));
-                }
+            if selection.due(trainer.steps()) {
+                selection.validate(trainer.policy(), trainer.steps())?;
             }
             if interrupt.requested() {
                 break;
             }
         }
+    }
+    // The last update rarely lands on an interval: the final policy is a candidate too.
+    if selection.every > 0
+        && !interrupt.requested()
+        && selection.last_validated() != Some(trainer.steps())
+    {
+        selection.validate(trainer.policy(), trainer.steps())?;
     }
     progress.finish();
     let wall = progress.elapsed();
@@ -357,7 +339,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         "resumed_at": resume.then_some(first_step),
         "seed": seed,
         "env_copies": copies,
-        "best_policy": best_score(best),
+        "best_policy": selection.best.map(|best| best.to_json()),
+        "validations": selection.history.iter().map(Validation::to_json).collect::<Vec<_>>(),
     });
     write_json(&out.join("train.json"), &summary)?;
     av_examples::outln!(
@@ -592,14 +575,115 @@ fn snapshots(
 
 /// The runner seed of evaluation round `round`.
 /// The JSON record of the best policy so far: its step and validation scores.
-fn best_score(best: Option<(u64, (f64, f64))>) -> serde_json::Value {
-    best.map_or(serde_json::Value::Null, |(steps, (worst, mean))| {
+/// Best-policy selection (`--select-every`): greedy validation episodes of the current policy
+/// every `every` steps and at the end of training; the policy whose worst car does best (then the
+/// best mean) is kept as `best_policy.json`, its score as `best_policy_score.json`.
+struct Selection {
+    /// Steps between validations (0: off).
+    every: u64,
+    /// Steps at which the next validation is due.
+    next: u64,
+    /// The environment validated on (the training one without shaping).
+    env: IntersectionEnvConfig,
+    /// Runner seed of the validation episodes.
+    seed: u64,
+    /// Where `best_policy.json` and its score go.
+    out: PathBuf,
+    /// The best validation so far.
+    best: Option<Validation>,
+    /// Every validation of this run, in order.
+    history: Vec<Validation>,
+}
+
+/// One validation of a policy.
+#[derive(Debug, Clone, Copy)]
+struct Validation {
+    steps: u64,
+    worst_car: f64,
+    mean: f64,
+}
+
+impl Validation {
+    /// The order selection keeps: the worst car (the study's target is per car), then the mean.
+    fn score(&self) -> (f64, f64) {
+        (self.worst_car, self.mean)
+    }
+
+    fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
-            "steps": steps,
-            "validation_success_rate": mean,
-            "validation_worst_car_success_rate": worst,
+            "steps": self.steps,
+            "validation_success_rate": self.mean,
+            "validation_worst_car_success_rate": self.worst_car,
         })
-    })
+    }
+
+    fn from_json(value: &serde_json::Value) -> Option<Self> {
+        Some(Self {
+            steps: value["steps"].as_u64()?,
+            worst_car: value["validation_worst_car_success_rate"].as_f64()?,
+            mean: value["validation_success_rate"].as_f64()?,
+        })
+    }
+}
+
+impl Selection {
+    /// Validation episodes per candidate.
+    const EPISODES: usize = 256;
+
+    fn saved_best(out: &Path) -> Option<Validation> {
+        let text = std::fs::read_to_string(out.join("best_policy_score.json")).ok()?;
+        Validation::from_json(&serde_json::from_str(&text).ok()?)
+    }
+
+    fn due(&self, steps: u64) -> bool {
+        self.every > 0 && steps >= self.next
+    }
+
+    fn last_validated(&self) -> Option<u64> {
+        self.history.last().map(|v| v.steps)
+    }
+
+    /// Validates `policy` (trained for `steps`) and keeps it if it is the best so far.
+    fn validate(&mut self, policy: &Policy, steps: u64) -> Result<(), CliError> {
+        while self.next <= steps {
+            self.next += self.every;
+        }
+        let mut candidate = policy.clone();
+        let summary = evaluate(
+            &mut candidate,
+            &self.env,
+            8,
+            Self::EPISODES,
+            self.seed,
+            false,
+        )?;
+        let worst_car = summary["success_rate_per_car"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(serde_json::Value::as_f64)
+            .fold(f64::INFINITY, f64::min);
+        let validation = Validation {
+            steps,
+            worst_car,
+            mean: summary["success_rate"].as_f64().unwrap_or(0.0),
+        };
+        self.history.push(validation);
+        if self
+            .best
+            .is_none_or(|best| validation.score() >= best.score())
+        {
+            candidate
+                .save(self.out.join("best_policy.json"))
+                .map_err(CliError::new)?;
+            write_json(
+                &self.out.join("best_policy_score.json"),
+                &validation.to_json(),
+            )?;
+            self.best = Some(validation);
+        }
+        Ok(())
+    }
 }
 
 /// Added to the training seed for the validation episodes of `--select-every`, so that they are
