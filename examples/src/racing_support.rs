@@ -122,26 +122,28 @@ pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
     }
 }
 
-/// The demonstration driver: pure pursuit of the centerline with steer noise σ 0.1, a line 0.1 m
+/// The demonstration driver: pure pursuit of the centerline with steer noise σ 0.05, a line 0.1 m
 /// towards the outside in corners whose offset lags the curvature by 0.3 m (turns in late, apexes
-/// late), and a cautious speed profile (friction 0.25 against the baseline's 0.3) held with the
-/// bang-bang throttle of [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) and a
-/// 0.2 s speed preview, as a human pressing and releasing the throttle key would. It laps Porto
-/// without a collision, more slowly than the discretised driver of
-/// [`discretised_driver_config`].
+/// late), and a speed profile for friction 0.33 (the tire's peak is 1.0; the tuned baseline runs
+/// 0.45) held with the bang-bang throttle of
+/// [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) and a 0.2 s speed preview, as
+/// a human pressing and releasing the throttle key would. It laps Porto in 11.3–11.4 s without a
+/// collision: slower than the baseline (10.98 s), the discretised driver of
+/// [`discretised_driver_config`] (10.74 s) and the tuned baseline (9.6 s).
 ///
-/// An earlier version rounded the continuous throttle to the nearest level, which on the F1TENTH
-/// drive is the lowest level (0.1, about 2.3 m/s) nearly everywhere on Porto: those demonstrations
-/// crawled round in 13.3 s and behavioural cloning (strength 0.5, constant as in the original's
-/// `steps: 0`) held the policies near that pace. The steer noise was 0.2, which with a driver at
-/// racing speed runs into the walls.
+/// The demonstrations set the policies' pace: behavioural cloning starts them there and PPO
+/// improves on it only a little within 1M steps. Earlier versions were slower and held the
+/// policies back: nearest-level throttle rounding crawled round in 13.3 s (the lowest level, 0.1,
+/// about 2.3 m/s, nearly everywhere on Porto); friction 0.25 with σ 0.1 lapped in 12.0 s and gave
+/// best laps 1.075× the baseline. Friction 0.3 with σ 0.1 hit the walls 2–3 times in 5 laps, and
+/// σ 0.2 at racing speed runs into them often.
 pub fn demo_driver_config() -> PurePursuitConfig {
     PurePursuitConfig {
-        steer_noise: 0.1,
+        steer_noise: 0.05,
         throttle_noise: 0.0,
         corner_offset: 0.1,
         apex_delay: 0.3,
-        friction: 0.25,
+        friction: 0.33,
         speed_preview: 0.2,
         ..PurePursuitConfig::default()
     }
@@ -311,6 +313,121 @@ pub fn policy_path(dir: &Path, car: usize) -> PathBuf {
     dir.join(format!("policy_car{car}.json"))
 }
 
+/// The file of car `car`'s best validated policy in a run folder (see [`validate_alone`]).
+pub fn best_policy_path(dir: &Path, car: usize) -> PathBuf {
+    dir.join(format!("best_policy_car{car}.json"))
+}
+
+/// How a policy drove in [`validate_alone`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Validation {
+    /// Training steps of the policy.
+    pub steps: u64,
+    /// Collisions over both validation sessions.
+    pub collisions: usize,
+    /// Laps not completed within the time cap, over both sessions.
+    pub missing_laps: usize,
+    /// Mean of the two sessions' best laps, s (`f64::INFINITY` if a session completed none).
+    pub best_lap_s: f64,
+}
+
+impl Validation {
+    /// Better first: fewer collisions and missing laps, then a faster best lap.
+    pub fn score(&self) -> (usize, f64) {
+        (self.collisions + self.missing_laps, self.best_lap_s)
+    }
+
+    /// Whether `self` is at least as good as `other`.
+    pub fn at_least_as_good_as(&self, other: &Validation) -> bool {
+        let (a, b) = (self.score(), other.score());
+        a.0 < b.0 || (a.0 == b.0 && a.1 <= b.1)
+    }
+
+    /// As JSON.
+    pub fn to_json(self) -> serde_json::Value {
+        json!({
+            "steps": self.steps,
+            "collisions": self.collisions,
+            "missing_laps": self.missing_laps,
+            "best_lap_s": self.best_lap_s.is_finite().then(|| ms(self.best_lap_s)),
+        })
+    }
+
+    /// From [`to_json`](Self::to_json)'s form.
+    pub fn from_json(value: &serde_json::Value) -> Option<Self> {
+        Some(Self {
+            steps: value["steps"].as_u64()?,
+            collisions: value["collisions"].as_u64()? as usize,
+            missing_laps: value["missing_laps"].as_u64()? as usize,
+            best_lap_s: value["best_lap_s"].as_f64().unwrap_or(f64::INFINITY),
+        })
+    }
+}
+
+/// Seed of the sampled validation session (no race or training uses it).
+const VALIDATION_SEED: u64 = 0x7a11_da7e;
+
+/// Validates car `car`'s `policy` (trained for `steps`) alone on `track` for `laps` laps in two
+/// sessions that `race --solo` does not run: greedy from the *other* grid slot (1 m further back,
+/// the other side of the line; greedy driving is deterministic, so this is one draw of where a
+/// small difference leads), and sampling its actions from its own slot with a seed of its own (the
+/// policy as it was trained). Training's best-policy selection keeps the policy with the fewest
+/// collisions, then the fastest best lap (averaged over the two sessions).
+///
+/// # Errors
+/// A [`CliError`] if the environment cannot be built or a step fails.
+pub fn validate_alone(
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    policy: &Policy,
+    car: usize,
+    laps: usize,
+    steps: u64,
+) -> Result<Validation, CliError> {
+    let max_time = 30.0 * laps as f64;
+    let sessions = [
+        (
+            solo_config(race, (car + 1) % race.cars.max(2)),
+            DeployOptions::default(),
+        ),
+        (
+            solo_config(race, car),
+            DeployOptions {
+                sample: true,
+                ..DeployOptions::default()
+            },
+        ),
+    ];
+    let mut validation = Validation {
+        steps,
+        collisions: 0,
+        missing_laps: 0,
+        best_lap_s: 0.0,
+    };
+    let share = 1.0 / sessions.len() as f64;
+    for (slot, options) in sessions {
+        let config = RacingConfig {
+            time_limit_s: max_time + 10.0,
+            ..slot
+        };
+        let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
+        let mut policies = [policy.clone()];
+        let result = deploy(
+            &mut env,
+            &mut policies,
+            laps,
+            max_time,
+            VALIDATION_SEED,
+            options,
+        )?;
+        let record = &result.cars[0];
+        validation.collisions += record.collisions();
+        validation.missing_laps += laps.saturating_sub(record.lap_times.len());
+        validation.best_lap_s += record.best_lap().unwrap_or(f64::INFINITY) * share;
+    }
+    Ok(validation)
+}
+
 /// `seconds` rounded to the millisecond (lap times are counted to the 0.01 s physics step; the
 /// rounding only hides the sums' floating-point tails in the JSON summaries).
 pub fn ms(seconds: f64) -> f64 {
@@ -322,20 +439,40 @@ pub fn ms_all(seconds: &[f64]) -> Vec<f64> {
     seconds.iter().copied().map(ms).collect()
 }
 
+/// One collision of a session.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Collision {
+    /// Simulated time of the step it happened in, s.
+    pub time_s: f64,
+    /// With another car (else with a wall).
+    pub opponent: bool,
+    /// The last gate the car had passed in order in its episode (`None`: none yet, on its way
+    /// from the grid to the line).
+    pub after_gate: Option<String>,
+}
+
 /// Laps of one car in one session.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LapRecord {
     /// Lap times, s, in order.
     pub lap_times: Vec<f64>,
-    /// Collisions with a wall.
-    pub wall_collisions: usize,
-    /// Collisions with another car.
-    pub opponent_collisions: usize,
+    /// Every collision, in order.
+    pub collision_log: Vec<Collision>,
     /// Simulated time at which the car completed its last counted lap, s.
     pub finish_time_s: Option<f64>,
 }
 
 impl LapRecord {
+    /// Collisions with a wall.
+    pub fn wall_collisions(&self) -> usize {
+        self.collision_log.iter().filter(|c| !c.opponent).count()
+    }
+
+    /// Collisions with another car.
+    pub fn opponent_collisions(&self) -> usize {
+        self.collision_log.iter().filter(|c| c.opponent).count()
+    }
+
     /// The best lap, s.
     pub fn best_lap(&self) -> Option<f64> {
         self.lap_times.iter().copied().reduce(f64::min)
@@ -343,7 +480,7 @@ impl LapRecord {
 
     /// All collisions.
     pub fn collisions(&self) -> usize {
-        self.wall_collisions + self.opponent_collisions
+        self.collision_log.len()
     }
 
     /// The record as JSON.
@@ -356,26 +493,34 @@ impl LapRecord {
                 .then(|| ms(self.lap_times.iter().sum::<f64>() / self.lap_times.len() as f64)),
             "finish_time_s": self.finish_time_s.map(ms),
             "collisions": {
-                "wall": self.wall_collisions,
-                "opponent": self.opponent_collisions,
+                "wall": self.wall_collisions(),
+                "opponent": self.opponent_collisions(),
                 "total": self.collisions(),
+                "log": self.collision_log.iter().map(|c| json!({
+                    "time_s": ms(c.time_s),
+                    "with": if c.opponent { "opponent" } else { "wall" },
+                    "after_gate": c.after_gate,
+                })).collect::<Vec<_>>(),
             },
         })
     }
 
-    /// Counts the collision that ended car `i`'s episode on the last step, if any.
-    fn count_collision(&mut self, b: &Buffers, i: usize) {
+    /// Logs the collision that ended car `i`'s episode of `env` on the last step, if any.
+    fn count_collision(&mut self, b: &Buffers, env: &RacingEnv, i: usize) {
         if !b.terminated[i] {
             return;
         }
         let stats = b.infos[i].episode.as_ref();
-        let flag = |name| stats.and_then(|s| s.metric(name)).unwrap_or(0.0) > 0.0;
-        if flag("collision_opponent") {
-            self.opponent_collisions += 1;
-        } else {
+        let metric = |name| stats.and_then(|s| s.metric(name)).unwrap_or(0.0);
+        let gates = env.track().checkpoints().gates();
+        let passed = metric("checkpoints") as usize;
+        self.collision_log.push(Collision {
+            time_s: env.time(),
             // A termination without an opponent contact is a wall contact.
-            self.wall_collisions += 1;
-        }
+            opponent: metric("collision_opponent") > 0.0,
+            after_gate: (passed > 0 && !gates.is_empty())
+                .then(|| gates[(passed - 1) % gates.len()].name.clone()),
+        });
     }
 }
 
@@ -414,7 +559,7 @@ pub fn pursuit_baseline(
             env.step_controls(&[[command.throttle, command.steer]], b.out())
         }
         .map_err(CliError::new)?;
-        record.count_collision(&b, 0);
+        record.count_collision(&b, &env, 0);
         if b.terminated[0] {
             driver.reset();
         }
@@ -658,7 +803,7 @@ pub fn deploy(
             if record.finish_time_s.is_some() {
                 continue;
             }
-            record.count_collision(&b, i);
+            record.count_collision(&b, env, i);
             let times = env.cars()[i].lap_times();
             record.lap_times = times[..times.len().min(laps)].to_vec();
             if times.len() >= laps {

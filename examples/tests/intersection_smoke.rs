@@ -224,4 +224,5 @@ fn bad_arguments_and_files_are_messages_not_panics() {
             "{args:?}: {stderr}"
         );
     }
+    let _ = std::fs::remove_dir_all(&scratch_dir);
 }

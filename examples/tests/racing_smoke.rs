@@ -94,10 +94,36 @@ fn record_train_race_and_solo_end_to_end() {
         "2",
         "--demos",
         s(&demos),
+        "--select-every",
+        "1024",
         "--out",
         s(&run),
     ]));
     assert_eq!(train["steps_per_car"], 2048);
+    // Best-policy selection validated both cars after each update and kept the better policy.
+    for car in 0..2 {
+        let validated: Vec<u64> = train["validations"][car]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v["steps"].as_u64().unwrap())
+            .collect();
+        assert_eq!(validated, [1024, 2048], "car {car}");
+        let best = &train["best_policies"][car];
+        assert!(
+            validated.contains(&best["steps"].as_u64().unwrap()),
+            "{best}"
+        );
+        assert!(
+            best["collisions"].is_u64() && best["missing_laps"].is_u64(),
+            "{best}"
+        );
+        assert_eq!(
+            &json_file(&run.join(format!("best_policy_score_car{car}.json"))),
+            best
+        );
+        assert!(run.join(format!("best_policy_car{car}.json")).is_file());
+    }
     assert_eq!(train["updates_per_car"], 2);
     assert!(train["agent_steps_per_s"].as_f64().unwrap() > 0.0);
     assert_eq!(json_file(&run.join("train.json")), train);
@@ -164,6 +190,7 @@ fn record_train_race_and_solo_end_to_end() {
         assert!(car["collisions"]["wall"].is_u64() && car["collisions"]["opponent"].is_u64());
     }
     assert_eq!(race["actions"], "greedy");
+    assert_eq!(race["policies"], "best validated");
     // Snapshots: three frames of the first overtake, or none and a message saying why.
     let shots = &race["snapshots"];
     let files = shots["files"].as_array().unwrap();
@@ -199,6 +226,7 @@ fn record_train_race_and_solo_end_to_end() {
         "race",
         "--solo",
         "--sample",
+        "--final",
         "--policies",
         s(&run),
         "--laps",
@@ -209,6 +237,7 @@ fn record_train_race_and_solo_end_to_end() {
     assert_eq!(json_file(&run.join("solo.json")), solo);
     assert_eq!(solo["mode"], "solo");
     assert_eq!(solo["actions"], "sampled");
+    assert_eq!(solo["policies"], "final");
     for car in solo["cars"].as_array().unwrap() {
         assert!(car["clean"].is_boolean());
     }

@@ -11,14 +11,42 @@ use av_examples::plot::{
 use av_examples::tensorboard::{self, EventWriter, TensorBoardError, crc32c, masked_crc32c};
 use rand::{Rng, SeedableRng};
 
-/// A fresh scratch folder under the system temp dir (kept for inspection).
-fn scratch(name: &str) -> PathBuf {
+/// A fresh scratch folder under the system temp dir, removed when the test passes (kept for
+/// inspection when it fails).
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+            // The per-process parent goes with the last test's folder.
+            if let Some(parent) = self.0.parent() {
+                let _ = std::fs::remove_dir(parent);
+            }
+        }
+    }
+}
+
+fn scratch(name: &str) -> Scratch {
     let dir = std::env::temp_dir()
         .join(format!("av-examples-support-{}", std::process::id()))
         .join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    Scratch(dir)
 }
 
 fn decode_png(path: &Path) -> (u32, u32, Vec<u8>) {
@@ -224,9 +252,8 @@ fn drawing_primitives_cover_their_area_and_clip() {
     scene.draw_line((100.0, 100.0), (170.0, 30.0), 1.0, PALETTE[0]);
     scene.fill_circle((170.0, 30.0), 3.5, PALETTE[0]);
     scene.draw_text(6, 6, "t = 2.4 s", 2, black);
-    scene
-        .save_png(&scratch("primitives").join("scene.png"))
-        .unwrap();
+    let dir = scratch("primitives");
+    scene.save_png(&dir.join("scene.png")).unwrap();
 
     let mut image = plot::Image::new(100, 100);
     image.fill_circle((50.0, 50.0), 20.0, black);
@@ -607,7 +634,8 @@ fn read_events(path: &Path) -> Vec<Event> {
 
 #[test]
 fn event_file_round_trips_through_an_independent_reader() {
-    let dir = scratch("tensorboard").join("run"); // created by the writer
+    let scratch_dir = scratch("tensorboard");
+    let dir = scratch_dir.join("run"); // created by the writer
     let before = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()

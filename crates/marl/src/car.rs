@@ -6,6 +6,24 @@ use av_sensors::{BodyState, Imu, IncrementalEncoder, Ips, Sensor};
 use av_vehicle_dynamics::{Pose2, Vehicle, VehicleModel, VehicleParams, VehicleState, WheelId};
 use rand::{Rng, SeedableRng};
 
+/// Which speed an observation reads from a [`Car`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum SpeedObservation {
+    /// The rear encoders' estimate (the default). On both twins' drives the motor's torque is far
+    /// above what the tires transmit, so the driven wheels follow the throttle almost at once and
+    /// slip against the road: during a launch or a lift the encoders read about the commanded
+    /// level's wheel speed, not the car's. The F1TENTH reads 2.3, 11.4 or 22.9 m/s for its three
+    /// levels while the car is much slower; a Nigel launching at full throttle reads 0.97 m/s
+    /// from the first 40 ms decision while the car takes 0.3 s to reach 0.93 m/s.
+    #[default]
+    Encoder,
+    /// The body's true forward speed, m/s (what the original's Unity agents could read from their
+    /// rigid bodies; the paper's "velocity").
+    True,
+}
+
 /// The parts a [`Car`] is built from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CarConfig {
@@ -189,6 +207,14 @@ impl Car {
     /// The vehicle model.
     pub fn vehicle(&self) -> &Vehicle {
         &self.vehicle
+    }
+
+    /// The car's forward speed as `observation` reads it, m/s.
+    pub fn speed(&self, observation: SpeedObservation) -> f64 {
+        match observation {
+            SpeedObservation::Encoder => self.readings.speed,
+            SpeedObservation::True => self.vehicle.forward_speed(),
+        }
     }
 
     /// What the sensors last reported.

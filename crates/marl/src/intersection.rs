@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::{
     ActionError, Actions, Car, CarConfig, EnvSpec, EpisodeStats, Info, ParallelEnv, Space,
-    StepOutput,
+    SpeedObservation, StepOutput,
 };
 
 /// Who acts in the intersection.
@@ -73,13 +73,16 @@ pub struct IntersectionEnvConfig {
     /// Each spawn moves forward along its lane by a distance drawn from U(0, `spawn_jitter`), m,
     /// so that cars that restart together do not meet again in lockstep (0: the exact spawn pose).
     pub spawn_jitter: f64,
-    /// Append the car's own state to its observation: its speed (encoder estimate, m/s), its
+    /// Append the car's own state to its observation: its speed (as `speed_observation` reads it, m/s), its
     /// signed lateral offset from its route's reference path (m, positive left) and its heading
     /// relative to the path (rad, wrapped to (−π, π]), from the IPS and IMU readings. The paper's
     /// observation leaves them out: a goal vector (two numbers) cannot tell a car where it is in
     /// its lane (three degrees of freedom), which one policy shared by cars on four routes needs
     /// to know; and with a throttle choice the car cannot otherwise tell whether it is moving.
     pub observe_ego: bool,
+    /// The speeds observed, the car's own and its peers' (the encoders' estimates in the paper's
+    /// setting, which during a launch or a lift read the throttle's wheel speed, not the car's).
+    pub speed_observation: SpeedObservation,
 }
 
 impl IntersectionEnvConfig {
@@ -96,12 +99,16 @@ impl IntersectionEnvConfig {
     ///   steps of 0.02 s), where a single decision changes the timing of a crossing enough to be
     ///   learnt from; at 25 Hz the same training fails;
     /// * spawns jittered by up to 0.3 m along the lane, so that cars which restart together meet
-    ///   at varied timings.
+    ///   at varied timings;
+    /// * the true speeds observed ([`SpeedObservation::True`]): the Nigel's drive spins its rear
+    ///   wheels at every throttle change, so for the 0.3–0.8 s that yielding is decided in, the
+    ///   encoders report the commanded level rather than how fast a car is going.
     pub fn multi_agent() -> Self {
         Self {
             mode: IntersectionMode::MultiAgent,
             throttle: ThrottleMode::two_branch(),
             observe_ego: true,
+            speed_observation: SpeedObservation::True,
             decision_period: 0.1,
             spawn_jitter: 0.3,
             ..Self::default()
@@ -160,6 +167,7 @@ impl Default for IntersectionEnvConfig {
             peer_throttle: (0.6, 1.0),
             spawn_jitter: 0.0,
             observe_ego: false,
+            speed_observation: SpeedObservation::Encoder,
         }
     }
 }
@@ -299,7 +307,7 @@ struct CarSlot {
 ///   relative to the ego's (1 each, wrapped to (−π, π]; the original did not wrap), and every peer's
 ///   speed (1 each), in that order, peers in index order. Relative vectors are in the ego's frame
 ///   (x forward, y left), from the IPS positions and IMU yaws; speeds are the peers' encoder
-///   estimates. The goal is the centre of the route's goal region. Units: m, rad, m/s.
+///   estimates (or their true speeds, [`IntersectionEnvConfig::speed_observation`]). The goal is the centre of the route's goal region. Units: m, rad, m/s.
 ///   With [`IntersectionEnvConfig::observe_ego`] the car's own speed, lateral offset and heading
 ///   relative to its route follow (17 values).
 /// * Action: steering {−1, 0, 1} as `Discrete(3)` (index 0, 1, 2), throttle fixed; or a
@@ -576,14 +584,14 @@ impl IntersectionEnv {
             row[2 + 2 * k] = px as f32;
             row[3 + 2 * k] = py as f32;
             row[2 + 2 * (n - 1) + k] = wrap_angle(peer.yaw - ego.yaw) as f32;
-            row[2 + 3 * (n - 1) + k] = peer.speed as f32;
+            row[2 + 3 * (n - 1) + k] = self.cars[j].car.speed(self.config.speed_observation) as f32;
         }
         if self.config.observe_ego {
             let slot = &self.cars[i];
             let reference = self.routes[slot.route].poses[slot.progress];
             let (dx, dy) = (ego.position[0] - reference.x, ego.position[1] - reference.y);
             let base = 2 + 4 * (n - 1);
-            row[base] = ego.speed as f32;
+            row[base] = slot.car.speed(self.config.speed_observation) as f32;
             row[base + 1] = (-reference.yaw.sin() * dx + reference.yaw.cos() * dy) as f32;
             row[base + 2] = wrap_angle(ego.yaw - reference.yaw) as f32;
         }

@@ -61,7 +61,7 @@ mod reference;
 mod runner;
 mod space;
 
-pub use car::{Car, CarConfig, CarReadings, body_state};
+pub use car::{Car, CarConfig, CarReadings, SpeedObservation, body_state};
 pub use env::{Actions, EnvSpec, EpisodeStats, Info, ParallelEnv, StepBuffers, StepOutput};
 pub use error::{ActionError, RunnerError};
 pub use intersection::{
@@ -70,8 +70,8 @@ pub use intersection::{
 };
 pub use pursuit::{PurePursuit, PurePursuitConfig, PursuitCommand, PursuitError};
 pub use racing::{
-    RaceCar, RacingConfig, RacingEnv, RacingError, RacingRewards, STEER_LEVELS, SpeedObservation,
-    THROTTLE_LEVELS, TrackSource, wall_grid,
+    RaceCar, RacingConfig, RacingEnv, RacingError, RacingRewards, STEER_LEVELS, THROTTLE_LEVELS,
+    TrackSource, wall_grid,
 };
 pub use reference::MatchingEnv;
 pub use runner::{PolicyBatch, VecRunner, copy_seed};

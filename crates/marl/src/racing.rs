@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::{
     ActionError, Actions, Car, CarConfig, EnvSpec, EpisodeStats, Info, ParallelEnv, Space,
-    StepOutput,
+    SpeedObservation, StepOutput,
 };
 
 /// Throttle of each index of the action's first branch (the paper's {0.1, 0.5, 1.0}).
@@ -107,22 +107,6 @@ impl Default for RacingRewards {
             speed: 0.01,
         }
     }
-}
-
-/// Which speed the first observation entry holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
-pub enum SpeedObservation {
-    /// The rear encoders' estimate (the default). On the F1TENTH twin's drive the wheels follow
-    /// the throttle almost at once (no-load speed ≈ throttle × 22.88 m/s) and slip against the
-    /// road, so this reads about the commanded level's wheel speed (2.3, 11.4 or 22.9 m/s) rather
-    /// than the car's speed.
-    #[default]
-    Encoder,
-    /// The body's true forward speed, m/s (what the original's Unity agent could read from its
-    /// rigid body; the paper's "velocity").
-    True,
 }
 
 /// Configuration of a [`RacingEnv`].
@@ -771,10 +755,7 @@ impl RacingEnv {
     /// If `i` is not a car index or `row` is too short.
     pub fn write_observation(&self, i: usize, row: &mut [f32]) {
         let car = &self.cars[i];
-        row[0] = match self.config.speed_observation {
-            SpeedObservation::Encoder => car.car.readings().speed,
-            SpeedObservation::True => car.car.state().forward_speed(),
-        } as f32;
+        row[0] = car.car.speed(self.config.speed_observation) as f32;
         let range = self.config.lidar_range;
         for (o, &r) in row[1..].iter_mut().zip(&car.ranges) {
             *o = r.min(range) as f32;

@@ -195,7 +195,7 @@ fn train(args: &Args) -> Result<(), CliError> {
     let copies: usize = args.parsed("--envs", default_copies)?;
     let threads: usize = args.parsed("--threads", 0)?;
     let default_selection = if tuned_multi_agent(args, mode) {
-        50_000
+        25_000
     } else {
         0
     };
@@ -340,7 +340,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "seed": seed,
         "env_copies": copies,
         "best_policy": selection.best.map(|best| best.to_json()),
-        "validations": selection.history.iter().map(Validation::to_json).collect::<Vec<_>>(),
+        "validations": selection.history.iter().map(|v| v.to_json()).collect::<Vec<_>>(),
     });
     write_json(&out.join("train.json"), &summary)?;
     av_examples::outln!(
@@ -609,7 +609,7 @@ impl Validation {
         (self.worst_car, self.mean)
     }
 
-    fn to_json(&self) -> serde_json::Value {
+    fn to_json(self) -> serde_json::Value {
         serde_json::json!({
             "steps": self.steps,
             "validation_success_rate": self.mean,

@@ -5,9 +5,10 @@
 //! racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                     [--demos DIR] [--envs M] [--threads T] [--collision-penalty P]
-//!                     [--speed-observation true|encoder] [--bc-steps N] [--resume]
+//!                     [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
+//!                     [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
-//!                     [--sample] [--snapshots]
+//!                     [--sample] [--snapshots] [--final]
 //! ```
 //!
 //! `record-demos` drives each car alone (a single-car session in its own grid slot) for 5 laps with
@@ -30,12 +31,18 @@
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
 //! `training.png` (the charts of the paper's Fig. 5 for both cars), `run.json` (the run's identity:
-//! what `--resume` and `race` read back) and `train.json` (wall clock, throughput, settings). The
-//! default budget is 1M agent-steps per car, the original's `max_steps` (about 7–12 minutes on 2
-//! cores, depending on their load). Ctrl-C saves the checkpoints and exits cleanly; `--resume`
-//! continues from them with the run's own settings.
+//! what `--resume` and `race` read back) and `train.json` (wall clock, throughput, settings, every
+//! validation). Every `--select-every` steps per car (100k; 0 turns it off) and at the end, each
+//! car's policy is validated alone in two 10-lap sessions that `race` does not run (greedy from
+//! the other car's grid slot, sampled from its own; `racing_support::validate_alone`), and the
+//! one with
+//! the fewest collisions, then the fastest best lap, is kept as `best_policy_car0.json` /
+//! `best_policy_car1.json`. The default budget is 1M agent-steps per car, the original's
+//! `max_steps` (about 4 minutes on the idle 2-core machine). Ctrl-C saves the checkpoints and
+//! exits cleanly; `--resume` continues from them with the run's own settings.
 //!
-//! `race` loads both policies and deploys them head to head from the phase-shifted start grid for
+//! `race` loads both policies (the best validated ones when the run kept them, the final ones with
+//! `--final`) and deploys them head to head from the phase-shifted start grid for
 //! K laps (10), greedily or with `--sample` sampling their actions (as ML-Agents' inference does),
 //! printing a JSON summary (also written to `race.json`): per car laps, lap times, best lap and
 //! collisions (wall, opponent); for the race overtakes, leader changes and the winner; and three
@@ -50,9 +57,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use av_examples::racing_support::{
-    DeployOptions, LapRecord, RaceResult, check_policy, demo_path, deploy,
-    discretised_driver_config, load_track, ms, ms_all, policy_path, pursuit_baseline,
-    record_demonstrations, solo_config, track_source, tuned_baseline,
+    DeployOptions, LapRecord, RaceResult, Validation, best_policy_path, check_policy,
+    demo_driver_config, demo_path, deploy, discretised_driver_config, load_track, ms, ms_all,
+    policy_path, pursuit_baseline, record_demonstrations, solo_config, track_source,
+    tuned_baseline, validate_alone,
 };
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
@@ -73,8 +81,8 @@ use serde_json::json;
 const USAGE: &str = "usage:
   racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T]
-                      [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--resume]
-  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--snapshots]";
+                      [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N] [--resume]
+  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--snapshots] [--final]";
 
 /// Cars in the race (one policy each).
 const CARS: usize = 2;
@@ -185,10 +193,18 @@ fn record_into(
         }));
         all.push(session.demos);
     }
+    let driver = demo_driver_config();
     let summary = json!({
-        "driver": "pure pursuit of the centerline with steer noise 0.1, corner offset 0.1 m, apex delay \
-                   0.3 m, friction 0.25, bang-bang throttle {0.1, 0.5} on the speed with a 0.2 s \
-                   preview (stands in for the original's manual driving)",
+        "driver": format!(
+            "pure pursuit of the centerline with steer noise {}, corner offset {} m, apex delay {} m, \
+             friction {}, bang-bang throttle {{0.1, 0.5}} on the speed with a {} s preview (stands \
+             in for the original's manual driving)",
+            driver.steer_noise,
+            driver.corner_offset,
+            driver.apex_delay,
+            driver.friction,
+            driver.speed_preview
+        ),
         "seed": seed,
         "cars": cars,
     });
@@ -288,6 +304,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--collision-penalty",
         "--speed-observation",
         "--bc-steps",
+        "--select-every",
     ])?;
     let resume = args.has("--resume");
     if resume
@@ -327,6 +344,7 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     let copies: usize = args.parsed("--envs", 8)?;
     let threads: usize = args.parsed("--threads", 0)?;
+    let select_every: u64 = args.parsed("--select-every", DEFAULT_SELECT_EVERY)?;
     let out = out_dir(args, "runs/racing")?;
     let mut race = race_config(&source);
     // A resumed run keeps the penalty and observation it was started with.
@@ -444,6 +462,15 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut progress = Progress::starting_at(first_step, steps);
     let mut windows = vec![EpisodeWindow::default(); CARS];
     let mut last = vec![EpisodeWindow::default(); CARS];
+    let mut selection = Selection {
+        every: select_every,
+        next: first_step + select_every,
+        // A resumed run competes with the best policies saved before the interruption.
+        best: (0..CARS)
+            .map(|car| resume.then(|| Selection::saved_best(&out, car)).flatten())
+            .collect(),
+        history: vec![Vec::new(); CARS],
+    };
     while trainers[0].steps() < steps {
         for (car, trainer) in trainers.iter_mut().enumerate() {
             act(trainer, runner.policy_mut(car), &mut rngs[car])?;
@@ -479,10 +506,20 @@ fn train(args: &Args) -> Result<(), CliError> {
                 ));
             }
             progress.report(trainers[0].steps(), tail.trim_end_matches(" | "));
+            if selection.due(trainers[0].steps()) {
+                selection.validate(&trainers, &track, &race, &out)?;
+            }
             if interrupt.requested() {
                 break;
             }
         }
+    }
+    // The last update rarely lands on an interval: the final policies are candidates too.
+    if selection.every > 0
+        && !interrupt.requested()
+        && selection.last_validated() != Some(trainers[0].steps())
+    {
+        selection.validate(&trainers, &track, &race, &out)?;
     }
     progress.finish();
     let wall = progress.elapsed();
@@ -536,6 +573,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         "speed_observation": speed_label(race.speed_observation),
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
         "demonstrations": demos_dir.map(|d| d.display().to_string()),
+        "best_policies": selection.best.iter().map(|b| b.map(|v| v.to_json())).collect::<Vec<_>>(),
+        "validations": selection.history.iter().map(|h| h.iter().map(|v| v.to_json()).collect::<Vec<_>>()).collect::<Vec<_>>(),
         "last_window": (0..CARS).map(|car| json!({
             "car": car,
             "episodes": last[car].episodes,
@@ -548,6 +587,73 @@ fn train(args: &Args) -> Result<(), CliError> {
     print_json(&summary)
 }
 
+/// Steps per car between best-policy validations (`--select-every`; 0: off).
+const DEFAULT_SELECT_EVERY: u64 = 100_000;
+
+/// Laps of each validation session (see [`validate_alone`]).
+const VALIDATION_LAPS: usize = 10;
+
+/// Best-policy selection in `train`: every `every` steps per car and at the end, each car's
+/// policy is validated alone ([`validate_alone`]); the best so far is kept as
+/// `best_policy_car{i}.json` with its score in `best_policy_score_car{i}.json`.
+struct Selection {
+    /// Steps between validations (0: off).
+    every: u64,
+    /// Steps at which the next validation is due.
+    next: u64,
+    /// Per car, the best validation so far.
+    best: Vec<Option<Validation>>,
+    /// Per car, every validation of this run.
+    history: Vec<Vec<Validation>>,
+}
+
+impl Selection {
+    fn score_path(dir: &Path, car: usize) -> PathBuf {
+        dir.join(format!("best_policy_score_car{car}.json"))
+    }
+
+    fn saved_best(dir: &Path, car: usize) -> Option<Validation> {
+        let text = std::fs::read_to_string(Self::score_path(dir, car)).ok()?;
+        Validation::from_json(&serde_json::from_str(&text).ok()?)
+    }
+
+    fn due(&self, steps: u64) -> bool {
+        self.every > 0 && steps >= self.next
+    }
+
+    fn last_validated(&self) -> Option<u64> {
+        self.history[0].last().map(|v| v.steps)
+    }
+
+    fn validate(
+        &mut self,
+        trainers: &[Trainer],
+        track: &Arc<Track>,
+        race: &RacingConfig,
+        dir: &Path,
+    ) -> Result<(), CliError> {
+        let steps = trainers[0].steps();
+        while self.next <= steps {
+            self.next += self.every;
+        }
+        for (car, trainer) in trainers.iter().enumerate() {
+            let validation =
+                validate_alone(track, race, trainer.policy(), car, VALIDATION_LAPS, steps)?;
+            self.history[car].push(validation);
+            if self.best[car].is_none_or(|best| validation.at_least_as_good_as(&best)) {
+                let path = best_policy_path(dir, car);
+                trainer
+                    .policy()
+                    .save(&path)
+                    .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+                write_json(&Self::score_path(dir, car), &validation.to_json())?;
+                self.best[car] = Some(validation);
+            }
+        }
+        Ok(())
+    }
+}
+
 fn race(args: &Args) -> Result<(), CliError> {
     args.only(&[
         "--track",
@@ -558,6 +664,7 @@ fn race(args: &Args) -> Result<(), CliError> {
         "--solo",
         "--sample",
         "--snapshots",
+        "--final",
     ])?;
     let (source, track) = track(args)?;
     let laps: usize = args.parsed("--laps", 10)?;
@@ -589,8 +696,14 @@ fn race(args: &Args) -> Result<(), CliError> {
     };
     let probe = RacingEnv::with_track(long_race.clone(), track.clone()).map_err(CliError::new)?;
     let mut policies = Vec::new();
+    // The best validated policies when the run kept them, unless `--final`.
+    let best = !args.has("--final") && (0..CARS).all(|car| best_policy_path(&dir, car).exists());
     for car in 0..CARS {
-        let path = policy_path(&dir, car);
+        let path = if best {
+            best_policy_path(&dir, car)
+        } else {
+            policy_path(&dir, car)
+        };
         if !path.exists() && dir.join("policy.json").exists() {
             return Err(CliError(format!(
                 "{} holds `policy.json` but no `policy_car0.json`: is it an intersection run?",
@@ -679,6 +792,7 @@ fn race(args: &Args) -> Result<(), CliError> {
     let mut summary = summary;
     summary["track"] = track_label(&source, &track);
     summary["speed_observation"] = json!(speed_label(race.speed_observation));
+    summary["policies"] = json!(if best { "best validated" } else { "final" });
     print_json(&summary)?;
     let file = if solo { "solo.json" } else { "race.json" };
     write_json(&out.join(file), &summary)

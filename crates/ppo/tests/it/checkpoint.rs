@@ -24,10 +24,36 @@ fn setup(seed: u64) -> (Trainer, MatchEnv, Runner, ChaCha8Rng) {
     (trainer, env, runner, rng)
 }
 
-fn tmp(name: &str) -> std::path::PathBuf {
+/// A file path in a per-process scratch folder; the file (and the folder, once empty) is removed
+/// when the guard drops.
+struct TempFile(std::path::PathBuf);
+
+impl std::ops::Deref for TempFile {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for TempFile {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+        if let Some(parent) = self.0.parent() {
+            let _ = std::fs::remove_dir(parent);
+        }
+    }
+}
+
+fn tmp(name: &str) -> TempFile {
     let dir = std::env::temp_dir().join(format!("av-ppo-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    TempFile(dir.join(name))
 }
 
 fn bits(t: &Trainer) -> Vec<u32> {
