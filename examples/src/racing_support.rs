@@ -127,7 +127,7 @@ pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
 /// late), and a speed profile for friction 0.33 (the tire's peak is 1.0; the tuned baseline runs
 /// 0.45) held with the bang-bang throttle of
 /// [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) and a 0.2 s speed preview, as
-/// a human pressing and releasing the throttle key would. It laps Porto in 11.3–11.4 s without a
+/// a human pressing and releasing the throttle key would. It laps Porto in 11.2–11.4 s without a
 /// collision: slower than the baseline (10.98 s), the discretised driver of
 /// [`discretised_driver_config`] (10.74 s) and the tuned baseline (9.6 s).
 ///
@@ -368,11 +368,12 @@ impl Validation {
 const VALIDATION_SEED: u64 = 0x7a11_da7e;
 
 /// Validates car `car`'s `policy` (trained for `steps`) alone on `track` for `laps` laps in two
-/// sessions that `race --solo` does not run: greedy from the *other* grid slot (1 m further back,
-/// the other side of the line; greedy driving is deterministic, so this is one draw of where a
-/// small difference leads), and sampling its actions from its own slot with a seed of its own (the
-/// policy as it was trained). Training's best-policy selection keeps the policy with the fewest
-/// collisions, then the fastest best lap (averaged over the two sessions).
+/// sessions that `race --solo` does not run: greedy from the *other* car's grid slot (1 m away
+/// along the track, the other side of the line; greedy driving is deterministic, so this is one
+/// draw of where a small difference leads), and sampling its actions from its own slot with a
+/// seed of its own (the policy as it was trained). Training's best-policy selection keeps the
+/// policy with the fewest collisions and missing laps, then the fastest best lap (averaged over
+/// the two sessions).
 ///
 /// # Errors
 /// A [`CliError`] if the environment cannot be built or a step fails.
@@ -512,6 +513,10 @@ impl LapRecord {
         }
         let stats = b.infos[i].episode.as_ref();
         let metric = |name| stats.and_then(|s| s.metric(name)).unwrap_or(0.0);
+        // A one-lap episode also terminates, at the line, without a collision.
+        if metric("collision") <= 0.0 {
+            return;
+        }
         let gates = env.track().checkpoints().gates();
         let passed = metric("checkpoints") as usize;
         self.collision_log.push(Collision {

@@ -162,12 +162,18 @@ fn train_resume_eval_and_figures_run_end_to_end() {
         .iter()
         .map(|v| v["steps"].as_u64().unwrap())
         .collect();
-    assert_eq!(validated.len(), 3, "{validated:?}");
-    assert_eq!(
-        Some(validated[2]),
-        summary["steps"].as_u64(),
-        "{validated:?}"
-    );
+    assert_eq!(validated, [1024, 2048, 2500]);
+    assert_eq!(summary["steps"], 2500);
+    // The kept policy scores at least as well as every validation (worst car, then the mean).
+    let score = |v: &serde_json::Value| {
+        (
+            v["validation_worst_car_success_rate"].as_f64().unwrap(),
+            v["validation_success_rate"].as_f64().unwrap(),
+        )
+    };
+    for v in summary["validations"].as_array().unwrap() {
+        assert!(score(best) >= score(v), "{best} against {v}");
+    }
     let multi_policy = multi_dir.join("best_policy.json");
     let evaluated = intersection(&[
         "eval",

@@ -50,7 +50,7 @@ fn ppo_beats_a_random_policy_on_the_single_agent_intersection() {
         }
     });
 
-    let steps = 200_000;
+    let steps = 400_000;
     let config = PpoConfig {
         max_steps: steps,
         ..PpoConfig::default()

@@ -114,6 +114,13 @@ fn record_train_race_and_solo_end_to_end() {
             validated.contains(&best["steps"].as_u64().unwrap()),
             "{best}"
         );
+        // The kept policy has the fewest collisions and missing laps of all the validations.
+        let faults = |v: &serde_json::Value| {
+            v["collisions"].as_u64().unwrap() + v["missing_laps"].as_u64().unwrap()
+        };
+        for v in train["validations"][car].as_array().unwrap() {
+            assert!(faults(best) <= faults(v), "{best} against {v}");
+        }
         assert!(
             best["collisions"].is_u64() && best["missing_laps"].is_u64(),
             "{best}"

@@ -32,18 +32,13 @@ impl Drop for Scratch {
     fn drop(&mut self) {
         if !std::thread::panicking() {
             let _ = std::fs::remove_dir_all(&self.0);
-            // The per-process parent goes with the last test's folder.
-            if let Some(parent) = self.0.parent() {
-                let _ = std::fs::remove_dir(parent);
-            }
         }
     }
 }
 
 fn scratch(name: &str) -> Scratch {
-    let dir = std::env::temp_dir()
-        .join(format!("av-examples-support-{}", std::process::id()))
-        .join(name);
+    let dir =
+        std::env::temp_dir().join(format!("av-examples-support-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     Scratch(dir)

@@ -491,7 +491,10 @@ impl<G: Ground> Vehicle<G> {
                     // Predictor-corrector on the spin: the secant at the start slip is the
                     // curve's steepest part when the slip is small, and a drive torque that spins
                     // the wheel up within the substep would then push far more than μ·F_z. The
-                    // secant at the slip the predicted spin gives bounds the force by the curve.
+                    // secant is re-evaluated at the slip the predicted spin gives and the smaller
+                    // one kept, which approaches the curve's value from above (the brake is left
+                    // out of the prediction: with it, a brake near the grip would predict a lock
+                    // that the smaller secant then makes happen).
                     for _ in 0..SPIN_CORRECTIONS {
                         let (spin, _) = spin_after(k_long);
                         let predicted =
@@ -507,6 +510,11 @@ impl<G: Ground> Vehicle<G> {
                     let brake = h * command.brake_torque.max(0.0) * inv_i;
                     t.locked = predicted_spin.abs() * coupling <= brake;
                     if t.locked {
+                        // A held wheel does not turn: its slip is the sliding slip, whatever
+                        // the spin's prediction was, and the curve there bounds the force.
+                        let sliding = Slip::from_velocities(v_long, v_lat, 0.0, v_min);
+                        let (kx, _) = wp.tire.secant_stiffness(sliding, load);
+                        k_long = k_long.min(kx / denominator);
                         a.syger(h * k_long, &j_long, &j_long, 1.0);
                     } else {
                         spin_free -= brake.copysign(predicted_spin);

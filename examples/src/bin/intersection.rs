@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE]
-//!                      [--envs M] [--threads T] [ENVIRONMENT OPTIONS] [--resume]
+//!                      [--envs M] [--threads T] [--select-every N] [ENVIRONMENT OPTIONS] [--resume]
 //! intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR]
 //!                      [--envs M] [ENVIRONMENT OPTIONS] [--sample] [--snapshots]
 //!
@@ -47,7 +47,7 @@ use rand_chacha::ChaCha8Rng;
 
 const USAGE: &str = "usage:
   intersection train   [--mode single|multi] [--steps N] [--seed S] [--out DIR] [--config FILE] [--envs M]
-                       [--threads T] [ENVIRONMENT OPTIONS] [--resume]
+                       [--threads T] [--select-every N] [ENVIRONMENT OPTIONS] [--resume]
   intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M]
                        [ENVIRONMENT OPTIONS] [--sample] [--snapshots]
   intersection figures [--single DIR] [--multi DIR] [--out FILE]
@@ -227,6 +227,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let trainer = Trainer::new(config, spec, None, &mut rng).map_err(CliError::new)?;
         save_run(&out, &run)?;
+        Selection::forget(&out);
         (trainer, rng)
     };
     let steps = if resume {
@@ -293,7 +294,15 @@ fn train(args: &Args) -> Result<(), CliError> {
             }
         }
     }
-    // The last update rarely lands on an interval: the final policy is a candidate too.
+    trainer
+        .save_checkpoint(&checkpoint, &rng)
+        .map_err(CliError::new)?;
+    trainer
+        .policy()
+        .save(out.join("policy.json"))
+        .map_err(CliError::new)?;
+    // The last update rarely lands on an interval: the final policy is a candidate too (after
+    // the saves, so that a failed validation loses no training).
     if selection.every > 0
         && !interrupt.requested()
         && selection.last_validated() != Some(trainer.steps())
@@ -302,13 +311,6 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     progress.finish();
     let wall = progress.elapsed();
-    trainer
-        .save_checkpoint(&checkpoint, &rng)
-        .map_err(CliError::new)?;
-    trainer
-        .policy()
-        .save(out.join("policy.json"))
-        .map_err(CliError::new)?;
     if interrupt.requested() {
         av_examples::outln!(
             "interrupted at {} steps: checkpoint saved to {}; continue with `intersection train --resume --out {}`",
@@ -573,8 +575,6 @@ fn snapshots(
     Ok(written)
 }
 
-/// The runner seed of evaluation round `round`.
-/// The JSON record of the best policy so far: its step and validation scores.
 /// Best-policy selection (`--select-every`): greedy validation episodes of the current policy
 /// every `every` steps and at the end of training; the policy whose worst car does best (then the
 /// best mean) is kept as `best_policy.json`, its score as `best_policy_score.json`.
@@ -629,6 +629,14 @@ impl Validation {
 impl Selection {
     /// Validation episodes per candidate.
     const EPISODES: usize = 256;
+
+    /// Removes a best policy and score an earlier run left in `out`, so that a fresh run's
+    /// `best_policy.json` is its own.
+    fn forget(out: &Path) {
+        for file in ["best_policy.json", "best_policy_score.json"] {
+            let _ = std::fs::remove_file(out.join(file));
+        }
+    }
 
     fn saved_best(out: &Path) -> Option<Validation> {
         let text = std::fs::read_to_string(out.join("best_policy_score.json")).ok()?;
@@ -690,6 +698,7 @@ impl Selection {
 /// neither the training episodes nor those of `eval` (seed 1 by default).
 const SELECTION_SEED: u64 = 1_000_003;
 
+/// The runner seed of evaluation round `round`.
 fn copy_round_seed(seed: u64, round: u64) -> u64 {
     av_marl::copy_seed(seed, round as usize)
 }

@@ -36,7 +36,7 @@
 //! car's policy is validated alone in two 10-lap sessions that `race` does not run (greedy from
 //! the other car's grid slot, sampled from its own; `racing_support::validate_alone`), and the
 //! one with
-//! the fewest collisions, then the fastest best lap, is kept as `best_policy_car0.json` /
+//! the fewest collisions and missing laps, then the fastest best lap, is kept as `best_policy_car0.json` /
 //! `best_policy_car1.json`. The default budget is 1M agent-steps per car, the original's
 //! `max_steps` (about 4 minutes on the idle 2-core machine). Ctrl-C saves the checkpoints and
 //! exits cleanly; `--resume` continues from them with the run's own settings.
@@ -441,6 +441,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             rngs.push(rng);
         }
         save_run(&out, &run)?;
+        Selection::forget(&out);
         Some(dir)
     };
     let steps = if resume {
@@ -514,15 +515,6 @@ fn train(args: &Args) -> Result<(), CliError> {
             }
         }
     }
-    // The last update rarely lands on an interval: the final policies are candidates too.
-    if selection.every > 0
-        && !interrupt.requested()
-        && selection.last_validated() != Some(trainers[0].steps())
-    {
-        selection.validate(&trainers, &track, &race, &out)?;
-    }
-    progress.finish();
-    let wall = progress.elapsed();
     for (car, trainer) in trainers.iter().enumerate() {
         trainer
             .save_checkpoint(checkpoint_path(&out, car), &rngs[car])
@@ -533,6 +525,16 @@ fn train(args: &Args) -> Result<(), CliError> {
             .save(&path)
             .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
     }
+    // The last update rarely lands on an interval: the final policies are candidates too (after
+    // the saves, so that a failed validation loses no training).
+    if selection.every > 0
+        && !interrupt.requested()
+        && selection.last_validated() != Some(trainers[0].steps())
+    {
+        selection.validate(&trainers, &track, &race, &out)?;
+    }
+    progress.finish();
+    let wall = progress.elapsed();
     if interrupt.requested() {
         av_examples::outln!(
             "interrupted at {} steps per car: checkpoints saved to {}; continue with `racing train --resume --out {}`",
@@ -610,6 +612,15 @@ struct Selection {
 impl Selection {
     fn score_path(dir: &Path, car: usize) -> PathBuf {
         dir.join(format!("best_policy_score_car{car}.json"))
+    }
+
+    /// Removes best policies and scores an earlier run left in `dir`, so that `race` never
+    /// mistakes them for this run's.
+    fn forget(dir: &Path) {
+        for car in 0..CARS {
+            let _ = std::fs::remove_file(best_policy_path(dir, car));
+            let _ = std::fs::remove_file(Self::score_path(dir, car));
+        }
     }
 
     fn saved_best(dir: &Path, car: usize) -> Option<Validation> {

@@ -2,8 +2,8 @@
 //! determinism across thread counts, and a scripted ego that follows its route.
 
 use av_marl::{
-    Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
-    ThrottleMode, VecRunner, pure_pursuit_steer,
+    Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv,
+    SpeedObservation, StepBuffers, ThrottleMode, VecRunner, pure_pursuit_steer,
 };
 use av_vehicle_dynamics::Pose2;
 use nalgebra::Point2;
@@ -357,5 +357,51 @@ fn throttle_choice_maps_levels_and_rejects_bad_ones() {
             ..config.clone()
         };
         assert!(IntersectionEnv::new(bad).is_err());
+    }
+}
+
+/// The observed speeds follow `speed_observation`: the encoders' estimates, or the cars' true
+/// forward speeds, for the ego (with `observe_ego`) and for every peer; during a launch the two
+/// differ (the driven wheels spin ahead of the car).
+#[test]
+fn speed_observation_reads_encoders_or_true_speeds() {
+    for observation in [SpeedObservation::Encoder, SpeedObservation::True] {
+        let config = IntersectionEnvConfig {
+            speed_observation: observation,
+            ..IntersectionEnvConfig::multi_agent()
+        };
+        let mut env = IntersectionEnv::new(config).unwrap();
+        let d = env.spec().obs_dim();
+        let mut b = StepBuffers::new(env.spec());
+        env.reset(3, &mut b.observations);
+        // Full throttle, straight, for three decisions: the launch.
+        for _ in 0..3 {
+            step(&mut env, &mut b, &[1, 1, 1, 1, 1, 1, 1, 1]);
+        }
+        let speeds: Vec<(f64, f64)> = env
+            .cars()
+            .map(|c| (c.readings().speed, c.state().forward_speed()))
+            .collect();
+        let read = |(encoder, truth): (f64, f64)| match observation {
+            SpeedObservation::Encoder => encoder,
+            SpeedObservation::True => truth,
+        };
+        for (i, &speed) in speeds.iter().enumerate() {
+            assert_eq!(env.cars().nth(i).unwrap().speed(observation), read(speed));
+        }
+        // Car 0's own speed and its first peer's (car 1) in its observation row.
+        assert_eq!(
+            b.observations[14],
+            read(speeds[0]) as f32,
+            "{observation:?}"
+        );
+        assert_eq!(
+            b.observations[2 + 3 * 3],
+            read(speeds[1]) as f32,
+            "{observation:?}"
+        );
+        // The launch: the encoders read well ahead of the car.
+        assert!(speeds[0].0 > speeds[0].1 + 0.2, "{speeds:?}");
+        assert_eq!(d, 17);
     }
 }

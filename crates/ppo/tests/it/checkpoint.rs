@@ -24,8 +24,8 @@ fn setup(seed: u64) -> (Trainer, MatchEnv, Runner, ChaCha8Rng) {
     (trainer, env, runner, rng)
 }
 
-/// A file path in a per-process scratch folder; the file (and the folder, once empty) is removed
-/// when the guard drops.
+/// A file path in a scratch folder of its own (per process and name); the folder is removed when
+/// the guard drops.
 struct TempFile(std::path::PathBuf);
 
 impl std::ops::Deref for TempFile {
@@ -43,15 +43,14 @@ impl AsRef<std::path::Path> for TempFile {
 
 impl Drop for TempFile {
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
-        if let Some(parent) = self.0.parent() {
-            let _ = std::fs::remove_dir(parent);
+        if let Some(dir) = self.0.parent() {
+            let _ = std::fs::remove_dir_all(dir);
         }
     }
 }
 
 fn tmp(name: &str) -> TempFile {
-    let dir = std::env::temp_dir().join(format!("av-ppo-test-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("av-ppo-test-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     TempFile(dir.join(name))
 }

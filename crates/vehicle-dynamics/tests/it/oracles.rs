@@ -160,9 +160,15 @@ fn fit_circle_radius(points: &[(f64, f64)]) -> f64 {
     (uc * uc + vc * vc + (suu + svv) / n).sqrt()
 }
 
-/// A launch from rest at the paper's full F1TENTH drive torque (85.6 N·m, PARAMETERS.md) cannot
-/// accelerate the body faster than the tires grip: over the first 10 ms and the first 100 ms the
-/// mean acceleration stays below 1.5 g (the friction curve's peak is about 1 g; no aerodynamics).
+/// The friction curve's peak `μ` along the tire (the presets use one tire on every wheel).
+fn longitudinal_peak(params: &VehicleParams) -> f64 {
+    params.wheels[0].tire.longitudinal.peak()
+}
+
+/// A launch from rest at each preset's full drive torque (F1TENTH 85.6 N·m, Nigel 2.352 N·m,
+/// PARAMETERS.md; far above what the tires transmit) cannot accelerate the body faster than the
+/// tires grip: over the first 10 ms and the first 100 ms the mean acceleration stays within 5 % of
+/// the longitudinal curve's peak times g (all four wheels driven, no aerodynamics).
 ///
 /// Regression: with the secant stiffness taken only at the start of each substep (slip ≈ 0 at
 /// rest, the steepest part of the curve), the drive torque spun the wheel up within the substep
@@ -170,21 +176,52 @@ fn fit_circle_radius(points: &[(f64, f64)]) -> f64 {
 /// The step now re-evaluates the secant at the slip the predicted spin gives.
 #[test]
 fn launch_acceleration_is_limited_by_tire_grip() {
-    let params = VehicleParams::f1tenth();
-    let mut car = Vehicle::new(params.clone()).unwrap();
-    car.reset(Pose2::new(0.0, 0.0, 0.0));
-    let full = input(&params, 85.6, 0.0, 0.0);
-    let limit = 1.5 * STANDARD_GRAVITY;
-    let mut elapsed = 0.0;
-    for steps in [1, 9] {
-        for _ in 0..steps {
-            car.step(&full, 0.01).unwrap();
-            elapsed += 0.01;
+    for (name, params, torque) in [
+        ("f1tenth", VehicleParams::f1tenth(), 85.6),
+        ("nigel", VehicleParams::nigel(), 2.352),
+    ] {
+        let mut car = Vehicle::new(params.clone()).unwrap();
+        car.reset(Pose2::new(0.0, 0.0, 0.0));
+        let full = input(&params, torque, 0.0, 0.0);
+        let limit = 1.05 * longitudinal_peak(&params) * STANDARD_GRAVITY;
+        let mut elapsed = 0.0;
+        for steps in [1, 9] {
+            for _ in 0..steps {
+                car.step(&full, 0.01).unwrap();
+                elapsed += 0.01;
+            }
+            let mean_acceleration = car.forward_speed() / elapsed;
+            assert!(
+                mean_acceleration > 0.0 && mean_acceleration < limit,
+                "{name}: {mean_acceleration:.2} m/s² over the first {elapsed:.2} s (limit {limit:.2})"
+            );
         }
-        let mean_acceleration = car.forward_speed() / elapsed;
-        assert!(
-            mean_acceleration < limit,
-            "{mean_acceleration:.0} m/s² over the first {elapsed:.2} s"
-        );
+    }
+}
+
+/// A locked-wheel stop from 2 m/s (every wheel braked far beyond its grip) decelerates the body
+/// no faster than the tires grip: within 5 % of the longitudinal peak times g over the first
+/// 10 ms and 100 ms, and the car slows down.
+#[test]
+fn locked_wheel_stop_is_limited_by_tire_grip() {
+    for (name, params) in presets() {
+        let mut car = Vehicle::new(params.clone()).unwrap();
+        car.reset(Pose2::new(0.0, 0.0, 0.0));
+        car.set_forward_speed(2.0);
+        let brake = 100.0 * params.total_mass() * params.wheels[0].radius;
+        let stop = input(&params, 0.0, brake, 0.0);
+        let limit = 1.05 * longitudinal_peak(&params) * STANDARD_GRAVITY;
+        let mut elapsed = 0.0;
+        for steps in [1, 9] {
+            for _ in 0..steps {
+                car.step(&stop, 0.01).unwrap();
+                elapsed += 0.01;
+            }
+            let deceleration = (2.0 - car.forward_speed()) / elapsed;
+            assert!(
+                deceleration > 0.0 && deceleration < limit,
+                "{name}: {deceleration:.2} m/s² over the first {elapsed:.2} s (limit {limit:.2})"
+            );
+        }
     }
 }
