@@ -160,6 +160,20 @@ fn fit_circle_radius(points: &[(f64, f64)]) -> f64 {
     (uc * uc + vc * vc + (suu + svv) / n).sqrt()
 }
 
+/// The mean forward acceleration under `input` over the first 10 ms and the first 100 ms (10 ms
+/// steps), with the elapsed time, s.
+fn mean_accelerations(car: &mut Vehicle, input: &VehicleInput) -> [(f64, f64); 2] {
+    let start = car.forward_speed();
+    let mut elapsed = 0.0;
+    [1, 9].map(|steps| {
+        for _ in 0..steps {
+            car.step(input, 0.01).unwrap();
+            elapsed += 0.01;
+        }
+        (elapsed, (car.forward_speed() - start) / elapsed)
+    })
+}
+
 /// The friction curve's peak `μ` along the tire (the presets use one tire on every wheel).
 fn longitudinal_peak(params: &VehicleParams) -> f64 {
     params.wheels[0].tire.longitudinal.peak()
@@ -184,16 +198,10 @@ fn launch_acceleration_is_limited_by_tire_grip() {
         car.reset(Pose2::new(0.0, 0.0, 0.0));
         let full = input(&params, torque, 0.0, 0.0);
         let limit = 1.05 * longitudinal_peak(&params) * STANDARD_GRAVITY;
-        let mut elapsed = 0.0;
-        for steps in [1, 9] {
-            for _ in 0..steps {
-                car.step(&full, 0.01).unwrap();
-                elapsed += 0.01;
-            }
-            let mean_acceleration = car.forward_speed() / elapsed;
+        for (elapsed, acceleration) in mean_accelerations(&mut car, &full) {
             assert!(
-                mean_acceleration > 0.0 && mean_acceleration < limit,
-                "{name}: {mean_acceleration:.2} m/s² over the first {elapsed:.2} s (limit {limit:.2})"
+                acceleration > 0.0 && acceleration < limit,
+                "{name}: {acceleration:.2} m/s² over the first {elapsed:.2} s (limit {limit:.2})"
             );
         }
     }
@@ -211,13 +219,8 @@ fn locked_wheel_stop_is_limited_by_tire_grip() {
         let brake = 100.0 * params.total_mass() * params.wheels[0].radius;
         let stop = input(&params, 0.0, brake, 0.0);
         let limit = 1.05 * longitudinal_peak(&params) * STANDARD_GRAVITY;
-        let mut elapsed = 0.0;
-        for steps in [1, 9] {
-            for _ in 0..steps {
-                car.step(&stop, 0.01).unwrap();
-                elapsed += 0.01;
-            }
-            let deceleration = (2.0 - car.forward_speed()) / elapsed;
+        for (elapsed, acceleration) in mean_accelerations(&mut car, &stop) {
+            let deceleration = -acceleration;
             assert!(
                 deceleration > 0.0 && deceleration < limit,
                 "{name}: {deceleration:.2} m/s² over the first {elapsed:.2} s (limit {limit:.2})"
