@@ -8,7 +8,7 @@ pub mod tensorboard;
 
 use std::fmt::Write as _;
 use std::io::{IsTerminal, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use av_marl::{EpisodeStats, ParallelEnv, PolicyBatch, VecRunner};
@@ -412,6 +412,69 @@ pub fn save_frame(canvas: &av_scenario::Canvas, path: &Path) -> Result<String, C
         .save_png(path)
         .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))?;
     Ok(path.display().to_string())
+}
+
+/// An animated GIF written frame by frame from [`Canvas`](av_scenario::Canvas)es of one size,
+/// looping forever (the `gif` crate's LZW encoder; colours quantised per frame).
+pub struct GifWriter {
+    encoder: gif::Encoder<std::io::BufWriter<std::fs::File>>,
+    size: (u16, u16),
+    path: PathBuf,
+}
+
+impl GifWriter {
+    /// Creates `path` for frames of `width` × `height` px.
+    ///
+    /// # Errors
+    /// A [`CliError`] naming the file if it cannot be created, or if a side exceeds 65,535 px.
+    pub fn create(path: &Path, width: usize, height: usize) -> Result<Self, CliError> {
+        let error =
+            |e: &dyn std::fmt::Display| CliError(format!("cannot write {}: {e}", path.display()));
+        let size = (
+            u16::try_from(width).map_err(|e| error(&e))?,
+            u16::try_from(height).map_err(|e| error(&e))?,
+        );
+        let file = std::fs::File::create(path).map_err(|e| error(&e))?;
+        let mut encoder = gif::Encoder::new(std::io::BufWriter::new(file), size.0, size.1, &[])
+            .map_err(|e| error(&e))?;
+        encoder
+            .set_repeat(gif::Repeat::Infinite)
+            .map_err(|e| error(&e))?;
+        Ok(Self {
+            encoder,
+            size,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Adds `canvas` as the next frame, shown for `delay_s` seconds (GIF counts in 0.01 s).
+    ///
+    /// # Errors
+    /// A [`CliError`] if the canvas has another size or the file cannot be written.
+    pub fn add(&mut self, canvas: &av_scenario::Canvas, delay_s: f64) -> Result<(), CliError> {
+        if (canvas.width(), canvas.height()) != (usize::from(self.size.0), usize::from(self.size.1))
+        {
+            return Err(CliError(format!(
+                "{}: a {} × {} frame in a {} × {} animation",
+                self.path.display(),
+                canvas.width(),
+                canvas.height(),
+                self.size.0,
+                self.size.1
+            )));
+        }
+        // Speed 10 of 1..30: NeuQuant samples every 10th pixel, plenty for flat-shaded scenes.
+        let mut frame = gif::Frame::from_rgb_speed(self.size.0, self.size.1, canvas.pixels(), 10);
+        frame.delay = (delay_s * 100.0).round().clamp(1.0, f64::from(u16::MAX)) as u16;
+        self.encoder
+            .write_frame(&frame)
+            .map_err(|e| CliError(format!("cannot write {}: {e}", self.path.display())))
+    }
+
+    /// The file's path, as text.
+    pub fn path(&self) -> String {
+        self.path.display().to_string()
+    }
 }
 
 /// The identity of a training run (`run` as JSON: study, mode, copies, ...) is kept in `run.json`

@@ -85,6 +85,21 @@ fn train_resume_eval_and_figures_run_end_to_end() {
     for k in 1..=3 {
         assert!(dir.join(format!("snapshot_{k}.png")).exists());
     }
+    // The episode as an animated GIF: one frame per decision, each shown for the decision period.
+    let gif = std::fs::File::open(dir.join("episode.gif")).unwrap();
+    let mut options = gif::DecodeOptions::new();
+    options.set_color_output(gif::ColorOutput::Indexed);
+    let mut decoder = options.read_info(std::io::BufReader::new(gif)).unwrap();
+    let (width, height) = (decoder.width(), decoder.height());
+    assert!(width > 100 && width == height, "{width} × {height}");
+    let mut frames = 0;
+    while let Some(frame) = decoder.read_next_frame().unwrap() {
+        assert_eq!((frame.width, frame.height), (width, height));
+        assert_eq!(frame.delay, 4, "25 Hz decisions: 4 hundredths of a second");
+        frames += 1;
+    }
+    assert!(frames > 10, "{frames} frames");
+    assert!(stdout.contains("episode.gif"), "{stdout}");
     for key in [
         "success_rate",
         "collision_rate",

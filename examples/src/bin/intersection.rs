@@ -26,14 +26,16 @@
 //! environments from fresh episodes). `eval` runs the greedy policy (or, with `--sample`, actions
 //! sampled from it, as ML-Agents' inference does by default) for N episodes and prints a JSON
 //! summary (also written to `eval.json`); `--snapshots` adds three top-down frames of one
-//! episode (the paper's Fig. 4) as `snapshot_{1,2,3}.png`. `figures` draws Fig. 3 for both scenarios from two runs.
+//! episode (the paper's Fig. 4) as `snapshot_{1,2,3}.png` and the whole episode as
+//! `episode.gif` (one frame per decision, in real time). `figures` draws Fig. 3 for both
+//! scenarios from two runs.
 
 use std::path::{Path, PathBuf};
 
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
-    Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
-    out_dir, plot, policy_spec, record, save_frame, save_run, write_json,
+    Args, CliError, CsvLog, EpisodeWindow, GifWriter, Progress, act, check_run, interrupt,
+    load_config, out_dir, plot, policy_spec, record, save_frame, save_run, write_json,
 };
 use av_marl::{
     Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
@@ -572,6 +574,26 @@ fn snapshots(
             &out.join(format!("snapshot_{}.png", k + 1)),
         )?);
     }
+    // The whole episode as an animation, one frame per decision, at half the snapshots' scale.
+    let mut gif: Option<GifWriter> = None;
+    for (last, now) in history.iter().enumerate() {
+        let mut canvas = Canvas::for_intersection(env.intersection(), 60.0);
+        for (car, pose) in now.iter().enumerate() {
+            let trail: Vec<_> = history[..=last].iter().map(|p| p[car].position()).collect();
+            canvas.trail(&trail, Rgb::car(car));
+            canvas.car(pose, &footprint, Rgb::car(car));
+        }
+        let writer = match gif.as_mut() {
+            Some(writer) => writer,
+            None => gif.insert(GifWriter::create(
+                &out.join("episode.gif"),
+                canvas.width(),
+                canvas.height(),
+            )?),
+        };
+        writer.add(&canvas, config.decision_period)?;
+    }
+    written.extend(gif.map(|writer| writer.path()));
     Ok(written)
 }
 
