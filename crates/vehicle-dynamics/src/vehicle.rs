@@ -495,12 +495,15 @@ impl<G: Ground> Vehicle<G> {
                     // one kept, which approaches the curve's value from above (the brake is left
                     // out of the prediction: with it, a brake near the grip would predict a lock
                     // that the smaller secant then makes happen).
+                    // The longitudinal damping at tread speed `r·ω`: the secant of the
+                    // longitudinal curve alone (the lateral one does not depend on the spin).
+                    let k_at = |tread_speed: f64| {
+                        let slip = (tread_speed - v_long) / denominator;
+                        load * wp.tire.longitudinal.secant_slope(slip) / denominator
+                    };
                     for _ in 0..SPIN_CORRECTIONS {
                         let (spin, _) = spin_after(k_long);
-                        let predicted =
-                            Slip::from_velocities(v_long, v_lat, wp.radius * spin, v_min);
-                        let (kx, _) = wp.tire.secant_stiffness(predicted, load);
-                        let corrected = kx / denominator;
+                        let corrected = k_at(wp.radius * spin);
                         if corrected >= k_long {
                             break;
                         }
@@ -512,9 +515,7 @@ impl<G: Ground> Vehicle<G> {
                     if t.locked {
                         // A held wheel does not turn: its slip is the sliding slip, whatever
                         // the spin's prediction was, and the curve there bounds the force.
-                        let sliding = Slip::from_velocities(v_long, v_lat, 0.0, v_min);
-                        let (kx, _) = wp.tire.secant_stiffness(sliding, load);
-                        k_long = k_long.min(kx / denominator);
+                        k_long = k_long.min(k_at(0.0));
                         a.syger(h * k_long, &j_long, &j_long, 1.0);
                     } else {
                         spin_free -= brake.copysign(predicted_spin);
