@@ -356,6 +356,23 @@ impl Canvas {
         self.polyline(points, false, 2.0, color);
     }
 
+    /// Several cars in motion: `history` holds every car's pose at successive instants (the cars
+    /// in the same order each time); each car's trail over it and the car at the last instant are
+    /// drawn in its palette colour ([`Rgb::car`]). Nothing is drawn for an empty history.
+    pub fn cars_with_trails(&mut self, history: &[Vec<Pose2>], footprint: &Footprint) {
+        let Some(now) = history.last() else {
+            return;
+        };
+        for (car, pose) in now.iter().enumerate() {
+            let trail: Vec<Point2<f64>> = history
+                .iter()
+                .filter_map(|poses| poses.get(car).map(Pose2::position))
+                .collect();
+            self.trail(&trail, Rgb::car(car));
+            self.car(pose, footprint, Rgb::car(car));
+        }
+    }
+
     /// Wall loops.
     pub fn walls(&mut self, walls: &Walls, color: Rgb) {
         for l in walls.polylines() {

@@ -555,11 +555,7 @@ fn snapshots(
     for (k, fraction) in [0.2, 0.55, 1.0].into_iter().enumerate() {
         let last = ((history.len() - 1) as f64 * fraction).round() as usize;
         let mut canvas = Canvas::for_intersection(env.intersection(), 120.0);
-        for car in 0..history[0].len() {
-            let trail: Vec<_> = history[..=last].iter().map(|p| p[car].position()).collect();
-            canvas.trail(&trail, Rgb::car(car));
-            canvas.car(&history[last][car], &footprint, Rgb::car(car));
-        }
+        canvas.cars_with_trails(&history[..=last], &footprint);
         let t = last as f64 * config.decision_period;
         let corner = canvas.to_world(10, 10);
         // The renderer's font has capitals and digits only.
@@ -575,25 +571,18 @@ fn snapshots(
         )?);
     }
     // The whole episode as an animation, one frame per decision, at half the snapshots' scale.
-    let mut gif: Option<GifWriter> = None;
-    for (last, now) in history.iter().enumerate() {
+    let frame = |last: usize| {
         let mut canvas = Canvas::for_intersection(env.intersection(), 60.0);
-        for (car, pose) in now.iter().enumerate() {
-            let trail: Vec<_> = history[..=last].iter().map(|p| p[car].position()).collect();
-            canvas.trail(&trail, Rgb::car(car));
-            canvas.car(pose, &footprint, Rgb::car(car));
-        }
-        let writer = match gif.as_mut() {
-            Some(writer) => writer,
-            None => gif.insert(GifWriter::create(
-                &out.join("episode.gif"),
-                canvas.width(),
-                canvas.height(),
-            )?),
-        };
-        writer.add(&canvas, config.decision_period)?;
+        canvas.cars_with_trails(&history[..=last], &footprint);
+        canvas
+    };
+    let first = frame(0);
+    let mut gif = GifWriter::create(&out.join("episode.gif"), first.width(), first.height())?;
+    gif.add(&first, config.decision_period)?;
+    for last in 1..history.len() {
+        gif.add(&frame(last), config.decision_period)?;
     }
-    written.extend(gif.map(|writer| writer.path()));
+    written.push(gif.path());
     Ok(written)
 }
 

@@ -900,14 +900,10 @@ fn overtake_snapshots(
     let mut files = Vec::new();
     for (n, &(k, label)) in frames.iter().enumerate() {
         let mut canvas = Canvas::for_track_window(env.track(), lo, hi, 80.0);
-        for car in 0..result.history[k].len() {
-            let trail: Vec<_> = result.history[k.saturating_sub(SNAPSHOT_TRAIL)..=k]
-                .iter()
-                .map(|p| p[car].position())
-                .collect();
-            canvas.trail(&trail, Rgb::car(car));
-            canvas.car(&result.history[k][car], env.footprint(), Rgb::car(car));
-        }
+        canvas.cars_with_trails(
+            &result.history[k.saturating_sub(SNAPSHOT_TRAIL)..=k],
+            env.footprint(),
+        );
         let band = [
             canvas.to_world(0, 0),
             canvas.to_world(canvas.width() - 1, 0),

@@ -1,7 +1,7 @@
 //! The renderer (feature `render`): pictures of Porto and the intersection whose pixels show what
 //! they should.
 
-use av_scenario::{Canvas, Footprint, Intersection, IntersectionConfig, Rgb, Track};
+use av_scenario::{Canvas, Footprint, Intersection, IntersectionConfig, Pose2, Rgb, Track};
 use nalgebra::Point2;
 
 fn pixel_at(canvas: &Canvas, p: Point2<f64>) -> Rgb {
@@ -40,4 +40,36 @@ fn intersection_picture_has_road_and_lines() {
     assert_eq!(canvas.pixel(0, 0), Some(Rgb([120, 170, 100])));
     assert_eq!(pixel_at(&canvas, Point2::new(0.6, -2.0)), Rgb([70, 70, 75]));
     assert_eq!(pixel_at(&canvas, Point2::new(0.0, -2.0)), Rgb::YELLOW);
+}
+
+#[test]
+fn cars_with_trails_draw_each_car_in_its_colour_where_it_was() {
+    let x = Intersection::new(IntersectionConfig::default()).unwrap();
+    let blank = Canvas::for_intersection(&x, 100.0);
+    let mut canvas = blank.clone();
+    canvas.cars_with_trails(&[], &Footprint::nigel());
+    assert_eq!(
+        canvas.pixels(),
+        blank.pixels(),
+        "an empty history draws nothing"
+    );
+    // Two cars driving north on the South arm and west on the East arm, three instants each.
+    let history: Vec<Vec<Pose2>> = (0..3)
+        .map(|k| {
+            let t = 0.5 * f64::from(k);
+            vec![
+                Pose2::new(0.6, -2.0 + t, std::f64::consts::FRAC_PI_2),
+                Pose2::new(2.0 - t, 0.6, std::f64::consts::PI),
+            ]
+        })
+        .collect();
+    canvas.cars_with_trails(&history, &Footprint::nigel());
+    // Each trail passes its car's first position, in the car's colour; each car is drawn where
+    // it is last.
+    assert_eq!(pixel_at(&canvas, Point2::new(0.6, -2.0)), Rgb::car(0));
+    assert_eq!(pixel_at(&canvas, Point2::new(2.0, 0.6)), Rgb::car(1));
+    for now in &history[2] {
+        let body = now.transform_point(Point2::new(0.05, 0.04));
+        assert_ne!(pixel_at(&canvas, body), pixel_at(&blank, body));
+    }
 }
