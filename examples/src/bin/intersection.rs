@@ -423,7 +423,7 @@ fn eval(args: &Args) -> Result<(), CliError> {
             policy.obs_dim(),
         )));
     }
-    let summary = evaluate(&mut policy, &eval_env, copies, episodes, seed, sample)?;
+    let summary = evaluate(&mut policy, &eval_env, copies, episodes, seed, sample)?.to_json();
     av_examples::outln!(
         "{}",
         serde_json::to_string_pretty(&summary).map_err(CliError::new)?
@@ -438,7 +438,7 @@ fn eval(args: &Args) -> Result<(), CliError> {
 }
 
 /// Runs `policy` (greedy, or sampled with `sample`) for `episodes` episodes in `copies` copies of
-/// `env` and summarises them as JSON (the `eval` summary). Multi-agent evaluation runs in rounds:
+/// `env` and summarises them. Multi-agent evaluation runs in rounds:
 /// every copy starts all its cars together and a round ends when each car has finished its first
 /// episode (later episodes of the round are not counted), so the rate at which all cars of a round
 /// arrive is defined.
@@ -449,7 +449,7 @@ fn evaluate(
     episodes: usize,
     seed: u64,
     sample: bool,
-) -> Result<serde_json::Value, CliError> {
+) -> Result<Evaluation, CliError> {
     let mode = env.mode;
     let mut runner = runner(env, copies, 0)?;
     let rounds_mode = mode == IntersectionMode::MultiAgent;
@@ -496,25 +496,60 @@ fn evaluate(
             succeeded.fill(false);
         }
     }
-    let rate = |name: &str| window.mean(name).unwrap_or(0.0);
-    let summary = serde_json::json!({
-        "mode": format!("{mode:?}"),
-        "actions": if sample { "sampled" } else { "greedy" },
-        "episodes": window.episodes,
-        "success_rate": rate("success"),
-        "collision_rate": rate("collision") + rate("road_edge"),
-        "lane_violation_rate": rate("lane_violation"),
-        "timeout_rate": rate("timeout"),
-        "mean_time_to_goal_s": rate("time_to_goal_s"),
-        "mean_return": window.mean_return(),
-        "all_cars_succeed_rate": (rounds_mode && rounds > 0).then(|| all_succeeded as f64 / rounds as f64),
-        "rounds": rounds_mode.then_some(rounds),
-        "success_rate_per_car": per_car
+    Ok(Evaluation {
+        mode,
+        sample,
+        per_car: per_car
             .iter()
             .map(|&(n, k)| if n > 0 { k as f64 / n as f64 } else { 0.0 })
-            .collect::<Vec<_>>(),
-    });
-    Ok(summary)
+            .collect(),
+        all_cars: (rounds_mode && rounds > 0).then(|| all_succeeded as f64 / rounds as f64),
+        rounds: rounds_mode.then_some(rounds),
+        window,
+    })
+}
+
+/// What [`evaluate`] measured.
+struct Evaluation {
+    mode: IntersectionMode,
+    sample: bool,
+    /// The counted episodes.
+    window: EpisodeWindow,
+    /// Success rate of each car (route).
+    per_car: Vec<f64>,
+    /// Multi-agent: the rate at which every car of a round arrives.
+    all_cars: Option<f64>,
+    /// Multi-agent: rounds run.
+    rounds: Option<usize>,
+}
+
+impl Evaluation {
+    fn rate(&self, name: &str) -> f64 {
+        self.window.mean(name).unwrap_or(0.0)
+    }
+
+    /// The worst car's success rate.
+    fn worst_car(&self) -> f64 {
+        self.per_car.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    /// The `eval` summary.
+    fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "mode": format!("{:?}", self.mode),
+            "actions": if self.sample { "sampled" } else { "greedy" },
+            "episodes": self.window.episodes,
+            "success_rate": self.rate("success"),
+            "collision_rate": self.rate("collision") + self.rate("road_edge"),
+            "lane_violation_rate": self.rate("lane_violation"),
+            "timeout_rate": self.rate("timeout"),
+            "mean_time_to_goal_s": self.rate("time_to_goal_s"),
+            "mean_return": self.window.mean_return(),
+            "all_cars_succeed_rate": self.all_cars,
+            "rounds": self.rounds,
+            "success_rate_per_car": self.per_car,
+        })
+    }
 }
 
 /// The paper's Fig. 4: three top-down frames (early, middle, late) of one deployment episode of the
@@ -668,7 +703,7 @@ impl Selection {
             self.next += self.every;
         }
         let mut candidate = policy.clone();
-        let summary = evaluate(
+        let evaluation = evaluate(
             &mut candidate,
             &self.env,
             8,
@@ -676,16 +711,10 @@ impl Selection {
             self.seed,
             false,
         )?;
-        let worst_car = summary["success_rate_per_car"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(serde_json::Value::as_f64)
-            .fold(f64::INFINITY, f64::min);
         let validation = Validation {
             steps,
-            worst_car,
-            mean: summary["success_rate"].as_f64().unwrap_or(0.0),
+            worst_car: evaluation.worst_car(),
+            mean: evaluation.rate("success"),
         };
         self.history.push(validation);
         if self
