@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 use av_marl::{
     Actions, Info, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv,
-    STEER_LEVELS, StepOutput, THROTTLE_LEVELS, TrackSource,
+    STEER_LEVELS, SpeedObservation, StepOutput, THROTTLE_LEVELS, TrackSource,
 };
 use av_ppo::Policy;
 use av_ppo::demo::{DemoRecorder, Demonstrations};
@@ -205,27 +205,24 @@ impl Buffers {
     }
 }
 
-/// The command of `driver` for car `i` of `env`, from its true pose and its measured (encoder)
-/// speed, or with `true_speed` its true forward speed.
+/// The command of `driver` for car `i` of `env`, from its true pose and its speed as `speed` reads
+/// it; returns the speed too (the bang-bang throttle holds the target on it).
 fn pursue<R: Rng + ?Sized>(
     driver: &mut PurePursuit,
     env: &RacingEnv,
     i: usize,
-    true_speed: bool,
+    speed: SpeedObservation,
     rng: Option<&mut R>,
-) -> av_marl::PursuitCommand {
+) -> (av_marl::PursuitCommand, f64) {
     let car = env.cars()[i].car();
     let p = car.pose();
     let pose = Pose2::new(p.x, p.y, p.yaw);
-    let speed = if true_speed {
-        car.state().forward_speed()
-    } else {
-        car.readings().speed
+    let v = car.speed(speed);
+    let command = match rng {
+        Some(rng) => driver.control_noisy(&pose, v, rng),
+        None => driver.control(&pose, v),
     };
-    match rng {
-        Some(rng) => driver.control_noisy(&pose, speed, rng),
-        None => driver.control(&pose, speed),
-    }
+    (command, v)
 }
 
 /// What a demonstration session produced.
@@ -280,9 +277,14 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
             )));
         }
         obs.copy_from_slice(&b.obs[..d]);
-        let speed = env.cars()[0].car().state().forward_speed();
-        let action = pursue(&mut driver, &env, 0, true, Some(&mut *rng))
-            .discretize_on_speed(speed, STEER_DEADBAND);
+        let (command, speed) = pursue(
+            &mut driver,
+            &env,
+            0,
+            SpeedObservation::True,
+            Some(&mut *rng),
+        );
+        let action = command.discretize_on_speed(speed, STEER_DEADBAND);
         let laps_before = env.cars()[0].lap_times().len();
         env.step(Actions::discrete(&action), b.out())
             .map_err(CliError::new)?;
@@ -332,15 +334,9 @@ pub struct Validation {
 }
 
 impl Validation {
-    /// Better first: fewer collisions and missing laps, then a faster best lap.
+    /// Smaller is better: collisions and missing laps, then the best lap.
     pub fn score(&self) -> (usize, f64) {
         (self.collisions + self.missing_laps, self.best_lap_s)
-    }
-
-    /// Whether `self` is at least as good as `other`.
-    pub fn at_least_as_good_as(&self, other: &Validation) -> bool {
-        let (a, b) = (self.score(), other.score());
-        a.0 < b.0 || (a.0 == b.0 && a.1 <= b.1)
     }
 
     /// As JSON.
@@ -555,9 +551,14 @@ pub fn pursuit_baseline(
     env.reset(0, &mut b.obs);
     let mut record = LapRecord::default();
     while env.cars()[0].lap_times().len() < laps && env.time() < max_time {
-        let command = pursue::<rand_chacha::ChaCha8Rng>(&mut driver, &env, 0, discretized, None);
+        let observed = if discretized {
+            SpeedObservation::True
+        } else {
+            SpeedObservation::Encoder
+        };
+        let (command, speed) =
+            pursue::<rand_chacha::ChaCha8Rng>(&mut driver, &env, 0, observed, None);
         if discretized {
-            let speed = env.cars()[0].car().state().forward_speed();
             let action = command.discretize_on_speed(speed, STEER_DEADBAND);
             env.step(Actions::discrete(&action), b.out())
         } else {

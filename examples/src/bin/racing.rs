@@ -651,7 +651,7 @@ impl Selection {
             let validation =
                 validate_alone(track, race, trainer.policy(), car, VALIDATION_LAPS, steps)?;
             self.history[car].push(validation);
-            if self.best[car].is_none_or(|best| validation.at_least_as_good_as(&best)) {
+            if self.best[car].is_none_or(|best| validation.score() <= best.score()) {
                 let path = best_policy_path(dir, car);
                 trainer
                     .policy()
