@@ -133,6 +133,12 @@ fn record_train_race_and_solo_end_to_end() {
     }
     assert_eq!(train["updates_per_car"], 2);
     assert!(train["agent_steps_per_s"].as_f64().unwrap() > 0.0);
+    // The defaults' extensions, recorded in the run's identity for `--resume`.
+    assert_eq!(train["overtake_reward"], 1.0);
+    assert_eq!(train["shuffle_grid"], true);
+    let identity = json_file(&run.join("run.json"));
+    assert_eq!(identity["overtake_reward"], 1.0);
+    assert_eq!(identity["shuffle_grid"], true);
     assert_eq!(json_file(&run.join("train.json")), train);
     for car in 0..2 {
         let policy = Policy::load(run.join(format!("policy_car{car}.json"))).unwrap();
@@ -225,6 +231,29 @@ fn record_train_race_and_solo_end_to_end() {
         assert!(car["vs"].get("best_lap_vs_tuned_baseline").is_some());
     }
 
+    assert_eq!(race["race"]["pole"], "car0");
+    // The reversed grid: car 1 on pole, the same cars listed in car order.
+    let reversed = ok(&racing(&[
+        "race",
+        "--policies",
+        s(&run),
+        "--laps",
+        "1",
+        "--pole",
+        "1",
+        "--out",
+        s(&run),
+    ]));
+    assert_eq!(reversed["race"]["pole"], "car1");
+    for (car, value) in reversed["cars"].as_array().unwrap().iter().enumerate() {
+        assert_eq!(value["car"], car);
+        assert_eq!(value["grid_slot"], 1 - car);
+    }
+    fails_cleanly(&["race", "--pole", "2", "--policies", s(&run)], "`--pole`");
+    fails_cleanly(
+        &["race", "--solo", "--pole", "1", "--policies", s(&run)],
+        "drop `--solo`",
+    );
     fails_cleanly(
         &["race", "--solo", "--snapshots", "--policies", s(&run)],
         "drop `--solo`",

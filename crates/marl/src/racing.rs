@@ -11,7 +11,7 @@ use av_scenario::{
 use av_sensors::{Lidar2d, LidarConfig, RayCast2d, SegmentGrid, SensorError, UpdateClock};
 use av_vehicle_dynamics::Pose2;
 use nalgebra::{Isometry3, Point2, Vector2};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::{
@@ -83,6 +83,7 @@ impl TrackSource {
 /// Reward terms (see [`RacingEnv`] for how they combine).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default))]
 pub struct RacingRewards {
     /// Per checkpoint gate passed (paper: +0.01).
     pub checkpoint: f64,
@@ -94,6 +95,10 @@ pub struct RacingRewards {
     pub collision: f64,
     /// Per m/s of speed on every step without a collision (paper: 0.01·v).
     pub speed: f64,
+    /// Extension: per overtake, paid to the car that moved ahead (the paper has none: 0). Counted
+    /// as the `overtakes` metric is: from behind another car by race distance to ahead of it,
+    /// neither having just restarted. The passed car loses nothing, so defending does not pay.
+    pub overtake: f64,
 }
 
 impl Default for RacingRewards {
@@ -105,6 +110,7 @@ impl Default for RacingRewards {
             best_lap: 0.7,
             collision: -1.0,
             speed: 0.01,
+            overtake: 0.0,
         }
     }
 }
@@ -143,6 +149,11 @@ pub struct RacingConfig {
     pub grid_lateral_offset: f64,
     /// The observed speed (the encoders').
     pub speed_observation: SpeedObservation,
+    /// Extension: draw the cars' grid order at random at every [`ParallelEnv::reset`] and every
+    /// standing start of all the cars (off: car `i` always starts, and restarts, in slot `i`).
+    /// With it on, every policy trains from pole and from behind; without it, the car in slot 0
+    /// never learns to follow or pass.
+    pub shuffle_grid: bool,
 }
 
 impl Default for RacingConfig {
@@ -164,6 +175,7 @@ impl Default for RacingConfig {
             grid_spacing: grid.spacing,
             grid_lateral_offset: grid.lateral_offset,
             speed_observation: SpeedObservation::Encoder,
+            shuffle_grid: false,
         }
     }
 }
@@ -240,6 +252,7 @@ impl RacingConfig {
             ("rewards.best_lap", r.best_lap),
             ("rewards.collision", r.collision),
             ("rewards.speed", r.speed),
+            ("rewards.overtake", r.overtake),
         ] {
             if !value.is_finite() {
                 return bad(field, format!("must be finite, got {value}"));
@@ -314,6 +327,7 @@ struct StepEvents {
     gates: u32,
     laps: u32,
     best_laps: u32,
+    overtakes: u32,
 }
 
 impl RaceCar {
@@ -477,8 +491,10 @@ impl RayCast2d for LidarView<'_> {
 ///
 /// ```text
 /// r_t = 0.01·(gates passed) + 0.1·(laps completed) + 0.7·(new best laps) − 1·[collision]
-///       + 0.01·v_t·[no collision]
+///       + 0.01·v_t·[no collision] + overtake·(overtakes made)
 /// ```
+///
+/// (`overtake` is an extension and 0 by default: the paper pays nothing for passing.)
 ///
 /// All terms that occur in the same step **add**: a step that passes gate A, completes a lap and
 /// sets a best lap earns 0.01 + 0.1 + 0.7 + 0.01·v. The speed term is the "otherwise" of the paper:
@@ -509,7 +525,11 @@ impl RayCast2d for LidarView<'_> {
 /// * **Respawn.** After a collision or a truncation the car restarts at rest in its own start-grid
 ///   slot, behind the line, with a fresh lap counter; if another car's footprint is within 0.8 m of
 ///   that slot, the next slots further back on the grid (same phase shift, alternating sides) are
-///   tried in turn. After a one-lap termination the car is **not** moved: it is on the line, where
+///   tried in turn. With [`RacingConfig::shuffle_grid`] the grid order is drawn again at every
+///   [`ParallelEnv::reset`] and whenever every car restarts in the same step (all truncated at
+///   the time limit, say: a new standing start), and "its own slot" is the one drawn
+///   ([`RacingEnv::grid_slot`]).
+///   After a one-lap termination the car is **not** moved: it is on the line, where
 ///   its next lap starts, and its next episode continues from there (a flying lap).
 ///
 /// # Metrics
@@ -545,7 +565,10 @@ pub struct RacingEnv {
     lidar: Lidar2d,
     spec: EnvSpec,
     cars: Vec<RaceCar>,
+    /// The start-grid slots, pole first.
     slots: Vec<TrackPose>,
+    /// `grid[i]`: car i's slot since the last standing start.
+    grid: Vec<usize>,
     rng: ChaCha8Rng,
     time: f64,
     substeps: usize,
@@ -655,6 +678,7 @@ impl RacingEnv {
             spec,
             cars,
             slots,
+            grid: (0..n).collect(),
             rng: ChaCha8Rng::seed_from_u64(0),
             time: 0.0,
             ahead: vec![false; n * n],
@@ -698,9 +722,18 @@ impl RacingEnv {
         self.time
     }
 
-    /// The start-grid slots, in car order.
+    /// The start-grid slots, pole first.
     pub fn start_slots(&self) -> &[TrackPose] {
         &self.slots
+    }
+
+    /// Car `i`'s start-grid slot (0 = pole) since the last standing start: `i` unless
+    /// [`RacingConfig::shuffle_grid`].
+    ///
+    /// # Panics
+    /// If `i` is not a car index.
+    pub fn grid_slot(&self, i: usize) -> usize {
+        self.grid[i]
     }
 
     /// The footprint every car has.
@@ -802,9 +835,17 @@ impl RacingEnv {
     fn restart_all(&mut self, seed: u64) {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
         self.time = 0.0;
+        // From the identity, so that a reset's order depends on its seed alone.
+        for (car, slot) in self.grid.iter_mut().enumerate() {
+            *slot = car;
+        }
+        if self.config.shuffle_grid {
+            self.shuffle_grid();
+        }
         for i in 0..self.cars.len() {
-            let s = self.config.grid_first_s - i as f64 * self.config.grid_spacing;
-            self.restart_car(i, self.slots[i], 0.0, s);
+            let slot = self.grid[i];
+            let s = self.config.grid_first_s - slot as f64 * self.config.grid_spacing;
+            self.restart_car(i, self.slots[slot], 0.0, s);
             let car = &mut self.cars[i];
             car.lap_times.clear();
             car.last_lap = None;
@@ -815,6 +856,14 @@ impl RacingEnv {
             self.scan(i);
         }
         self.reset_order();
+    }
+
+    /// Draws the grid order again (Fisher–Yates, from the environment's generator).
+    fn shuffle_grid(&mut self) {
+        for i in (1..self.grid.len()).rev() {
+            let j = self.rng.random_range(0..=i);
+            self.grid.swap(i, j);
+        }
     }
 
     /// A fresh episode for car `i` at `pose`, whose arc length (signed, negative behind the line)
@@ -884,6 +933,7 @@ impl RacingEnv {
                 let fresh = self.cars[i].restarted || self.cars[j].restarted;
                 if now && !self.ahead[i * n + j] && !fresh {
                     self.cars[i].episode.overtakes += 1;
+                    self.cars[i].step.overtakes += 1;
                 }
                 self.ahead[i * n + j] = now;
             }
@@ -999,7 +1049,8 @@ impl RacingEnv {
             let speed = car.car.state().forward_speed();
             let mut reward = rewards.checkpoint * f64::from(car.step.gates)
                 + rewards.lap * f64::from(car.step.laps)
-                + rewards.best_lap * f64::from(car.step.best_laps);
+                + rewards.best_lap * f64::from(car.step.best_laps)
+                + rewards.overtake * f64::from(car.step.overtakes);
             if collided {
                 reward += rewards.collision;
             } else {
@@ -1057,6 +1108,10 @@ impl RacingEnv {
                 self.respawn[i] = false;
             }
         }
+        // Every car restarting at once is a new standing start: a new grid order.
+        if self.config.shuffle_grid && self.respawn.iter().all(|&r| r) {
+            self.shuffle_grid();
+        }
         for i in 0..n {
             if self.respawn[i] {
                 let (pose, s) = self.respawn_slot(i);
@@ -1104,17 +1159,23 @@ impl RacingEnv {
         self.track.clearance(b.center) > b.bounding_radius() + margin
     }
 
-    /// The first grid slot, from car `i`'s own backwards, that no other car is near.
+    /// The first grid slot, from car `i`'s own backwards, that no other car is near. Cars that
+    /// restart in this step after car `i` do not count: they are about to move.
     fn respawn_slot(&self, i: usize) -> (TrackPose, f64) {
         let n = self.cars.len();
+        let own = self.grid[i];
         let grid = self.config.start_grid();
         let centerline = self.track.centerline();
         let clear = |pose: &TrackPose| {
             let b = CarBox::of(&self.footprint, pose);
-            (0..n).all(|j| j == i || (self.boxes[j].center - b.center).norm() > RESPAWN_CLEARANCE)
+            (0..n).all(|j| {
+                j == i
+                    || (self.respawn[j] && j > i)
+                    || (self.boxes[j].center - b.center).norm() > RESPAWN_CLEARANCE
+            })
         };
         for k in 0..(2 * n + 4) {
-            let slot = i + k * n.max(2);
+            let slot = own + k * n.max(2);
             let s = grid.first_s - slot as f64 * grid.spacing;
             let d = if slot.is_multiple_of(2) {
                 grid.lateral_offset
@@ -1122,7 +1183,7 @@ impl RacingEnv {
                 -grid.lateral_offset
             };
             let pose = if k == 0 {
-                self.slots[i]
+                self.slots[own]
             } else {
                 centerline.pose_at(s, d)
             };
@@ -1130,7 +1191,7 @@ impl RacingEnv {
                 return (pose, s);
             }
         }
-        (self.slots[i], grid.first_s - i as f64 * grid.spacing)
+        (self.slots[own], grid.first_s - own as f64 * grid.spacing)
     }
 }
 

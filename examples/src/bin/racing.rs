@@ -6,27 +6,30 @@
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                     [--demos DIR] [--envs M] [--threads T] [--collision-penalty P]
 //!                     [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
-//!                     [--resume]
+//!                     [--overtake-reward R] [--fixed-grid] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
-//!                     [--sample] [--snapshots] [--final]
+//!                     [--sample] [--snapshots] [--final] [--pole C]
 //! ```
 //!
 //! `record-demos` drives each car alone (a single-car session in its own grid slot) for 5 laps with
 //! the scripted pure-pursuit driver, with steer noise, a deliberately sub-optimal line and a
-//! cautious speed profile, in the racing action space (bang-bang throttle on the speed), and saves `demos_car0.json`, `demos_car1.json`
-//! in av-ppo's demonstration format. The original recorded 5 laps of **manual** driving per car; the
+//! cautious speed profile, in the racing action space (bang-bang throttle on the speed), and saves
+//! `demos_car0.json`, `demos_car1.json` in av-ppo's demonstration format. The original recorded 5 laps of **manual** driving per car; the
 //! noisy scripted driver stands in for the human here.
 //!
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
 //! epochs, 3 × 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config`
-//! gives an ML-Agents-style TOML or JSON trainer config. Three defaults deviate from the original,
+//! gives an ML-Agents-style TOML or JSON trainer config. Five defaults deviate from the original,
 //! each measured in examples/README.md and one flag away from it: the collision reward is −10
 //! (`--collision-penalty 1` for the paper's −1, see `DEFAULT_COLLISION_PENALTY`), the policies
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
-//! `DEFAULT_SPEED_OBSERVATION`), and behavioural cloning fades out linearly over the run
+//! `DEFAULT_SPEED_OBSERVATION`), behavioural cloning fades out linearly over the run
 //! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
-//! `behavioral_cloning.steps` is kept). Without `--demos` it records the demonstrations first (into
+//! `behavioral_cloning.steps` is kept), a pass pays 1 (`--overtake-reward 0` for none, see
+//! `DEFAULT_OVERTAKE_REWARD`), and the grid order is drawn at random at every standing start, so
+//! that each car trains from pole and from behind (`--fixed-grid` keeps car 0 on pole;
+//! `RacingConfig::shuffle_grid`). Without `--demos` it records the demonstrations first (into
 //! `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
@@ -38,12 +41,15 @@
 //! one with
 //! the fewest collisions and missing laps, then the fastest best lap, is kept as `best_policy_car0.json` /
 //! `best_policy_car1.json`. The default budget is 1M agent-steps per car, the original's
-//! `max_steps` (about 4 minutes on the idle 2-core machine). Ctrl-C saves the checkpoints and
+//! `max_steps` (4 minutes on the idle 2-core machine of the first measurements, 12–13 minutes on
+//! the slower one of the latest; examples/README.md). Ctrl-C saves the checkpoints and
 //! exits cleanly; `--resume` continues from them with the run's own settings.
 //!
 //! `race` loads both policies (the best validated ones when the run kept them, the final ones with
-//! `--final`) and deploys them head to head from the phase-shifted start grid for
-//! K laps (10), greedily or with `--sample` sampling their actions (as ML-Agents' inference does),
+//! `--final`) and deploys them head to head from the phase-shifted start grid for K laps (10),
+//! car C on pole and the other 1 m behind (`--pole`, car 0 by default; `--pole 1` reverses the
+//! grid, so that either car can start behind), greedily or with `--sample` sampling their actions
+//! (as ML-Agents' inference does),
 //! printing a JSON summary (also written to `race.json`): per car laps, lap times, best lap and
 //! collisions (wall, opponent); for the race overtakes, leader changes and the winner; and three
 //! references on the same track (one car, centerline): the pure-pursuit baseline, the baseline
@@ -81,8 +87,9 @@ use serde_json::json;
 const USAGE: &str = "usage:
   racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T]
-                      [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N] [--resume]
-  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--snapshots] [--final]";
+                      [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
+                      [--overtake-reward R] [--fixed-grid] [--resume]
+  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--snapshots] [--final] [--pole C]";
 
 /// Cars in the race (one policy each).
 const CARS: usize = 2;
@@ -99,6 +106,11 @@ const DEFAULT_COLLISION_PENALTY: f64 = 10.0;
 /// (the wheels follow the throttle and slip), not the car's speed, so with the encoders' reading
 /// the policy cannot tell how fast it enters a corner ([`SpeedObservation`]).
 const DEFAULT_SPEED_OBSERVATION: SpeedObservation = SpeedObservation::True;
+
+/// The overtake reward `train` uses unless `--overtake-reward` says otherwise: 1 per pass, paid to
+/// the passing car (the paper pays nothing for passing), about 0.7 s of the speed term at Porto's
+/// pace and a tenth of the collision penalty, so a pass pays only when it is clean.
+const DEFAULT_OVERTAKE_REWARD: f64 = 1.0;
 
 fn main() {
     av_examples::run_cli("racing", USAGE, |command, args| match command {
@@ -305,6 +317,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--speed-observation",
         "--bc-steps",
         "--select-every",
+        "--overtake-reward",
+        "--fixed-grid",
     ])?;
     let resume = args.has("--resume");
     if resume
@@ -315,14 +329,16 @@ fn train(args: &Args) -> Result<(), CliError> {
             "--collision-penalty",
             "--speed-observation",
             "--bc-steps",
+            "--overtake-reward",
+            "--fixed-grid",
         ]
         .iter()
         .any(|f| args.has(f))
     {
         return Err(CliError(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
-             `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation` and \
-             `--bc-steps`"
+             `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
+             `--bc-steps`, `--overtake-reward` and `--fixed-grid`"
                 .into(),
         ));
     }
@@ -361,6 +377,21 @@ fn train(args: &Args) -> Result<(), CliError> {
         )));
     }
     race.rewards.collision = -penalty;
+    // (A run without these keys was trained without them.)
+    let overtake: f64 = match &saved {
+        Some(run) => run["overtake_reward"].as_f64().unwrap_or(0.0),
+        None => args.parsed("--overtake-reward", DEFAULT_OVERTAKE_REWARD)?,
+    };
+    if !(overtake.is_finite() && overtake >= 0.0) {
+        return Err(CliError(format!(
+            "`--overtake-reward` must be a non-negative number, got {overtake}"
+        )));
+    }
+    race.rewards.overtake = overtake;
+    race.shuffle_grid = match &saved {
+        Some(run) => run["shuffle_grid"].as_bool().unwrap_or(false),
+        None => !args.has("--fixed-grid"),
+    };
     race.speed_observation = match &saved {
         Some(run) => run_speed_observation(run),
         None => match args.value("--speed-observation")? {
@@ -382,8 +413,14 @@ fn train(args: &Args) -> Result<(), CliError> {
     });
     // Recorded only when it differs from the paper's, so that runs of the paper's reward keep
     // their identity.
-    if race.rewards != av_marl::RacingRewards::default() {
+    if penalty != paper {
         run["collision_penalty"] = json!(penalty);
+    }
+    if overtake != 0.0 {
+        run["overtake_reward"] = json!(overtake);
+    }
+    if race.shuffle_grid {
+        run["shuffle_grid"] = json!(true);
     }
     if race.speed_observation == SpeedObservation::True {
         run["speed_observation"] = json!("true");
@@ -500,10 +537,11 @@ fn train(args: &Args) -> Result<(), CliError> {
                     last[car] = std::mem::take(&mut windows[car]);
                 }
                 tail.push_str(&format!(
-                    "car{car}: return {:.2} laps {:.2} crash {:.0}% | ",
+                    "car{car}: return {:.2} laps {:.2} crash {:.0}% passes {:.2} | ",
                     last[car].mean_return().unwrap_or(0.0),
                     last[car].mean("laps").unwrap_or(0.0),
                     100.0 * last[car].mean("collision").unwrap_or(0.0),
+                    last[car].mean("overtakes").unwrap_or(0.0),
                 ));
             }
             progress.report(trainers[0].steps(), tail.trim_end_matches(" | "));
@@ -572,6 +610,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         "seed": seed,
         "env_copies": copies,
         "collision_penalty": penalty,
+        "overtake_reward": overtake,
+        "shuffle_grid": race.shuffle_grid,
         "speed_observation": speed_label(race.speed_observation),
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
         "demonstrations": demos_dir.map(|d| d.display().to_string()),
@@ -676,6 +716,7 @@ fn race(args: &Args) -> Result<(), CliError> {
         "--sample",
         "--snapshots",
         "--final",
+        "--pole",
     ])?;
     let (source, track) = track(args)?;
     let laps: usize = args.parsed("--laps", 10)?;
@@ -685,6 +726,18 @@ fn race(args: &Args) -> Result<(), CliError> {
     let seed: u64 = args.parsed("--seed", 1)?;
     let dir = PathBuf::from(args.value("--policies")?.unwrap_or("runs/racing"));
     let solo = args.has("--solo");
+    let pole: usize = args.parsed("--pole", 0)?;
+    if pole >= CARS {
+        return Err(CliError(format!(
+            "`--pole` takes a car, 0 to {}, got {pole}",
+            CARS - 1
+        )));
+    }
+    if solo && args.has("--pole") {
+        return Err(CliError(
+            "`--pole` orders the grid of a head-to-head race: drop `--solo`".into(),
+        ));
+    }
     let snapshots = args.has("--snapshots");
     if solo && snapshots {
         return Err(CliError(
@@ -791,12 +844,15 @@ fn race(args: &Args) -> Result<(), CliError> {
             "baseline": baseline_json,
         })
     } else {
+        // Grid slot k holds car grid[k]: the pole car first, the others in turn.
+        let grid: Vec<usize> = (0..CARS).map(|slot| (pole + slot) % CARS).collect();
+        let mut on_grid: Vec<Policy> = grid.iter().map(|&car| policies[car].clone()).collect();
         let mut env = RacingEnv::with_track(long_race, track.clone()).map_err(CliError::new)?;
-        let result = deploy(&mut env, &mut policies, laps, max_time, seed, options)?;
-        let mut summary = race_json(&result, laps, &ratios, seed, baseline_json)?;
+        let result = deploy(&mut env, &mut on_grid, laps, max_time, seed, options)?;
+        let mut summary = race_json(&result, &grid, laps, &ratios, seed, baseline_json)?;
         summary["actions"] = json!(if options.sample { "sampled" } else { "greedy" });
         if snapshots {
-            summary["snapshots"] = overtake_snapshots(&env, &result, &out)?;
+            summary["snapshots"] = overtake_snapshots(&env, &result, &grid, &out)?;
         }
         summary
     };
@@ -809,21 +865,25 @@ fn race(args: &Args) -> Result<(), CliError> {
     write_json(&out.join(file), &summary)
 }
 
+/// The head-to-head summary of `result`, whose grid slot `k` held car `grid[k]`; cars are listed
+/// by car, not by slot.
 fn race_json(
     result: &RaceResult,
+    grid: &[usize],
     laps: usize,
     ratios: &dyn Fn(&LapRecord) -> serde_json::Value,
     seed: u64,
     baseline: serde_json::Value,
 ) -> Result<serde_json::Value, CliError> {
-    let cars: Vec<serde_json::Value> = result
-        .cars
-        .iter()
-        .enumerate()
-        .map(|(car, record)| {
+    let cars: Vec<serde_json::Value> = (0..grid.len())
+        .map(|car| {
+            let slot = grid.iter().position(|&c| c == car).unwrap_or(car);
+            let record = &result.cars[slot];
             let mut value = record.to_json();
             value["car"] = json!(car);
-            value["overtakes"] = json!(result.overtake_log.iter().filter(|o| o.car == car).count());
+            value["grid_slot"] = json!(slot);
+            value["overtakes"] =
+                json!(result.overtake_log.iter().filter(|o| o.car == slot).count());
             value["vs"] = ratios(record);
             value
         })
@@ -838,7 +898,8 @@ fn race_json(
         "race": {
             "overtakes": result.overtake_log.len(),
             "leader_changes": result.leader_changes,
-            "winner": result.winner().map(|w| format!("car{w}")),
+            "winner": result.winner().map(|slot| format!("car{}", grid[slot])),
+            "pole": format!("car{}", grid[0]),
             "finished": result.finished,
             "time_s": ms(result.time_s),
             "collisions": collisions,
@@ -865,6 +926,7 @@ const SNAPSHOT_TRAIL: usize = 75;
 fn overtake_snapshots(
     env: &RacingEnv,
     result: &RaceResult,
+    grid: &[usize],
     out: &Path,
 ) -> Result<serde_json::Value, CliError> {
     let Some(first) = result.overtake_log.first() else {
@@ -926,8 +988,8 @@ fn overtake_snapshots(
     Ok(json!({
         "files": files,
         "overtake": {
-            "car": format!("car{a}"),
-            "passed": format!("car{b}"),
+            "car": format!("car{}", grid[a]),
+            "passed": format!("car{}", grid[b]),
             "time_s": ms(along as f64 * period),
             "frames_s": frames.iter().map(|&(k, _)| ms(k as f64 * period)).collect::<Vec<_>>(),
             "gaps_m": frames.iter().map(|&(k, _)| ms(d[k][a] - d[k][b])).collect::<Vec<_>>(),

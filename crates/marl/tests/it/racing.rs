@@ -5,8 +5,8 @@ use std::path::Path;
 use std::sync::Arc;
 
 use av_marl::{
-    Actions, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv, StepBuffers,
-    VecRunner,
+    Actions, EpisodeStats, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv,
+    RacingRewards, StepBuffers, VecRunner,
 };
 use av_scenario::{
     CenterlinePoint, LapCounter, OccupancyGrid, Pose2, Track, TrackOptions, gate_name,
@@ -673,14 +673,15 @@ fn noisy_sub_optimal_demonstration_laps_are_slower_but_clean() {
     assert_eq!(actions, again, "same seed, same demonstration");
 }
 
-#[test]
-fn overtakes_and_race_position_are_reported() {
+/// Car 0 passes car 1 on the rectangle's lower straight: car 1 ahead at 1 m/s in the right lane,
+/// car 0 2 m behind at 3 m/s in the left lane; both hold their speed and go straight for 2 s (the
+/// time limit). Returns both cars' episode stats.
+fn overtake_scene(rewards: RacingRewards) -> (EpisodeStats, EpisodeStats) {
     let (mut env, mut b) = scene(RacingConfig {
         time_limit_s: 2.0,
+        rewards,
         ..RacingConfig::default()
     });
-    // Two lanes of the lower straight: car 1 ahead at 1 m/s in the right lane, car 0 2 m behind
-    // at 3 m/s in the left lane; both hold their speed and go straight for 2 s (the time limit).
     env.place_car(1, Pose2::new(10.0, 0.6, 0.0), 1.0, LapCounter::new());
     env.place_car(0, Pose2::new(8.0, 1.4, 0.0), 3.0, LapCounter::new());
     assert_eq!((env.position(0), env.position(1)), (2, 1));
@@ -690,10 +691,15 @@ fn overtakes_and_race_position_are_reported() {
         assert!(!b.terminated[0] && !b.terminated[1]);
     }
     assert!(b.truncated[0] && b.truncated[1]);
-    let (a, c) = (
-        b.infos[0].episode.as_ref().unwrap(),
-        b.infos[1].episode.as_ref().unwrap(),
-    );
+    (
+        b.infos[0].episode.clone().unwrap(),
+        b.infos[1].episode.clone().unwrap(),
+    )
+}
+
+#[test]
+fn overtakes_and_race_position_are_reported() {
+    let (a, c) = overtake_scene(RacingRewards::default());
     assert_eq!(a.metric("overtakes"), Some(1.0));
     assert_eq!(a.metric("position"), Some(1.0));
     assert_eq!(c.metric("overtakes"), Some(0.0));
@@ -737,6 +743,97 @@ fn the_lidar_holds_its_scan_between_40_hz_scans() {
     assert_ne!(b.observations[0], 0.0);
     hold(&mut env, &mut b, 3.0);
     assert_ne!(b.observations[1..28], first[..], "a new scan at t = 0.03 s");
+}
+
+#[test]
+fn the_overtake_reward_pays_the_passing_car_once_per_pass() {
+    let (plain_a, plain_c) = overtake_scene(RacingRewards::default());
+    let rewards = RacingRewards {
+        overtake: 2.5,
+        ..RacingRewards::default()
+    };
+    let (a, c) = overtake_scene(rewards);
+    assert_eq!(a.metric("overtakes"), Some(1.0));
+    assert!(
+        (a.total_reward - plain_a.total_reward - 2.5).abs() < 1e-4,
+        "{} vs {}",
+        a.total_reward,
+        plain_a.total_reward
+    );
+    // The passed car is not penalised.
+    assert_eq!(c.total_reward, plain_c.total_reward);
+}
+
+#[test]
+fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
+    let track = rectangle_track();
+    let shuffled = RacingConfig {
+        shuffle_grid: true,
+        ..RacingConfig::default()
+    };
+    let mut env = RacingEnv::with_track(shuffled, track.clone()).unwrap();
+    let mut fixed = RacingEnv::with_track(RacingConfig::default(), track).unwrap();
+    let mut b = StepBuffers::new(env.spec());
+    let mut on_pole = [0usize; 2];
+    let mut reversed_seed = None;
+    for seed in 0..40 {
+        env.reset(seed, &mut b.observations);
+        fixed.reset(seed, &mut b.observations);
+        assert_eq!((fixed.grid_slot(0), fixed.grid_slot(1)), (0, 1));
+        let grid = [env.grid_slot(0), env.grid_slot(1)];
+        assert!(grid == [0, 1] || grid == [1, 0], "{grid:?}");
+        for (car, &slot) in grid.iter().enumerate() {
+            let (pose, want) = (env.cars()[car].car().pose(), env.start_slots()[slot]);
+            assert!((pose.x - want.x).abs() < 1e-9 && (pose.y - want.y).abs() < 1e-9);
+        }
+        on_pole[grid.iter().position(|&s| s == 0).unwrap()] += 1;
+        if grid == [1, 0] {
+            reversed_seed.get_or_insert(seed);
+        }
+    }
+    // Fair within a wide margin (binomial, n = 40: 20 ± 3.2).
+    assert!(
+        on_pole.iter().all(|&n| (10..=30).contains(&n)),
+        "{on_pole:?}"
+    );
+    // Both cars truncated in the same step: a new standing start, in a new order.
+    let mut short = RacingEnv::with_track(
+        RacingConfig {
+            shuffle_grid: true,
+            time_limit_s: 0.04,
+            ..RacingConfig::default()
+        },
+        rectangle_track(),
+    )
+    .unwrap();
+    short.reset(3, &mut b.observations);
+    let mut orders = std::collections::BTreeSet::new();
+    for _ in 0..40 {
+        short
+            .step_controls(&[[0.0, 0.0], [0.0, 0.0]], b.output())
+            .unwrap();
+        if b.truncated[0] {
+            assert!(b.truncated[1]);
+            let grid = [short.grid_slot(0), short.grid_slot(1)];
+            let (pose, want) = (short.cars()[0].car().pose(), short.start_slots()[grid[0]]);
+            assert!((pose.x - want.x).abs() < 1e-9 && (pose.y - want.y).abs() < 1e-9);
+            orders.insert(grid);
+        }
+    }
+    assert_eq!(orders.len(), 2, "{orders:?}");
+    // Car 0 starts behind, crashes, and restarts in its own (second) slot.
+    env.reset(reversed_seed.unwrap(), &mut b.observations);
+    env.place_car(
+        0,
+        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
+        2.0,
+        LapCounter::new(),
+    );
+    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
+        .unwrap();
+    assert!(b.terminated[0]);
+    let (pose, slot) = (env.cars()[0].car().pose(), env.start_slots()[1]);
+    assert!((pose.x - slot.x).abs() < 1e-9 && (pose.y - slot.y).abs() < 1e-9);
 }
 
 #[test]
