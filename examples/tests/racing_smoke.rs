@@ -133,11 +133,12 @@ fn record_train_race_and_solo_end_to_end() {
     }
     assert_eq!(train["updates_per_car"], 2);
     assert!(train["agent_steps_per_s"].as_f64().unwrap() > 0.0);
-    // The defaults' extensions, recorded in the run's identity for `--resume`.
-    assert_eq!(train["overtake_reward"], 1.0);
+    // The shuffled grid is a default extension, recorded in the run's identity for `--resume`;
+    // the paper's reward pays nothing for passing.
+    assert_eq!(train["overtake_reward"], 0.0);
     assert_eq!(train["shuffle_grid"], true);
     let identity = json_file(&run.join("run.json"));
-    assert_eq!(identity["overtake_reward"], 1.0);
+    assert!(identity.get("overtake_reward").is_none(), "{identity}");
     assert_eq!(identity["shuffle_grid"], true);
     assert_eq!(json_file(&run.join("train.json")), train);
     for car in 0..2 {
@@ -309,6 +310,7 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(&["train", "--stepz", "5"], "unknown option `--stepz`");
     fails_cleanly(&["train", "--steps", "many"], "`--steps` expects a number");
     fails_cleanly(&["race", "--laps", "0"], "at least 1");
+
     fails_cleanly(
         &["record-demos", "--track", "/nonexistent/track"],
         "no such file or folder",
@@ -334,6 +336,10 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--collision-penalty", "-1", "--out", s(&out)],
         "non-negative",
+    );
+    fails_cleanly(
+        &["train", "--overtake-reward", "-1", "--out", s(&out)],
+        "`--overtake-reward` must be a non-negative number",
     );
 
     // A policy of the other study: the intersection's 14 observations and one steer branch.

@@ -20,16 +20,16 @@
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
 //! epochs, 3 × 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config`
-//! gives an ML-Agents-style TOML or JSON trainer config. Five defaults deviate from the original,
+//! gives an ML-Agents-style TOML or JSON trainer config. Four defaults deviate from the original,
 //! each measured in examples/README.md and one flag away from it: the collision reward is −10
 //! (`--collision-penalty 1` for the paper's −1, see `DEFAULT_COLLISION_PENALTY`), the policies
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
 //! `DEFAULT_SPEED_OBSERVATION`), behavioural cloning fades out linearly over the run
 //! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
-//! `behavioral_cloning.steps` is kept), a pass pays 1 (`--overtake-reward 0` for none, see
-//! `DEFAULT_OVERTAKE_REWARD`), and the grid order is drawn at random at every standing start, so
-//! that each car trains from pole and from behind (`--fixed-grid` keeps car 0 on pole;
-//! `RacingConfig::shuffle_grid`). Without `--demos` it records the demonstrations first (into
+//! `behavioral_cloning.steps` is kept), and the grid order is drawn at random at every standing
+//! start, so that each car trains from pole and from behind (`--fixed-grid` keeps car 0 on pole;
+//! `RacingConfig::shuffle_grid`). `--overtake-reward R` pays R per pass to the passing car (none
+//! by default, as in the paper; see `DEFAULT_OVERTAKE_REWARD`). Without `--demos` it records the demonstrations first (into
 //! `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
@@ -107,10 +107,12 @@ const DEFAULT_COLLISION_PENALTY: f64 = 10.0;
 /// the policy cannot tell how fast it enters a corner ([`SpeedObservation`]).
 const DEFAULT_SPEED_OBSERVATION: SpeedObservation = SpeedObservation::True;
 
-/// The overtake reward `train` uses unless `--overtake-reward` says otherwise: 1 per pass, paid to
-/// the passing car (the paper pays nothing for passing), about 0.7 s of the speed term at Porto's
-/// pace and a tenth of the collision penalty, so a pass pays only when it is clean.
-const DEFAULT_OVERTAKE_REWARD: f64 = 1.0;
+/// The overtake reward `train` uses unless `--overtake-reward` says otherwise: none, as in the
+/// paper. Measured with 1 per pass (about 0.7 s of the speed term at Porto's pace, a tenth of the
+/// collision penalty): the cars passed more often in sampled races but crashed more in traffic,
+/// and on seed 3 a greedy pass ended in a contact at gate G after every restart
+/// (examples/README.md).
+const DEFAULT_OVERTAKE_REWARD: f64 = 0.0;
 
 fn main() {
     av_examples::run_cli("racing", USAGE, |command, args| match command {
