@@ -133,13 +133,12 @@ fn record_train_race_and_solo_end_to_end() {
     }
     assert_eq!(train["updates_per_car"], 2);
     assert!(train["agent_steps_per_s"].as_f64().unwrap() > 0.0);
-    // The shuffled grid is a default extension, recorded in the run's identity for `--resume`;
-    // the paper's reward pays nothing for passing.
+    // The measured extensions are off by default and stay out of the run's identity.
     assert_eq!(train["overtake_reward"], 0.0);
-    assert_eq!(train["shuffle_grid"], true);
+    assert_eq!(train["shuffle_grid"], false);
     let identity = json_file(&run.join("run.json"));
     assert!(identity.get("overtake_reward").is_none(), "{identity}");
-    assert_eq!(identity["shuffle_grid"], true);
+    assert!(identity.get("shuffle_grid").is_none(), "{identity}");
     assert_eq!(json_file(&run.join("train.json")), train);
     for car in 0..2 {
         let policy = Policy::load(run.join(format!("policy_car{car}.json"))).unwrap();
@@ -290,10 +289,18 @@ fn train_records_its_own_demonstrations() {
         "1024",
         "--envs",
         "1",
+        "--shuffle-grid",
+        "--overtake-reward",
+        "0.5",
         "--out",
         s(&dir),
     ]));
     assert_eq!(train["updates_per_car"], 1);
+    assert_eq!(train["shuffle_grid"], true);
+    assert_eq!(train["overtake_reward"], 0.5);
+    let identity = json_file(&dir.join("run.json"));
+    assert_eq!(identity["shuffle_grid"], true);
+    assert_eq!(identity["overtake_reward"], 0.5);
     for car in 0..2 {
         let d = Demonstrations::load(dir.join(format!("demos/demos_car{car}.json"))).unwrap();
         // Five laps of about 11.5 s at 50 decisions per second.

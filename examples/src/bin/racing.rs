@@ -6,7 +6,7 @@
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                     [--demos DIR] [--envs M] [--threads T] [--collision-penalty P]
 //!                     [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
-//!                     [--overtake-reward R] [--fixed-grid] [--resume]
+//!                     [--overtake-reward R] [--shuffle-grid] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //!                     [--sample] [--snapshots] [--final] [--pole C]
 //! ```
@@ -20,16 +20,16 @@
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
 //! epochs, 3 × 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config`
-//! gives an ML-Agents-style TOML or JSON trainer config. Four defaults deviate from the original,
+//! gives an ML-Agents-style TOML or JSON trainer config. Three defaults deviate from the original,
 //! each measured in examples/README.md and one flag away from it: the collision reward is −10
 //! (`--collision-penalty 1` for the paper's −1, see `DEFAULT_COLLISION_PENALTY`), the policies
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
 //! `DEFAULT_SPEED_OBSERVATION`), behavioural cloning fades out linearly over the run
 //! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
-//! `behavioral_cloning.steps` is kept), and the grid order is drawn at random at every standing
-//! start, so that each car trains from pole and from behind (`--fixed-grid` keeps car 0 on pole;
-//! `RacingConfig::shuffle_grid`). `--overtake-reward R` pays R per pass to the passing car (none
-//! by default, as in the paper; see `DEFAULT_OVERTAKE_REWARD`). Without `--demos` it records the demonstrations first (into
+//! `behavioral_cloning.steps` is kept). Two extensions were measured and are off by default:
+//! `--shuffle-grid` draws the grid order at random at every standing start, so that each car
+//! trains from pole and from behind (`RacingConfig::shuffle_grid`), and `--overtake-reward R` pays
+//! R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`). Without `--demos` it records the demonstrations first (into
 //! `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
@@ -88,7 +88,7 @@ const USAGE: &str = "usage:
   racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
-                      [--overtake-reward R] [--fixed-grid] [--resume]
+                      [--overtake-reward R] [--shuffle-grid] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--snapshots] [--final] [--pole C]";
 
 /// Cars in the race (one policy each).
@@ -320,7 +320,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--bc-steps",
         "--select-every",
         "--overtake-reward",
-        "--fixed-grid",
+        "--shuffle-grid",
     ])?;
     let resume = args.has("--resume");
     if resume
@@ -332,7 +332,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             "--speed-observation",
             "--bc-steps",
             "--overtake-reward",
-            "--fixed-grid",
+            "--shuffle-grid",
         ]
         .iter()
         .any(|f| args.has(f))
@@ -340,7 +340,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         return Err(CliError(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
-             `--bc-steps`, `--overtake-reward` and `--fixed-grid`"
+             `--bc-steps`, `--overtake-reward` and `--shuffle-grid`"
                 .into(),
         ));
     }
@@ -392,7 +392,7 @@ fn train(args: &Args) -> Result<(), CliError> {
     race.rewards.overtake = overtake;
     race.shuffle_grid = match &saved {
         Some(run) => run["shuffle_grid"].as_bool().unwrap_or(false),
-        None => !args.has("--fixed-grid"),
+        None => args.has("--shuffle-grid"),
     };
     race.speed_observation = match &saved {
         Some(run) => run_speed_observation(run),
