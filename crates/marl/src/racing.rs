@@ -115,9 +115,11 @@ impl Default for RacingRewards {
     }
 }
 
-/// Configuration of a [`RacingEnv`].
+/// Configuration of a [`RacingEnv`]; a serialized configuration may leave out any field (the
+/// default's is taken).
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default))]
 pub struct RacingConfig {
     /// The track (Porto by default).
     pub track: TrackSource,
@@ -151,8 +153,8 @@ pub struct RacingConfig {
     pub speed_observation: SpeedObservation,
     /// Extension: draw the cars' grid order at random at every [`ParallelEnv::reset`] and every
     /// standing start of all the cars (off: car `i` always starts, and restarts, in slot `i`).
-    /// With it on, every policy trains from pole and from behind; without it, the car in slot 0
-    /// never learns to follow or pass.
+    /// With it on, every policy trains from pole and from behind; without it, car 0 starts every
+    /// standing start on pole and is behind another car only after its own restarts.
     pub shuffle_grid: bool,
 }
 

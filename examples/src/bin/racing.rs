@@ -79,7 +79,7 @@ use av_marl::{
 };
 use av_ppo::demo::Demonstrations;
 use av_ppo::{Policy, PpoConfig, Trainer, UpdateMetrics};
-use av_scenario::{Canvas, Rgb, Track};
+use av_scenario::{Canvas, Pose2, Rgb, Track};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
@@ -961,11 +961,20 @@ fn overtake_snapshots(
     // 2 m round the cars, and 0.5 m more at the top for the label.
     (lo.x, lo.y, hi.x, hi.y) = (lo.x - 2.0, lo.y - 2.0, hi.x + 2.0, hi.y + 2.5);
     let period = env.config().decision_period;
+    // Drawn in car order, so that each car keeps its colour whichever slot it started in.
+    let slot_of: Vec<usize> = (0..grid.len())
+        .map(|car| grid.iter().position(|&c| c == car).unwrap_or(car))
+        .collect();
+    let by_car = |rows: &[Vec<Pose2>]| -> Vec<Vec<Pose2>> {
+        rows.iter()
+            .map(|row| slot_of.iter().map(|&slot| row[slot]).collect())
+            .collect()
+    };
     let mut files = Vec::new();
     for (n, &(k, label)) in frames.iter().enumerate() {
         let mut canvas = Canvas::for_track_window(env.track(), lo, hi, 80.0);
         canvas.cars_with_trails(
-            &result.history[k.saturating_sub(SNAPSHOT_TRAIL)..=k],
+            &by_car(&result.history[k.saturating_sub(SNAPSHOT_TRAIL)..=k]),
             env.footprint(),
         );
         let band = [
