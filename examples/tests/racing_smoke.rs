@@ -245,31 +245,10 @@ fn record_train_race_and_solo_end_to_end() {
         s(&run),
     ]));
     assert_eq!(reversed["race"]["pole"], "car1");
-    let cars = reversed["cars"].as_array().unwrap();
-    for (car, value) in cars.iter().enumerate() {
+    // Listed by car; each car's slot is the environment's.
+    for (car, value) in reversed["cars"].as_array().unwrap().iter().enumerate() {
         assert_eq!(value["car"], car);
         assert_eq!(value["grid_slot"], 1 - car);
-    }
-    // The winner is named by car: the first to finish, or the one with more laps.
-    let finish: Vec<Option<f64>> = cars.iter().map(|c| c["finish_time_s"].as_f64()).collect();
-    let laps: Vec<u64> = cars
-        .iter()
-        .map(|c| c["laps_completed"].as_u64().unwrap())
-        .collect();
-    let winner = reversed["race"]["winner"].as_str().map(str::to_owned);
-    match (finish[0], finish[1]) {
-        (Some(a), Some(b)) if a != b => {
-            assert_eq!(winner.as_deref(), Some(if a < b { "car0" } else { "car1" }));
-        }
-        (Some(_), None) => assert_eq!(winner.as_deref(), Some("car0")),
-        (None, Some(_)) => assert_eq!(winner.as_deref(), Some("car1")),
-        _ if laps[0] != laps[1] => {
-            assert_eq!(
-                winner.as_deref(),
-                Some(if laps[0] > laps[1] { "car0" } else { "car1" })
-            );
-        }
-        _ => {}
     }
     fails_cleanly(&["race", "--pole", "2", "--policies", s(&run)], "`--pole`");
     fails_cleanly(

@@ -156,6 +156,9 @@ pub struct RacingConfig {
     /// With it on, every policy trains from pole and from behind; without it, car 0 starts every
     /// standing start on pole and is behind another car only after its own restarts.
     pub shuffle_grid: bool,
+    /// The car that starts on pole (0); the others follow in turn (car `pole + k` in slot `k`).
+    /// Ignored with `shuffle_grid`.
+    pub pole: usize,
 }
 
 impl Default for RacingConfig {
@@ -178,6 +181,7 @@ impl Default for RacingConfig {
             grid_lateral_offset: grid.lateral_offset,
             speed_observation: SpeedObservation::Encoder,
             shuffle_grid: false,
+            pole: 0,
         }
     }
 }
@@ -228,6 +232,12 @@ impl RacingConfig {
                     "{} s is not a whole number of physics steps of {} s",
                     self.decision_period, self.physics_dt
                 ),
+            );
+        }
+        if self.pole >= self.cars {
+            return bad(
+                "pole",
+                format!("a car index below {}, got {}", self.cars, self.pole),
             );
         }
         if self.lidar_beams == 0 {
@@ -729,8 +739,8 @@ impl RacingEnv {
         &self.slots
     }
 
-    /// Car `i`'s start-grid slot (0 = pole) since the last standing start: `i` unless
-    /// [`RacingConfig::shuffle_grid`].
+    /// Car `i`'s start-grid slot (0 = pole) since the last standing start: `i` with the default
+    /// [`RacingConfig::pole`], unless [`RacingConfig::shuffle_grid`].
     ///
     /// # Panics
     /// If `i` is not a car index.
@@ -837,9 +847,10 @@ impl RacingEnv {
     fn restart_all(&mut self, seed: u64) {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
         self.time = 0.0;
-        // From the identity, so that a reset's order depends on its seed alone.
+        // From the configured order, so that a reset's order depends on its seed alone.
+        let n = self.grid.len();
         for (car, slot) in self.grid.iter_mut().enumerate() {
-            *slot = car;
+            *slot = (car + n - self.config.pole) % n;
         }
         if self.config.shuffle_grid {
             self.shuffle_grid();

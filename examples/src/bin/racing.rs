@@ -14,8 +14,8 @@
 //! `record-demos` drives each car alone (a single-car session in its own grid slot) for 5 laps with
 //! the scripted pure-pursuit driver, with steer noise, a deliberately sub-optimal line and a
 //! cautious speed profile, in the racing action space (bang-bang throttle on the speed), and saves
-//! `demos_car0.json`, `demos_car1.json` in av-ppo's demonstration format. The original recorded 5 laps of **manual** driving per car; the
-//! noisy scripted driver stands in for the human here.
+//! `demos_car0.json`, `demos_car1.json` in av-ppo's demonstration format. The original recorded 5
+//! laps of **manual** driving per car; the noisy scripted driver stands in for the human here.
 //!
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
@@ -29,8 +29,8 @@
 //! `behavioral_cloning.steps` is kept). Two extensions were measured and are off by default:
 //! `--shuffle-grid` draws the grid order at random at every standing start, so that each car
 //! trains from pole and from behind (`RacingConfig::shuffle_grid`), and `--overtake-reward R` pays
-//! R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`). Without `--demos` it records the demonstrations first (into
-//! `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
+//! R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`). Without `--demos` it records the
+//! demonstrations first (into `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
 //! `training.png` (the charts of the paper's Fig. 5 for both cars), `run.json` (the run's identity:
@@ -47,8 +47,8 @@
 //!
 //! `race` loads both policies (the best validated ones when the run kept them, the final ones with
 //! `--final`) and deploys them head to head from the phase-shifted start grid for K laps (10),
-//! car C on pole and the other 1 m behind (`--pole`, car 0 by default; `--pole 1` reverses the
-//! grid, so that either car can start behind), greedily or with `--sample` sampling their actions
+//! car C on pole and the other 1 m behind (`--pole`, car 0 by default, `RacingConfig::pole`;
+//! `--pole 1` reverses the grid, so that either car can start behind), greedily or with `--sample` sampling their actions
 //! (as ML-Agents' inference does),
 //! printing a JSON summary (also written to `race.json`): per car laps, lap times, best lap and
 //! collisions (wall, opponent); for the race overtakes, leader changes and the winner; and three
@@ -79,7 +79,7 @@ use av_marl::{
 };
 use av_ppo::demo::Demonstrations;
 use av_ppo::{Policy, PpoConfig, Trainer, UpdateMetrics};
-use av_scenario::{Canvas, Pose2, Rgb, Track};
+use av_scenario::{Canvas, Rgb, Track};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
@@ -758,6 +758,7 @@ fn race(args: &Args) -> Result<(), CliError> {
     let max_time = 60.0 * laps as f64;
     let long_race = RacingConfig {
         time_limit_s: max_time + 10.0,
+        pole,
         ..race.clone()
     };
     let probe = RacingEnv::with_track(long_race.clone(), track.clone()).map_err(CliError::new)?;
@@ -846,15 +847,12 @@ fn race(args: &Args) -> Result<(), CliError> {
             "baseline": baseline_json,
         })
     } else {
-        // Grid slot k holds car grid[k]: the pole car first, the others in turn.
-        let grid: Vec<usize> = (0..CARS).map(|slot| (pole + slot) % CARS).collect();
-        let mut on_grid: Vec<Policy> = grid.iter().map(|&car| policies[car].clone()).collect();
         let mut env = RacingEnv::with_track(long_race, track.clone()).map_err(CliError::new)?;
-        let result = deploy(&mut env, &mut on_grid, laps, max_time, seed, options)?;
-        let mut summary = race_json(&result, &grid, laps, &ratios, seed, baseline_json)?;
+        let result = deploy(&mut env, &mut policies, laps, max_time, seed, options)?;
+        let mut summary = race_json(&env, &result, laps, &ratios, seed, baseline_json)?;
         summary["actions"] = json!(if options.sample { "sampled" } else { "greedy" });
         if snapshots {
-            summary["snapshots"] = overtake_snapshots(&env, &result, &grid, &out)?;
+            summary["snapshots"] = overtake_snapshots(&env, &result, &out)?;
         }
         summary
     };
@@ -867,25 +865,24 @@ fn race(args: &Args) -> Result<(), CliError> {
     write_json(&out.join(file), &summary)
 }
 
-/// The head-to-head summary of `result`, whose grid slot `k` held car `grid[k]`; cars are listed
-/// by car, not by slot.
+/// The head-to-head summary of `result`, raced in `env`.
 fn race_json(
+    env: &RacingEnv,
     result: &RaceResult,
-    grid: &[usize],
     laps: usize,
     ratios: &dyn Fn(&LapRecord) -> serde_json::Value,
     seed: u64,
     baseline: serde_json::Value,
 ) -> Result<serde_json::Value, CliError> {
-    let cars: Vec<serde_json::Value> = (0..grid.len())
-        .map(|car| {
-            let slot = grid.iter().position(|&c| c == car).unwrap_or(car);
-            let record = &result.cars[slot];
+    let cars: Vec<serde_json::Value> = result
+        .cars
+        .iter()
+        .enumerate()
+        .map(|(car, record)| {
             let mut value = record.to_json();
             value["car"] = json!(car);
-            value["grid_slot"] = json!(slot);
-            value["overtakes"] =
-                json!(result.overtake_log.iter().filter(|o| o.car == slot).count());
+            value["grid_slot"] = json!(env.grid_slot(car));
+            value["overtakes"] = json!(result.overtake_log.iter().filter(|o| o.car == car).count());
             value["vs"] = ratios(record);
             value
         })
@@ -900,8 +897,8 @@ fn race_json(
         "race": {
             "overtakes": result.overtake_log.len(),
             "leader_changes": result.leader_changes,
-            "winner": result.winner().map(|slot| format!("car{}", grid[slot])),
-            "pole": format!("car{}", grid[0]),
+            "winner": result.winner().map(|w| format!("car{w}")),
+            "pole": format!("car{}", env.config().pole),
             "finished": result.finished,
             "time_s": ms(result.time_s),
             "collisions": collisions,
@@ -928,7 +925,6 @@ const SNAPSHOT_TRAIL: usize = 75;
 fn overtake_snapshots(
     env: &RacingEnv,
     result: &RaceResult,
-    grid: &[usize],
     out: &Path,
 ) -> Result<serde_json::Value, CliError> {
     let Some(first) = result.overtake_log.first() else {
@@ -961,20 +957,11 @@ fn overtake_snapshots(
     // 2 m round the cars, and 0.5 m more at the top for the label.
     (lo.x, lo.y, hi.x, hi.y) = (lo.x - 2.0, lo.y - 2.0, hi.x + 2.0, hi.y + 2.5);
     let period = env.config().decision_period;
-    // Drawn in car order, so that each car keeps its colour whichever slot it started in.
-    let slot_of: Vec<usize> = (0..grid.len())
-        .map(|car| grid.iter().position(|&c| c == car).unwrap_or(car))
-        .collect();
-    let by_car = |rows: &[Vec<Pose2>]| -> Vec<Vec<Pose2>> {
-        rows.iter()
-            .map(|row| slot_of.iter().map(|&slot| row[slot]).collect())
-            .collect()
-    };
     let mut files = Vec::new();
     for (n, &(k, label)) in frames.iter().enumerate() {
         let mut canvas = Canvas::for_track_window(env.track(), lo, hi, 80.0);
         canvas.cars_with_trails(
-            &by_car(&result.history[k.saturating_sub(SNAPSHOT_TRAIL)..=k]),
+            &result.history[k.saturating_sub(SNAPSHOT_TRAIL)..=k],
             env.footprint(),
         );
         let band = [
@@ -999,8 +986,8 @@ fn overtake_snapshots(
     Ok(json!({
         "files": files,
         "overtake": {
-            "car": format!("car{}", grid[a]),
-            "passed": format!("car{}", grid[b]),
+            "car": format!("car{a}"),
+            "passed": format!("car{b}"),
             "time_s": ms(along as f64 * period),
             "frames_s": frames.iter().map(|&(k, _)| ms(k as f64 * period)).collect::<Vec<_>>(),
             "gaps_m": frames.iter().map(|&(k, _)| ms(d[k][a] - d[k][b])).collect::<Vec<_>>(),

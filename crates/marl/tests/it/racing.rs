@@ -783,8 +783,7 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
         let grid = [env.grid_slot(0), env.grid_slot(1)];
         assert!(grid == [0, 1] || grid == [1, 0], "{grid:?}");
         for (car, &slot) in grid.iter().enumerate() {
-            let (pose, want) = (env.cars()[car].car().pose(), env.start_slots()[slot]);
-            assert!((pose.x - want.x).abs() < 1e-9 && (pose.y - want.y).abs() < 1e-9);
+            assert!(in_slot(&env, car, slot));
         }
         on_pole[grid.iter().position(|&s| s == 0).unwrap()] += 1;
         if grid == [1, 0] {
@@ -815,8 +814,7 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
         if b.truncated[0] {
             assert!(b.truncated[1]);
             let grid = [short.grid_slot(0), short.grid_slot(1)];
-            let (pose, want) = (short.cars()[0].car().pose(), short.start_slots()[grid[0]]);
-            assert!((pose.x - want.x).abs() < 1e-9 && (pose.y - want.y).abs() < 1e-9);
+            assert!(in_slot(&short, 0, grid[0]));
             orders.insert(grid);
         }
     }
@@ -832,8 +830,38 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
     env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
         .unwrap();
     assert!(b.terminated[0]);
-    let (pose, slot) = (env.cars()[0].car().pose(), env.start_slots()[1]);
-    assert!((pose.x - slot.x).abs() < 1e-9 && (pose.y - slot.y).abs() < 1e-9);
+    assert!(in_slot(&env, 0, 1));
+}
+
+/// Whether car `car` stands exactly in grid slot `slot`.
+fn in_slot(env: &RacingEnv, car: usize, slot: usize) -> bool {
+    let (pose, want) = (env.cars()[car].car().pose(), env.start_slots()[slot]);
+    (pose.x - want.x).abs() < 1e-9 && (pose.y - want.y).abs() < 1e-9
+}
+
+#[test]
+fn the_pole_car_starts_in_slot_0_and_restarts_in_its_own_slot() {
+    let config = RacingConfig {
+        pole: 1,
+        ..RacingConfig::default()
+    };
+    let mut env = RacingEnv::with_track(config.clone(), rectangle_track()).unwrap();
+    let mut b = StepBuffers::new(env.spec());
+    env.reset(5, &mut b.observations);
+    assert_eq!((env.grid_slot(0), env.grid_slot(1)), (1, 0));
+    assert!(in_slot(&env, 1, 0) && in_slot(&env, 0, 1));
+    assert_eq!((env.position(0), env.position(1)), (2, 1));
+    env.place_car(
+        0,
+        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
+        2.0,
+        LapCounter::new(),
+    );
+    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
+        .unwrap();
+    assert!(b.terminated[0] && in_slot(&env, 0, 1));
+    let bad = RacingConfig { pole: 2, ..config };
+    assert!(RacingEnv::with_track(bad, rectangle_track()).is_err());
 }
 
 #[test]
