@@ -821,6 +821,13 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
     assert_eq!(orders.len(), 2, "{orders:?}");
     // Car 0 starts behind, crashes, and restarts in its own (second) slot.
     env.reset(reversed_seed.unwrap(), &mut b.observations);
+    drive_car_0_into_the_lower_wall(&mut env, &mut b);
+    assert!(b.terminated[0]);
+    assert!(in_slot(&env, 0, 1));
+}
+
+/// Sends car 0 at 2 m/s into the rectangle's lower wall for one decision (car 1 still).
+fn drive_car_0_into_the_lower_wall(env: &mut RacingEnv, b: &mut StepBuffers) {
     env.place_car(
         0,
         Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
@@ -829,8 +836,6 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
     );
     env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
         .unwrap();
-    assert!(b.terminated[0]);
-    assert!(in_slot(&env, 0, 1));
 }
 
 /// Whether car `car` stands exactly in grid slot `slot`.
@@ -851,14 +856,7 @@ fn the_pole_car_starts_in_slot_0_and_restarts_in_its_own_slot() {
     assert_eq!((env.grid_slot(0), env.grid_slot(1)), (1, 0));
     assert!(in_slot(&env, 1, 0) && in_slot(&env, 0, 1));
     assert_eq!((env.position(0), env.position(1)), (2, 1));
-    env.place_car(
-        0,
-        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
-        2.0,
-        LapCounter::new(),
-    );
-    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
-        .unwrap();
+    drive_car_0_into_the_lower_wall(&mut env, &mut b);
     assert!(b.terminated[0] && in_slot(&env, 0, 1));
     let bad = RacingConfig { pole: 2, ..config };
     assert!(RacingEnv::with_track(bad, rectangle_track()).is_err());
@@ -869,14 +867,7 @@ fn a_restarted_car_avoids_a_car_sitting_in_its_slot() {
     let (mut env, mut b) = scene(RacingConfig::default());
     let slot = env.start_slots()[0];
     env.place_car(1, slot, 0.0, LapCounter::new());
-    env.place_car(
-        0,
-        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
-        2.0,
-        LapCounter::new(),
-    );
-    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
-        .unwrap();
+    drive_car_0_into_the_lower_wall(&mut env, &mut b);
     assert!(b.terminated[0] && !b.terminated[1]);
     let (p0, p1) = (env.cars()[0].car().pose(), env.cars()[1].car().pose());
     let gap = ((p0.x - p1.x).powi(2) + (p0.y - p1.y).powi(2)).sqrt();
