@@ -245,7 +245,7 @@ impl Curiosity {
                 sc.d_enc[(n + i) * e + j] += d_inv_in[i * 2 * e + e + j];
             }
         }
-        self.encoder.backward(&sc.d_enc);
+        self.encoder.backward_params_only(&sc.d_enc);
         stats
     }
 

@@ -206,7 +206,7 @@ impl Gail {
             stats.expert_estimate += sigmoid(zi) * inv;
             *u = (sigmoid(zi) - 1.0) * inv;
         }
-        self.disc.backward(&sc.up);
+        self.disc.backward_params_only(&sc.up);
         // −mean ln(1 − σ(z_π)): ∂/∂z = σ(z).
         let z = self.disc.forward(policy, n);
         for (u, &zi) in sc.up.iter_mut().zip(z) {
@@ -214,7 +214,7 @@ impl Gail {
             stats.policy_estimate += sigmoid(zi) * inv;
             *u = sigmoid(zi) * inv;
         }
-        self.disc.backward(&sc.up);
+        self.disc.backward_params_only(&sc.up);
         if weight > 0.0 {
             // P = w·mean (n_i − 1)², n_i = √(‖g_i‖² + 1e-7) as ML-Agents' safe norm.
             sc.shifted.resize(n * w, 0.0);
@@ -249,7 +249,7 @@ impl Gail {
                     let s = sigmoid(z[i]);
                     sc.up[i] = sign * sc.coef[i] * s * (1.0 - s);
                 }
-                self.disc.backward(&self.scratch.up);
+                self.disc.backward_params_only(&self.scratch.up);
             }
         }
         stats

@@ -682,6 +682,27 @@ mod tests {
             check_gradients(&mut net, &x, batch, &w);
         }
 
+        /// The trainers drop the input gradient wherever the input is data; the parameter
+        /// gradient must be the full backward pass's, bit for bit.
+        #[test]
+        fn params_only_backward_gives_the_full_parameter_gradient(
+            sizes in prop::collection::vec(1usize..40, 2..5),
+            batch in 1usize..70,
+            seed in any::<u64>(),
+        ) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut net = Mlp::new(&sizes, Activation::Swish, Activation::Identity, 1.0, &mut rng).unwrap();
+            let x: Vec<f32> = (0..batch * sizes[0]).map(|_| rng.random_range(-1.5..1.5)).collect();
+            let w: Vec<f32> = (0..batch * sizes[sizes.len() - 1]).map(|_| rng.random_range(-1.0..1.0)).collect();
+            net.forward(&x, batch);
+            net.backward(&w);
+            let full = net.grads.clone();
+            net.zero_grad();
+            net.forward(&x, batch);
+            net.backward_params_only(&w);
+            prop_assert!(full.iter().zip(&net.grads).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+
         #[test]
         fn orthogonal_init_has_orthonormal_short_side(rows in 1usize..12, cols in 1usize..12, seed in any::<u64>()) {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);

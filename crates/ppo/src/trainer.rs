@@ -853,7 +853,7 @@ impl Trainer {
                     &mut w.grad_logits,
                     &mut w.probs,
                 );
-                actor.backward(&w.grad_logits);
+                actor.backward_params_only(&w.grad_logits);
                 if anneal > 0.0 {
                     opt.step_network(self.policy.actor_mut(), lr);
                 }
