@@ -82,6 +82,7 @@ use av_ppo::{Policy, PpoConfig, Trainer, UpdateMetrics};
 use av_scenario::{Canvas, Rgb, Track};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
 use serde_json::json;
 
 const USAGE: &str = "usage:
@@ -152,20 +153,30 @@ fn saved_run(dir: &Path) -> Option<serde_json::Value> {
         .and_then(|t| serde_json::from_str(&t).ok())
 }
 
-/// The speed a run's policies observe (`speed_observation` in its `run.json`; the encoders' if
-/// absent).
+/// The speed a run's policies observe (`speed_observation` in its `run.json`, in
+/// [`SpeedObservation`]'s serde names; the encoders' if absent).
 fn run_speed_observation(run: &serde_json::Value) -> SpeedObservation {
-    if run["speed_observation"] == "true" {
-        SpeedObservation::True
-    } else {
-        SpeedObservation::Encoder
-    }
+    SpeedObservation::deserialize(&run["speed_observation"]).unwrap_or_default()
 }
 
-fn speed_label(observation: SpeedObservation) -> &'static str {
-    match observation {
-        SpeedObservation::Encoder => "encoder",
-        SpeedObservation::True => "true",
+/// A non-negative reward setting of `train`: the saved run's `key` (`missing` if the run has
+/// none) when resuming, else `flag`'s value (`default` if not given).
+fn reward_setting(
+    args: &Args,
+    saved: Option<&serde_json::Value>,
+    (key, missing): (&str, f64),
+    (flag, default): (&str, f64),
+) -> Result<f64, CliError> {
+    let value = match saved {
+        Some(run) => run[key].as_f64().unwrap_or(missing),
+        None => args.parsed(flag, default)?,
+    };
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(CliError(format!(
+            "`{flag}` must be a non-negative number, got {value}"
+        )))
     }
 }
 
@@ -369,26 +380,20 @@ fn train(args: &Args) -> Result<(), CliError> {
     let saved = if resume { saved_run(&out) } else { None };
     // (A run without the key was trained with the paper's reward.)
     let paper = -av_marl::RacingRewards::default().collision;
-    let penalty: f64 = match &saved {
-        Some(run) => run["collision_penalty"].as_f64().unwrap_or(paper),
-        None => args.parsed("--collision-penalty", DEFAULT_COLLISION_PENALTY)?,
-    };
-    if !(penalty.is_finite() && penalty >= 0.0) {
-        return Err(CliError(format!(
-            "`--collision-penalty` must be a non-negative number, got {penalty}"
-        )));
-    }
+    let penalty = reward_setting(
+        args,
+        saved.as_ref(),
+        ("collision_penalty", paper),
+        ("--collision-penalty", DEFAULT_COLLISION_PENALTY),
+    )?;
     race.rewards.collision = -penalty;
     // (A run without these keys was trained without them.)
-    let overtake: f64 = match &saved {
-        Some(run) => run["overtake_reward"].as_f64().unwrap_or(0.0),
-        None => args.parsed("--overtake-reward", DEFAULT_OVERTAKE_REWARD)?,
-    };
-    if !(overtake.is_finite() && overtake >= 0.0) {
-        return Err(CliError(format!(
-            "`--overtake-reward` must be a non-negative number, got {overtake}"
-        )));
-    }
+    let overtake = reward_setting(
+        args,
+        saved.as_ref(),
+        ("overtake_reward", 0.0),
+        ("--overtake-reward", DEFAULT_OVERTAKE_REWARD),
+    )?;
     race.rewards.overtake = overtake;
     race.shuffle_grid = match &saved {
         Some(run) => run["shuffle_grid"].as_bool().unwrap_or(false),
@@ -398,13 +403,11 @@ fn train(args: &Args) -> Result<(), CliError> {
         Some(run) => run_speed_observation(run),
         None => match args.value("--speed-observation")? {
             None => DEFAULT_SPEED_OBSERVATION,
-            Some("true") => SpeedObservation::True,
-            Some("encoder") => SpeedObservation::Encoder,
-            Some(other) => {
-                return Err(CliError(format!(
-                    "`--speed-observation` takes `true` or `encoder`, got `{other}`"
-                )));
-            }
+            Some(name) => SpeedObservation::deserialize(json!(name)).map_err(|_| {
+                CliError(format!(
+                    "`--speed-observation` takes `true` or `encoder`, got `{name}`"
+                ))
+            })?,
         },
     };
 
@@ -425,7 +428,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         run["shuffle_grid"] = json!(true);
     }
     if race.speed_observation == SpeedObservation::True {
-        run["speed_observation"] = json!("true");
+        run["speed_observation"] = json!(race.speed_observation);
     }
     if resume {
         check_run(&out, &run)?;
@@ -614,7 +617,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "collision_penalty": penalty,
         "overtake_reward": overtake,
         "shuffle_grid": race.shuffle_grid,
-        "speed_observation": speed_label(race.speed_observation),
+        "speed_observation": race.speed_observation,
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
         "demonstrations": demos_dir.map(|d| d.display().to_string()),
         "best_policies": selection.best.iter().map(|b| b.map(|v| v.to_json())).collect::<Vec<_>>(),
@@ -858,7 +861,7 @@ fn race(args: &Args) -> Result<(), CliError> {
     };
     let mut summary = summary;
     summary["track"] = track_label(&source, &track);
-    summary["speed_observation"] = json!(speed_label(race.speed_observation));
+    summary["speed_observation"] = json!(race.speed_observation);
     summary["policies"] = json!(if best { "best validated" } else { "final" });
     print_json(&summary)?;
     let file = if solo { "solo.json" } else { "race.json" };
