@@ -384,9 +384,22 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Sends SIGINT to `child` after `seconds` and waits for it.
-fn interrupt_after(child: std::process::Child, seconds: u64) -> Output {
-    std::thread::sleep(std::time::Duration::from_secs(seconds));
+/// Update rows in the run's `metrics_car0.csv` (0 before the first update).
+fn update_rows(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("metrics_car0.csv"))
+        .map_or(0, |t| t.lines().count().saturating_sub(1))
+}
+
+/// Sends SIGINT to `child` once its run in `dir` has logged more than `rows` updates, and waits
+/// for it. Polling the log instead of sleeping a fixed time keeps the test independent of the
+/// machine's speed and load; a child that exits first is returned as it is.
+fn interrupt_after_update(mut child: std::process::Child, dir: &Path, rows: usize) -> Output {
+    while update_rows(dir) <= rows {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
     let status = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -408,7 +421,7 @@ fn ctrl_c_saves_checkpoints_and_resume_continues() {
             .spawn()
             .unwrap()
     };
-    let first = interrupt_after(spawn(&["--steps", "100000000"]), 4);
+    let first = interrupt_after_update(spawn(&["--steps", "100000000"]), &dir, 0);
     let stdout = String::from_utf8_lossy(&first.stdout);
     assert!(first.status.success(), "{stdout}");
     assert!(stdout.contains("interrupted at"), "{stdout}");
@@ -417,7 +430,8 @@ fn ctrl_c_saves_checkpoints_and_resume_continues() {
         .0
         .steps();
     assert!(saved > 0);
-    let second = interrupt_after(spawn(&["--resume"]), 3);
+    let logged = update_rows(&dir);
+    let second = interrupt_after_update(spawn(&["--resume"]), &dir, logged);
     let stdout = String::from_utf8_lossy(&second.stdout);
     assert!(second.status.success(), "{stdout}");
     let resumed = Trainer::load_checkpoint(dir.join("checkpoint_car1.ckpt"))
