@@ -687,10 +687,14 @@ pub struct RaceResult {
     pub history: Vec<Vec<Pose2>>,
     /// Race distance of every car at the same instants as [`history`](Self::history), m.
     pub distances: Vec<Vec<f64>>,
+    /// The car furthest ahead by race distance when the deployment ended (laps included).
+    pub final_leader: Option<usize>,
 }
 
 impl RaceResult {
-    /// The winner: the first car to complete every lap; if none did, the car with most laps.
+    /// The winner: the first car to complete every lap; if none did, the car ahead by race
+    /// distance at the end (so laps first, then the distance into the current lap), provided it
+    /// completed a lap; none if no car did.
     pub fn winner(&self) -> Option<usize> {
         let finished = self
             .cars
@@ -700,12 +704,8 @@ impl RaceResult {
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(i, _)| i);
         finished.or_else(|| {
-            self.cars
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| !c.lap_times.is_empty())
-                .max_by_key(|(_, c)| c.lap_times.len())
-                .map(|(i, _)| i)
+            self.final_leader
+                .filter(|&i| self.cars.get(i).is_some_and(|c| !c.lap_times.is_empty()))
         })
     }
 }
@@ -849,5 +849,48 @@ pub fn deploy(
     }
     result.time_s = env.time();
     result.finished = (0..n).all(|i| result.cars[i].finish_time_s.is_some());
+    result.final_leader = current_leader;
     Ok(result)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn car(laps: usize, finish_time_s: Option<f64>) -> LapRecord {
+        LapRecord {
+            lap_times: vec![11.0; laps],
+            finish_time_s,
+            ..LapRecord::default()
+        }
+    }
+
+    #[test]
+    fn the_first_to_finish_wins() {
+        let result = RaceResult {
+            cars: vec![car(10, Some(114.0)), car(10, Some(113.4))],
+            final_leader: Some(0),
+            ..RaceResult::default()
+        };
+        assert_eq!(result.winner(), Some(1));
+    }
+
+    #[test]
+    fn an_unfinished_race_goes_to_the_car_ahead_at_the_end() {
+        // Equal laps: the slot order must not decide (it did, by taking the last maximum).
+        for leader in [0, 1] {
+            let result = RaceResult {
+                cars: vec![car(7, None), car(7, None)],
+                final_leader: Some(leader),
+                ..RaceResult::default()
+            };
+            assert_eq!(result.winner(), Some(leader));
+        }
+        let no_laps = RaceResult {
+            cars: vec![car(0, None), car(0, None)],
+            final_leader: Some(0),
+            ..RaceResult::default()
+        };
+        assert_eq!(no_laps.winner(), None);
+    }
 }
