@@ -240,5 +240,6 @@ pub fn body_state(state: &VehicleState) -> BodyState {
         linear_velocity: state.linear_velocity,
         angular_velocity: state.angular_velocity,
         linear_acceleration: state.linear_acceleration,
+        angular_acceleration: state.angular_acceleration,
     }
 }

@@ -67,9 +67,9 @@ pub struct ImuReading {
 /// All three come from one [`BodyState`], so they are temporally coherent. With R the rotation of
 /// the IMU frame in the world (^wT_v · ^vT_imu) and r the lever arm from the vehicle origin to the IMU
 /// (world frame), the reading is
-/// - acceleration: R^T·(a_v + ω × (ω × r) − g), with g = (0, 0, −9.81) m/s²; the tangential term
-///   α × r is left out because [`BodyState`] carries no angular acceleration (it is small for the
-///   twins' short lever arms);
+/// - acceleration: R^T·(a_v + α × r + ω × (ω × r) − g), with g = (0, 0, −9.81) m/s² and α the
+///   angular acceleration (the rigid-body acceleration of the mount point: tangential plus
+///   centripetal terms);
 /// - angular velocity: R^T·ω;
 /// - orientation: R as a quaternion and as [`EulerAngles`].
 #[derive(Debug, Clone, PartialEq)]
@@ -151,7 +151,9 @@ impl Imu {
         let rotation = imu_pose.rotation;
         let lever_arm = truth.pose.rotation * self.mount.translation.vector;
         let omega = truth.angular_velocity;
-        let acceleration = truth.linear_acceleration + omega.cross(&omega.cross(&lever_arm));
+        let acceleration = truth.linear_acceleration
+            + truth.angular_acceleration.cross(&lever_arm)
+            + omega.cross(&omega.cross(&lever_arm));
         let gravity = Vector3::new(0.0, 0.0, -self.gravity);
         let (roll, pitch, yaw) = rotation.euler_angles();
         ImuReading {

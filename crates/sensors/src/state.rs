@@ -18,6 +18,10 @@ pub struct BodyState {
     pub angular_velocity: Vector3<f64>,
     /// Coordinate acceleration of the vehicle-frame origin (d²x/dt², no gravity), world frame, m/s².
     pub linear_acceleration: Vector3<f64>,
+    /// Angular acceleration of the body (dω/dt), world frame, rad/s².
+    /// (Zero when read from a file written before the field existed.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub angular_acceleration: Vector3<f64>,
 }
 
 impl BodyState {
@@ -28,6 +32,7 @@ impl BodyState {
             linear_velocity: Vector3::zeros(),
             angular_velocity: Vector3::zeros(),
             linear_acceleration: Vector3::zeros(),
+            angular_acceleration: Vector3::zeros(),
         }
     }
 
@@ -48,6 +53,7 @@ impl BodyState {
             self.linear_velocity,
             self.angular_velocity,
             self.linear_acceleration,
+            self.angular_acceleration,
         ]
         .iter()
         .all(|v| v.iter().all(|c| c.is_finite()))

@@ -44,6 +44,7 @@ struct PlanarMotion {
     velocity: Vector3<f64>,
     yaw_rate: f64,
     acceleration: Vector3<f64>,
+    yaw_acceleration: f64,
     speed: f64,
     wheel_radius: f64,
     wheel_angle: f64,
@@ -60,6 +61,7 @@ impl From<PlanarMotion> for VehicleState {
             linear_velocity: m.velocity,
             angular_velocity: Vector3::new(0.0, 0.0, m.yaw_rate),
             linear_acceleration: m.acceleration,
+            angular_acceleration: Vector3::new(0.0, 0.0, m.yaw_acceleration),
             wheel_angle: [m.wheel_angle; 4],
             wheel_speed: [m.speed / m.wheel_radius; 4],
             time: m.time,
@@ -110,6 +112,7 @@ pub struct KinematicBicycle {
     speed: f64,
     yaw_rate: f64,
     acceleration: Vector3<f64>,
+    yaw_acceleration: f64,
     wheel_angle: f64,
     time: f64,
 }
@@ -144,6 +147,7 @@ impl KinematicBicycle {
             speed: 0.0,
             yaw_rate: 0.0,
             acceleration: Vector3::zeros(),
+            yaw_acceleration: 0.0,
             wheel_angle: 0.0,
             time: 0.0,
         })
@@ -166,6 +170,7 @@ impl VehicleModel for KinematicBicycle {
         validate_step(input, dt)?;
         let p = self.params;
         let before = self.velocity();
+        let yaw_rate_before = self.yaw_rate;
         let torque = torque_acceleration(input, p.mass, p.wheel_radius);
         let v0 = self.speed;
         // The motors' damping implicitly, then the brake, which cannot reverse the car.
@@ -192,6 +197,7 @@ impl VehicleModel for KinematicBicycle {
         self.yaw_rate = curvature * v1;
         self.wheel_angle += distance / p.wheel_radius;
         self.acceleration = (self.velocity() - before) / dt;
+        self.yaw_acceleration = (self.yaw_rate - yaw_rate_before) / dt;
         self.time += dt;
         Ok(())
     }
@@ -202,6 +208,7 @@ impl VehicleModel for KinematicBicycle {
             velocity: self.velocity(),
             yaw_rate: self.yaw_rate,
             acceleration: self.acceleration,
+            yaw_acceleration: self.yaw_acceleration,
             speed: self.speed,
             wheel_radius: self.params.wheel_radius,
             wheel_angle: self.wheel_angle,
@@ -215,6 +222,7 @@ impl VehicleModel for KinematicBicycle {
         self.speed = 0.0;
         self.yaw_rate = 0.0;
         self.acceleration = Vector3::zeros();
+        self.yaw_acceleration = 0.0;
         self.wheel_angle = 0.0;
         self.time = 0.0;
     }
@@ -319,6 +327,7 @@ pub struct SingleTrack {
     yaw_gain: f64,
     slip_gain: f64,
     acceleration: Vector3<f64>,
+    yaw_acceleration: f64,
     wheel_angle: f64,
     time: f64,
 }
@@ -415,6 +424,7 @@ impl SingleTrack {
             yaw_gain: params.mu * params.m / (params.i * lwb),
             slip_gain: params.mu / lwb,
             acceleration: Vector3::zeros(),
+            yaw_acceleration: 0.0,
             wheel_angle: 0.0,
             time: 0.0,
         })
@@ -533,6 +543,7 @@ impl VehicleModel for SingleTrack {
     fn step(&mut self, input: &VehicleInput, dt: f64) -> Result<(), StepError> {
         validate_step(input, dt)?;
         let before = self.rear_axle_velocity();
+        let yaw_rate_before = self.x[5];
         let p = self.params;
         let torque = torque_acceleration(input, p.m, p.wheel_radius);
         let target = input.front_steer();
@@ -565,6 +576,7 @@ impl VehicleModel for SingleTrack {
         self.x[4] = wrap_angle(self.x[4]);
         self.trig = Trig::of(&self.x);
         self.acceleration = (self.rear_axle_velocity() - before) / dt;
+        self.yaw_acceleration = (self.x[5] - yaw_rate_before) / dt;
         self.time += dt;
         Ok(())
     }
@@ -575,6 +587,7 @@ impl VehicleModel for SingleTrack {
             velocity: self.rear_axle_velocity(),
             yaw_rate: self.x[5],
             acceleration: self.acceleration,
+            yaw_acceleration: self.yaw_acceleration,
             speed: self.x[3],
             wheel_radius: self.params.wheel_radius,
             wheel_angle: self.wheel_angle,
@@ -596,6 +609,7 @@ impl VehicleModel for SingleTrack {
         ];
         self.trig = Trig::of(&self.x);
         self.acceleration = Vector3::zeros();
+        self.yaw_acceleration = 0.0;
         self.wheel_angle = 0.0;
         self.time = 0.0;
     }

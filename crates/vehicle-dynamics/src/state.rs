@@ -38,6 +38,11 @@ pub struct VehicleState {
     /// Coordinate acceleration of the vehicle frame's origin over the last step
     /// (`Δv / Δt`), world frame, m/s². Gravity is not included: an IMU adds it.
     pub linear_acceleration: Vector3<f64>,
+    /// Angular acceleration of the vehicle body over the last step (`Δω / Δt`), world frame,
+    /// rad/s².
+    /// (Zero when read from a file written before the field existed.)
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub angular_acceleration: Vector3<f64>,
     /// Accumulated rotation angle of each wheel about its axle, rad (positive rolling forward),
     /// in [`WheelId`](crate::WheelId) order.
     pub wheel_angle: [f64; 4],
@@ -58,6 +63,7 @@ impl VehicleState {
             linear_velocity: Vector3::zeros(),
             angular_velocity: Vector3::zeros(),
             linear_acceleration: Vector3::zeros(),
+            angular_acceleration: Vector3::zeros(),
             wheel_angle: [0.0; 4],
             wheel_speed: [0.0; 4],
             time: 0.0,

@@ -155,8 +155,10 @@ pub struct Vehicle<G: Ground = FlatGround> {
     body: Body,
     wheels: [WheelState; 4],
     settled: Settled,
-    /// Velocity of the vehicle frame's origin before the last step, for the acceleration.
+    /// Acceleration of the vehicle frame's origin over the last step, world frame.
     linear_acceleration: Vector3<f64>,
+    /// Angular acceleration of the body over the last step, world frame.
+    angular_acceleration: Vector3<f64>,
     time: f64,
 }
 
@@ -203,6 +205,7 @@ impl<G: Ground> Vehicle<G> {
             wheels: design.wheels,
             settled: design,
             linear_acceleration: Vector3::zeros(),
+            angular_acceleration: Vector3::zeros(),
             time: 0.0,
         };
         settling.place(Pose2::default(), &design);
@@ -235,6 +238,7 @@ impl<G: Ground> Vehicle<G> {
             wheels,
             settled,
             linear_acceleration: Vector3::zeros(),
+            angular_acceleration: Vector3::zeros(),
             time: 0.0,
         };
         vehicle.reset(Pose2::default());
@@ -342,6 +346,7 @@ impl<G: Ground> Vehicle<G> {
         };
         self.wheels = settled.wheels;
         self.linear_acceleration = Vector3::zeros();
+        self.angular_acceleration = Vector3::zeros();
         self.time = 0.0;
     }
 
@@ -352,6 +357,7 @@ impl<G: Ground> Vehicle<G> {
 
     fn advance(&mut self, input: &VehicleInput, dt: f64) {
         let before = self.origin_velocity();
+        let omega_before = self.body.angular_velocity;
         let substeps = (dt / self.params.integrator.max_substep).ceil().max(1.0);
         let h = dt / substeps;
         // The steer angles are constant over the step: their unit headings once, not per substep.
@@ -369,6 +375,7 @@ impl<G: Ground> Vehicle<G> {
         // Keep the quaternion unit to machine precision over millions of steps.
         self.body.orientation.renormalize_fast();
         self.linear_acceleration = (self.origin_velocity() - before) / dt;
+        self.angular_acceleration = (self.body.angular_velocity - omega_before) / dt;
         self.time += dt;
     }
 
@@ -676,6 +683,7 @@ impl<G: Ground> VehicleModel for Vehicle<G> {
             linear_velocity: self.origin_velocity(),
             angular_velocity: self.body.angular_velocity,
             linear_acceleration: self.linear_acceleration,
+            angular_acceleration: self.angular_acceleration,
             wheel_angle: std::array::from_fn(|i| self.wheels[i].angle),
             wheel_speed: std::array::from_fn(|i| self.wheels[i].spin),
             time: self.time,

@@ -52,6 +52,48 @@ fn imu_in_a_steady_turn_sees_the_centripetal_acceleration_at_its_lever_arm() {
 }
 
 #[test]
+fn imu_acceleration_is_the_second_derivative_of_its_mount_point() {
+    // A rigid motion with constant linear and angular acceleration about a tilted axis: the
+    // reading, rotated back to the world with gravity removed, must be d²p/dt² of the mount point
+    // (central differences), tangential term α × r included.
+    let imu = Imu::f1tenth();
+    let mount = Vector3::new(0.08, 0.0, 0.055);
+    let (a0, v0) = (Vector3::new(0.7, -0.3, 0.1), Vector3::new(2.0, 0.5, 0.0));
+    let axis = nalgebra::Unit::new_normalize(Vector3::new(0.2, -0.1, 1.0));
+    let (w0, alpha) = (1.5, 12.0);
+    let pose_at = |t: f64| {
+        let rotation = UnitQuaternion::from_axis_angle(&axis, w0 * t + 0.5 * alpha * t * t);
+        let origin = v0 * t + 0.5 * a0 * t * t;
+        Isometry3::from_parts(Translation3::from(origin), rotation)
+    };
+    let t = 0.3;
+    let state = BodyState {
+        pose: pose_at(t),
+        linear_velocity: v0 + a0 * t,
+        angular_velocity: axis.into_inner() * (w0 + alpha * t),
+        linear_acceleration: a0,
+        angular_acceleration: axis.into_inner() * alpha,
+    };
+    let mount_point = |t: f64| (pose_at(t) * Point3::from(mount)).coords;
+    let h = 1e-3;
+    let expected = (mount_point(t + h) - 2.0 * mount_point(t) + mount_point(t - h)) / (h * h);
+    let reading = imu.exact(&state);
+    let world = state.pose.rotation * reading.linear_acceleration - Vector3::new(0.0, 0.0, GRAVITY);
+    assert!(
+        (world - expected).norm() < 1e-4,
+        "{world:?} vs {expected:?}"
+    );
+    // Without the tangential term the reading is off by |α × r|, about 1 m/s² here.
+    let without = BodyState {
+        angular_acceleration: Vector3::zeros(),
+        ..state
+    };
+    let off = state.pose.rotation * imu.exact(&without).linear_acceleration
+        - Vector3::new(0.0, 0.0, GRAVITY);
+    assert!((off - expected).norm() > 0.5);
+}
+
+#[test]
 fn ips_reports_the_mount_point_in_the_world() {
     let mut ips = Ips::f1tenth();
     let state = BodyState::planar(1.0, 2.0, std::f64::consts::FRAC_PI_2);
@@ -100,11 +142,12 @@ fn feedback_reads_back_the_applied_value_within_range() {
 
 fn finite_state() -> impl Strategy<Value = BodyState> {
     let v = || prop::array::uniform3(-1e3f64..1e3);
-    (v(), v(), v(), v(), v()).prop_map(|(t, r, lv, av, la)| BodyState {
+    (v(), v(), v(), v(), v(), v()).prop_map(|(t, r, lv, av, la, aa)| BodyState {
         pose: Isometry3::new(Vector3::from(t), Vector3::from(r) * 1e-2),
         linear_velocity: Vector3::from(lv),
         angular_velocity: Vector3::from(av) * 1e-2,
         linear_acceleration: Vector3::from(la),
+        angular_acceleration: Vector3::from(aa) * 1e-1,
     })
 }
 

@@ -2,8 +2,8 @@
 //! single-track model.
 
 use av_vehicle_dynamics::{
-    KinematicBicycle, KinematicBicycleParams, Pose2, SingleTrack, SingleTrackParams, VehicleInput,
-    VehicleModel, WheelInput,
+    KinematicBicycle, KinematicBicycleParams, Pose2, SingleTrack, SingleTrackParams, Vehicle,
+    VehicleInput, VehicleModel, VehicleParams, WheelInput,
 };
 
 fn steer_and_torque(delta: f64, torque: f64) -> VehicleInput {
@@ -88,4 +88,42 @@ fn single_track_respects_speed_limits() {
     }
     let v = car.raw_state()[3];
     assert!(v <= params.v_max + 1e-9 && v > 19.0, "v = {v}");
+}
+
+/// Checks over 60 steps of changing steer, from 3 m/s, that `car` reports `Δω / Δt` of its last
+/// step, and none at rest after a reset.
+fn reports_the_last_steps_change_of_rate(car: &mut dyn VehicleModel) {
+    let dt = 0.01;
+    let mut turned = false;
+    for k in 0..60 {
+        let before = car.state().angular_velocity;
+        let delta = if k < 30 { 0.3 } else { -0.2 };
+        car.step(&steer_and_torque(delta, 0.5), dt).unwrap();
+        let state = car.state();
+        let expected = (state.angular_velocity - before) / dt;
+        assert!(
+            (state.angular_acceleration - expected).norm() <= 1e-9 * (1.0 + expected.norm()),
+            "step {k}: {:?} vs {expected:?}",
+            state.angular_acceleration
+        );
+        turned |= expected.z.abs() > 1.0;
+    }
+    assert!(turned, "the steer changes must change the yaw rate");
+    car.reset(Pose2::default());
+    assert_eq!(car.state().angular_acceleration.norm(), 0.0);
+}
+
+/// Every model reports the angular acceleration of its last step (what an IMU off the vehicle
+/// origin needs for its tangential term).
+#[test]
+fn angular_acceleration_is_the_last_steps_change_of_rate() {
+    let mut full = Vehicle::new(VehicleParams::f1tenth()).unwrap();
+    full.set_forward_speed(3.0);
+    reports_the_last_steps_change_of_rate(&mut full);
+    let mut bicycle = KinematicBicycle::new(KinematicBicycleParams::f1tenth()).unwrap();
+    bicycle.set_forward_speed(3.0);
+    reports_the_last_steps_change_of_rate(&mut bicycle);
+    let mut single = SingleTrack::new(SingleTrackParams::default()).unwrap();
+    single.set_forward_speed(3.0);
+    reports_the_last_steps_change_of_rate(&mut single);
 }

@@ -1,6 +1,6 @@
 //! Parameter sets round-trip through TOML and JSON; bad files give errors that name the field.
 
-use av_vehicle_dynamics::{Vehicle, VehicleParams};
+use av_vehicle_dynamics::{Vehicle, VehicleModel, VehicleParams};
 
 #[test]
 fn presets_round_trip_through_toml_and_json() {
@@ -29,4 +29,16 @@ fn an_edited_file_is_validated() {
     params.wheels[1].mass = -0.1;
     let err = Vehicle::new(params).unwrap_err().to_string();
     assert!(err.contains("wheels[1].mass"), "{err}");
+}
+
+#[test]
+fn a_state_saved_before_the_angular_acceleration_reads_as_zero() {
+    let mut car = Vehicle::new(VehicleParams::f1tenth()).unwrap();
+    car.set_forward_speed(2.0);
+    let state = car.state();
+    let mut json = serde_json::to_value(state).unwrap();
+    json.as_object_mut().unwrap().remove("angular_acceleration");
+    let back: av_vehicle_dynamics::VehicleState = serde_json::from_value(json).unwrap();
+    assert_eq!(back.angular_acceleration.norm(), 0.0);
+    assert_eq!(back.linear_velocity, state.linear_velocity);
 }
