@@ -113,11 +113,11 @@ pub fn load_track(source: &TrackSource) -> Result<Arc<Track>, CliError> {
 /// grid slot (same phase shift behind the line and same side), so that demonstrations and solo
 /// laps start where the car starts in the race.
 pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
-    let side = if car.is_multiple_of(2) { 1.0 } else { -1.0 };
+    let (s, d) = race.start_grid().slot(car);
     RacingConfig {
         cars: 1,
-        grid_first_s: race.grid_first_s - car as f64 * race.grid_spacing,
-        grid_lateral_offset: side * race.grid_lateral_offset,
+        grid_first_s: s,
+        grid_lateral_offset: d,
         ..race.clone()
     }
 }

@@ -855,10 +855,10 @@ impl RacingEnv {
         if self.config.shuffle_grid {
             self.shuffle_grid();
         }
+        let grid = self.config.start_grid();
         for i in 0..self.cars.len() {
             let slot = self.grid[i];
-            let s = self.config.grid_first_s - slot as f64 * self.config.grid_spacing;
-            self.restart_car(i, self.slots[slot], 0.0, s);
+            self.restart_car(i, self.slots[slot], 0.0, grid.slot(slot).0);
             let car = &mut self.cars[i];
             car.lap_times.clear();
             car.last_lap = None;
@@ -1188,13 +1188,7 @@ impl RacingEnv {
             })
         };
         for k in 0..(2 * n + 4) {
-            let slot = own + k * n.max(2);
-            let s = grid.first_s - slot as f64 * grid.spacing;
-            let d = if slot.is_multiple_of(2) {
-                grid.lateral_offset
-            } else {
-                -grid.lateral_offset
-            };
+            let (s, d) = grid.slot(own + k * n.max(2));
             let pose = if k == 0 {
                 self.slots[own]
             } else {

@@ -309,16 +309,23 @@ impl Default for StartGrid {
 }
 
 impl StartGrid {
+    /// Arc length and lateral offset, m, of grid slot `k` (0 = pole): `first_s − k·spacing`,
+    /// left of the centerline for even `k` and right for odd.
+    pub fn slot(&self, k: usize) -> (f64, f64) {
+        let s = self.first_s - k as f64 * self.spacing;
+        let d = if k.is_multiple_of(2) {
+            self.lateral_offset
+        } else {
+            -self.lateral_offset
+        };
+        (s, d)
+    }
+
     /// Poses of `count` cars on `path`, heading along it.
     pub fn poses(&self, path: &ClosedPath, count: usize) -> Vec<Pose2> {
         (0..count)
-            .map(|i| {
-                let s = self.first_s - i as f64 * self.spacing;
-                let d = if i % 2 == 0 {
-                    self.lateral_offset
-                } else {
-                    -self.lateral_offset
-                };
+            .map(|k| {
+                let (s, d) = self.slot(k);
                 path.pose_at(s, d)
             })
             .collect()
@@ -433,6 +440,8 @@ mod tests {
             assert!((f.d.abs() - 0.3).abs() < 1e-3);
             assert_eq!(f.d > 0.0, i % 2 == 0);
         }
+        // Slot 3: 0.5 m + 3 × 1.0 m behind the line, on the right.
+        assert_eq!(StartGrid::default().slot(3), (-3.5, -0.3));
         let cp = Checkpoints::evenly_spaced(&path, 19, &Open, 0.0, 1.0).unwrap();
         assert_eq!(LapCounter::at_progress(&cp, 0.1).gates_passed(), 1);
         assert_eq!(LapCounter::at_progress(&cp, -0.1).gates_passed(), 0);
