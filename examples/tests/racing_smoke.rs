@@ -250,7 +250,10 @@ fn record_train_race_and_solo_end_to_end() {
         assert_eq!(value["car"], car);
         assert_eq!(value["grid_slot"], 1 - car);
     }
-    fails_cleanly(&["race", "--pole", "2", "--policies", s(&run)], "`--pole`");
+    fails_cleanly(
+        &["race", "--pole", "2", "--policies", s(&run)],
+        "pole: a car index below 2, got 2",
+    );
     fails_cleanly(
         &["race", "--solo", "--pole", "1", "--policies", s(&run)],
         "drop `--solo`",

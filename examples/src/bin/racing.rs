@@ -731,13 +731,8 @@ fn race(args: &Args) -> Result<(), CliError> {
     let seed: u64 = args.parsed("--seed", 1)?;
     let dir = PathBuf::from(args.value("--policies")?.unwrap_or("runs/racing"));
     let solo = args.has("--solo");
+    // The environment checks that the pole car exists.
     let pole: usize = args.parsed("--pole", 0)?;
-    if pole >= CARS {
-        return Err(CliError(format!(
-            "`--pole` takes a car, 0 to {}, got {pole}",
-            CARS - 1
-        )));
-    }
     if solo && args.has("--pole") {
         return Err(CliError(
             "`--pole` orders the grid of a head-to-head race: drop `--solo`".into(),
