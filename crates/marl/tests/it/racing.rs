@@ -862,6 +862,30 @@ fn the_pole_car_starts_in_slot_0_and_restarts_in_its_own_slot() {
     assert!(RacingEnv::with_track(bad, rectangle_track()).is_err());
 }
 
+/// Both cars restart in the same step, car 1 from where it stood just ahead of car 0's slot: car
+/// 0 takes its own slot anyway (car 1 is about to leave), and car 1 its own. Before the respawn
+/// fix car 0 stepped back on the grid for car 1's old position.
+#[test]
+fn cars_restarting_together_take_their_own_slots() {
+    let (mut env, mut b) = scene(RacingConfig::default());
+    let slot = env.start_slots()[0];
+    let (c, s) = (slot.yaw.cos(), slot.yaw.sin());
+    // Car 1 a car length and 2 cm ahead of the pole slot, car 0 in it at 2 m/s: they touch in
+    // the first decision, with car 1 well within the 0.8 m respawn clearance of the slot.
+    let ahead = env.footprint().length() + 0.02;
+    env.place_car(
+        1,
+        Pose2::new(slot.x + ahead * c, slot.y + ahead * s, slot.yaw),
+        0.0,
+        LapCounter::new(),
+    );
+    env.place_car(0, slot, 2.0, LapCounter::new());
+    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
+        .unwrap();
+    assert!(b.terminated[0] && b.terminated[1], "the cars must touch");
+    assert!(in_slot(&env, 0, 0) && in_slot(&env, 1, 1));
+}
+
 #[test]
 fn a_restarted_car_avoids_a_car_sitting_in_its_slot() {
     let (mut env, mut b) = scene(RacingConfig::default());
