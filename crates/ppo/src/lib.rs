@@ -42,9 +42,10 @@
 //! ([`StepResult::agents`] slices a step's buffers).
 //!
 //! The networks are written here rather than taken from a framework: at 3 × 128 with minibatches
-//! of 64, per-operation overhead dominates general frameworks. [`nn::Mlp`] does its products with
-//! `matrixmultiply`'s `sgemm` (through `ndarray` views, keeping the crate free of `unsafe`) and
-//! implements the small [`nn::Network`] trait (`forward`, `backward`, `parameters_and_gradients`),
+//! of 64, per-operation overhead dominates general frameworks. [`nn::Mlp`] does its products on
+//! AVX-512F kernels of its own where the CPU has them (no operand packing; the crate's only
+//! `unsafe`, in one private module) and on `matrixmultiply`'s `sgemm` otherwise, with the same
+//! bits either way (each element a sequential fused multiply-add), and implements the small [`nn::Network`] trait (`forward`, `backward`, `parameters_and_gradients`),
 //! the seam for another backend. Every gradient is written by hand and checked against finite
 //! differences.
 //!
@@ -67,7 +68,7 @@
 //! # Features
 //! - `serde` (default): serde derives, JSON checkpoints, policy export and demonstration files.
 //! - `parallel`: with `gradient_threads = 2`, the two halves of each minibatch run on rayon's pool.
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 #![deny(missing_docs)]
 // Numeric kernels index several parallel buffers with one counter; iterators would obscure that.
 #![allow(clippy::needless_range_loop)]
@@ -79,6 +80,7 @@ pub mod curiosity;
 pub mod demo;
 pub mod env;
 pub mod gail;
+mod gemm;
 pub mod heads;
 pub mod nn;
 mod par;

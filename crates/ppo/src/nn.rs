@@ -1,12 +1,11 @@
 //! The multi-layer perceptron, its optimiser and initialisation.
 //!
 //! Layers compute `Y = act(X·W + b)` on row-major batches (`X` is `batch × in`, `W` is `in × out`).
-//! Every product runs on `matrixmultiply`'s `sgemm` through `ndarray`'s strided views (which keeps
-//! this crate free of `unsafe`). Gradients are written by hand and checked against finite
+//! The products run on the small-matrix kernels of module `gemm` (no operand packing; each element a
+//! sequential fused multiply-add). Gradients are written by hand and checked against finite
 //! differences in the tests.
 
-use ndarray::linalg::general_mat_mul;
-use ndarray::{ArrayView2, ArrayViewMut2};
+use crate::gemm::{Layout, Operands, Update, matmul};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -181,6 +180,8 @@ pub struct Mlp {
     pres: Vec<Vec<f32>>,
     delta: Vec<f32>,
     delta_prev: Vec<f32>,
+    /// The products' packed copy of their right operand.
+    pack: Vec<f32>,
 }
 
 fn param_count(sizes: &[usize]) -> usize {
@@ -284,6 +285,7 @@ impl Mlp {
             batch: 0,
             delta: Vec::new(),
             delta_prev: Vec::new(),
+            pack: Vec::new(),
         })
     }
 
@@ -345,17 +347,6 @@ fn grow(buf: &mut Vec<f32>, n: usize) {
     }
 }
 
-/// `c = alpha · a · b + beta · c` on row-major views; `a` is `m × k`, `b` is `k × n`.
-fn gemm(alpha: f32, a: ArrayView2<'_, f32>, b: ArrayView2<'_, f32>, beta: f32, c: &mut [f32]) {
-    let (m, n) = (a.nrows(), b.ncols());
-    let mut c = ArrayViewMut2::from_shape((m, n), &mut c[..m * n]).expect("c has m*n values");
-    general_mat_mul(alpha, &a, &b, beta, &mut c);
-}
-
-fn view(data: &[f32], rows: usize, cols: usize) -> ArrayView2<'_, f32> {
-    ArrayView2::from_shape((rows, cols), &data[..rows * cols]).expect("buffer holds rows*cols")
-}
-
 impl Network for Mlp {
     fn forward(&mut self, input: &[f32], batch: usize) -> &[f32] {
         let in_dim = self.sizes[0];
@@ -377,13 +368,16 @@ impl Network for Mlp {
             for row in pre.chunks_exact_mut(o) {
                 row.copy_from_slice(bias);
             }
-            gemm(
-                1.0,
-                view(&self.acts[l], batch, i),
-                view(&self.params[wo..], i, o),
-                1.0,
-                pre,
-            );
+            let ops = Operands {
+                a: &self.acts[l],
+                a_layout: Layout::RowMajor,
+                b: &self.params[wo..wo + i * o],
+                b_layout: Layout::RowMajor,
+                m: batch,
+                k: i,
+                n: o,
+            };
+            matmul(ops, pre, Update::Accumulate, &mut self.pack);
             let act = self.activation_of(l);
             let out = &mut self.acts[l + 1];
             grow(out, batch * o);
@@ -431,12 +425,20 @@ impl Mlp {
                 &mut self.delta[..batch * o],
             );
             // dW += Xᵀ·δ
-            gemm(
-                1.0,
-                view(&self.acts[l], batch, i).t(),
-                view(&self.delta, batch, o),
-                1.0,
+            let ops = Operands {
+                a: &self.acts[l],
+                a_layout: Layout::Transposed,
+                b: &self.delta,
+                b_layout: Layout::RowMajor,
+                m: i,
+                k: batch,
+                n: o,
+            };
+            matmul(
+                ops,
                 &mut self.grads[wo..wo + i * o],
+                Update::Accumulate,
+                &mut self.pack,
             );
             let db = &mut self.grads[bo..bo + o];
             for row in self.delta[..batch * o].chunks_exact(o) {
@@ -447,13 +449,16 @@ impl Mlp {
             }
             // δ_prev = δ·Wᵀ
             grow(&mut self.delta_prev, batch * i);
-            gemm(
-                1.0,
-                view(&self.delta, batch, o),
-                view(&self.params[wo..], i, o).t(),
-                0.0,
-                &mut self.delta_prev[..batch * i],
-            );
+            let ops = Operands {
+                a: &self.delta,
+                a_layout: Layout::RowMajor,
+                b: &self.params[wo..wo + i * o],
+                b_layout: Layout::Transposed,
+                m: batch,
+                k: o,
+                n: i,
+            };
+            matmul(ops, &mut self.delta_prev, Update::Overwrite, &mut self.pack);
             std::mem::swap(&mut self.delta, &mut self.delta_prev);
         }
     }

@@ -1,0 +1,625 @@
+//! Dense `f32` matrix products for [`crate::nn::Mlp`]: `C = A·B` or `C += A·B`, `C` row-major.
+//!
+//! Products with a row-major `A` (the forward pass `X·W` and the backward pass's `δ·Wᵀ`) run on
+//! the AVX-512F kernels of this module when the CPU has AVX-512F. The weight gradient `Xᵀ·δ` (a
+//! transposed `A`, `k` = the batch), and every product on other CPUs, run on matrixmultiply's
+//! `sgemm` through `ndarray`'s strided views.
+//!
+//! **Why not `sgemm` everywhere.** The networks are small: batches of 1–128 rows through layers
+//! 28–512 wide. A general GEMM packs both operands on every call, and in a racing run that
+//! packing took a quarter of the time (BENCHMARKS.md); a one-row product (acting, one car per
+//! policy) was packed into a 16-row tile of which 15 rows were padding. The kernels here broadcast
+//! `A` from its rows and read `B`'s rows where they lie, packing `B` only when it is stored
+//! transposed (`Wᵀ`), once per call, by 16 × 16 register transposes. A tile is 8 rows × 32
+//! columns, or 1 row × 128 columns for a single row. Per-shape timings are in BENCHMARKS.md; for
+//! `Xᵀ·δ` `sgemm` measured faster, so it keeps that product.
+//!
+//! **Arithmetic.** Every element of a product is a sequential fused multiply-add over `k`,
+//! starting from zero, in blocks of [`KC`] = 256; each block's sum is added to `C` with one
+//! rounding. That is exactly what matrixmultiply 0.3's AVX-512 and AVX2 + FMA kernels do (`KC` =
+//! 256), so the two paths give the same bits (a property test compares them on random shapes and
+//! layouts), and every result published before these kernels existed reproduces bit for bit.
+//!
+//! **Safety.** This is the one module of the crate with `unsafe`: the intrinsics' loads and
+//! stores, behind a run-time check for AVX-512F and an assertion that every buffer holds its
+//! shape.
+
+use ndarray::linalg::general_mat_mul;
+use ndarray::{ArrayView2, ArrayViewMut2};
+
+/// The block of `k` summed before it is added into `C` (matrixmultiply 0.3's `S_KC`).
+const KC: usize = 256;
+
+/// Whether a product replaces `C` or is added to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Update {
+    /// `C = A·B`.
+    Overwrite,
+    /// `C += A·B`.
+    Accumulate,
+}
+
+/// How an operand is stored. For `A` (`m × k`): `RowMajor` is `a[i·k + kk]` and `Transposed` holds
+/// `Aᵀ` row-major, `a[kk·m + i]` (as `Xᵀ` in the weight gradient `Xᵀ·δ`). For `B` (`k × n`):
+/// `RowMajor` is `b[kk·n + j]` and `Transposed` holds `Bᵀ` row-major, `b[j·k + kk]` (as `Wᵀ` in
+/// `δ·Wᵀ`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Layout {
+    /// Stored as the matrix itself, row-major.
+    RowMajor,
+    /// Stored as its transpose, row-major.
+    Transposed,
+}
+
+/// A product's operands and shape: `A` is `m × k`, `B` is `k × n`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Operands<'a> {
+    /// `A`'s values, stored as `a_layout` says.
+    pub a: &'a [f32],
+    /// How `A` is stored.
+    pub a_layout: Layout,
+    /// `B`'s values, stored as `b_layout` says.
+    pub b: &'a [f32],
+    /// How `B` is stored.
+    pub b_layout: Layout,
+    /// Rows of `A` and `C`.
+    pub m: usize,
+    /// Columns of `A`, rows of `B`.
+    pub k: usize,
+    /// Columns of `B` and `C`.
+    pub n: usize,
+}
+
+/// `C = A·B` or `C += A·B` into the row-major `m × n` matrix at the start of `c`. `scratch` holds
+/// a packed copy of `B` when the kernels want one; it grows to the largest product, then the call
+/// allocates nothing.
+///
+/// # Panics
+/// If a buffer is shorter than its shape (a programming error inside the crate).
+#[allow(unsafe_code)]
+pub(crate) fn matmul(ops: Operands<'_>, c: &mut [f32], update: Update, scratch: &mut Vec<f32>) {
+    let Operands { a, b, m, k, n, .. } = ops;
+    assert!(
+        a.len() >= m * k && b.len() >= k * n && c.len() >= m * n,
+        "matmul: buffers shorter than {m}×{k} · {k}×{n}"
+    );
+    // The weight gradient `Xᵀ·δ` (A transposed, k = the batch) measured faster on sgemm.
+    #[cfg(target_arch = "x86_64")]
+    if ops.a_layout == Layout::RowMajor && std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (checked just above), and `a`, `b` and `c` hold at least
+        // the values the shape needs (asserted above), which is all `avx512::product` reads and
+        // writes.
+        unsafe { avx512::product(ops, c, update, scratch) };
+        return;
+    }
+    let _ = scratch;
+    sgemm(ops, c, update);
+}
+
+/// The product on matrixmultiply's `sgemm`, for CPUs without AVX-512F.
+fn sgemm(ops: Operands<'_>, c: &mut [f32], update: Update) {
+    let Operands {
+        a,
+        a_layout,
+        b,
+        b_layout,
+        m,
+        k,
+        n,
+    } = ops;
+    let a = view(a, m, k, a_layout).expect("A holds m·k values");
+    let b = view(b, k, n, b_layout).expect("B holds k·n values");
+    let mut c = ArrayViewMut2::from_shape((m, n), &mut c[..m * n]).expect("C holds m·n values");
+    let beta = match update {
+        Update::Overwrite => 0.0,
+        Update::Accumulate => 1.0,
+    };
+    general_mat_mul(1.0, &a, &b, beta, &mut c);
+}
+
+/// The `rows × cols` matrix stored at the start of `data` as `layout` says.
+fn view(
+    data: &[f32],
+    rows: usize,
+    cols: usize,
+    layout: Layout,
+) -> Result<ArrayView2<'_, f32>, ndarray::ShapeError> {
+    match layout {
+        Layout::RowMajor => ArrayView2::from_shape((rows, cols), &data[..rows * cols]),
+        Layout::Transposed => {
+            ArrayView2::from_shape((cols, rows), &data[..rows * cols]).map(|v| v.reversed_axes())
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod avx512 {
+    //! The AVX-512F kernels. A tile of `R ≤ 8` rows × `V` vectors of 16 columns keeps its sums in
+    //! `R·V` registers; each step of `kk` loads `V` vectors of `B`, broadcasts `R` values of `A`
+    //! and issues `R·V` fused multiply-adds. Columns past `n` are masked off in loads and stores.
+
+    use super::{KC, Layout, Operands, Update};
+    use std::arch::x86_64::*;
+
+    /// Lanes of a vector.
+    const LANES: usize = 16;
+    /// Rows of a tile.
+    const ROWS: usize = 8;
+    /// Vectors across a tile of several rows (32 columns: 16 sums for 8 rows).
+    const VECTORS: usize = 2;
+    /// Vectors across a single row's tile (128 columns: enough independent sums to hide the FMA
+    /// latency).
+    const ROW_VECTORS: usize = 8;
+
+    /// See [`super::matmul`]; `A` must be row-major.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F, and `ops.a`, `ops.b` and `c` must hold the values of their
+    /// shapes (`m·k`, `k·n`, `m·n`).
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn product(
+        ops: Operands<'_>,
+        c: &mut [f32],
+        update: Update,
+        scratch: &mut Vec<f32>,
+    ) {
+        let Operands {
+            a,
+            a_layout,
+            b,
+            b_layout,
+            m,
+            k,
+            n,
+        } = ops;
+        debug_assert_eq!(a_layout, Layout::RowMajor);
+        if k == 0 || m == 0 || n == 0 {
+            if update == Update::Overwrite {
+                c[..m * n].fill(0.0);
+            }
+            return;
+        }
+        let width = if m == 1 { ROW_VECTORS } else { VECTORS } * LANES;
+        for k0 in (0..k).step_by(KC) {
+            let kc = KC.min(k - k0);
+            let update = if k0 == 0 { update } else { Update::Accumulate };
+            // B is read where it lies, unless it is stored transposed: then its rows are
+            // scattered, and block k0 of it is packed once for all the row blocks to share.
+            let (b_ptr, b_step, tile_step) = match b_layout {
+                Layout::RowMajor => {
+                    // SAFETY: row k0 of B exists (k0 < k).
+                    (unsafe { b.as_ptr().add(k0 * n) }, n, width)
+                }
+                Layout::Transposed => {
+                    // SAFETY: AVX-512F is this function's; `b` holds `Bᵀ`.
+                    unsafe { pack_transposed(b, (k, n), (k0, kc), width, scratch) };
+                    (scratch.as_ptr(), width, kc * width)
+                }
+            };
+            for i0 in (0..m).step_by(ROWS) {
+                let rows = ROWS.min(m - i0);
+                for (t, j0) in (0..n).step_by(width).enumerate() {
+                    let block = Block {
+                        // SAFETY: element (i0, k0) of A exists.
+                        a: unsafe { a.as_ptr().add(i0 * k + k0) },
+                        a_row: k,
+                        kc,
+                        // SAFETY: tile t's first column in row k0 of the (packed or in-place) B.
+                        b: unsafe { b_ptr.add(t * tile_step) },
+                        b_step,
+                        // SAFETY: element (i0, j0) of C exists.
+                        c: unsafe { c.as_mut_ptr().add(i0 * n + j0) },
+                        n,
+                        columns: (n - j0).min(width),
+                        update,
+                    };
+                    // SAFETY: the block's rows, steps of k and columns lie inside A, B and C.
+                    unsafe {
+                        match (m, rows) {
+                            (1, _) => block.run::<1, ROW_VECTORS>(),
+                            (_, 8) => block.run::<8, VECTORS>(),
+                            (_, 7) => block.run::<7, VECTORS>(),
+                            (_, 6) => block.run::<6, VECTORS>(),
+                            (_, 5) => block.run::<5, VECTORS>(),
+                            (_, 4) => block.run::<4, VECTORS>(),
+                            (_, 3) => block.run::<3, VECTORS>(),
+                            (_, 2) => block.run::<2, VECTORS>(),
+                            _ => block.run::<1, VECTORS>(),
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Packs rows `k0..k0 + kc` of `B` from its transpose `b` (`n × k`, row-major) into `scratch`
+    /// as tiles `width` columns wide, each tile's rows contiguous and the last tile zero-padded.
+    ///
+    /// 16 rows of `b` × 16 values of `kk` at a time are loaded as vectors (masked past `n` and
+    /// `kc`), transposed in registers and stored as 16 tile rows: 2.5 times faster than gathering
+    /// (and than scalar copies) on the run's 128 × 128 layers.
+    ///
+    /// # Safety
+    /// AVX-512F, and `b` holds `n·k` values.
+    #[inline(always)]
+    unsafe fn pack_transposed(
+        b: &[f32],
+        (k, n): (usize, usize),
+        (k0, kc): (usize, usize),
+        width: usize,
+        scratch: &mut Vec<f32>,
+    ) {
+        let tiles = n.div_ceil(width);
+        if scratch.len() < tiles * kc * width {
+            scratch.resize(tiles * kc * width, 0.0);
+        }
+        for (t, tile) in scratch.chunks_exact_mut(kc * width).take(tiles).enumerate() {
+            for v in 0..width / LANES {
+                let first = t * width + v * LANES;
+                let rows = n.saturating_sub(first).min(LANES);
+                for kk0 in (0..kc).step_by(LANES) {
+                    let steps = (kc - kk0).min(LANES);
+                    let mask = ((1u32 << steps) - 1) as u16;
+                    // SAFETY: rows first + r < n of b, values k0 + kk0 .. + steps ≤ k (masked);
+                    // the stores go to tile rows kk0 .. + steps ≤ kc, lanes v·16 .. + 16 ≤ width.
+                    // Rows past n stay zero: the padding.
+                    unsafe {
+                        let mut block = [_mm512_setzero_ps(); LANES];
+                        for (r, row) in block.iter_mut().enumerate().take(rows) {
+                            let src = b.as_ptr().add((first + r) * k + k0 + kk0);
+                            *row = _mm512_maskz_loadu_ps(mask, src);
+                        }
+                        let columns = transpose16(block);
+                        for (s, column) in columns.iter().enumerate().take(steps) {
+                            let dst = tile.as_mut_ptr().add((kk0 + s) * width + v * LANES);
+                            _mm512_storeu_ps(dst, *column);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The transpose of a 16 × 16 block held as 16 row vectors: element `r` of output `c` is
+    /// element `c` of input `r`.
+    #[inline(always)]
+    fn transpose16(rows: [__m512; LANES]) -> [__m512; LANES] {
+        // SAFETY: value intrinsics; AVX-512F is the caller's (this is inlined into it).
+        unsafe {
+            let r = rows;
+            let mut t = [_mm512_setzero_ps(); LANES];
+            for i in 0..8 {
+                t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+                t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+            }
+            let mut u = [_mm512_setzero_ps(); LANES];
+            for g in 0..4 {
+                let (a, b, c, d) = (t[4 * g], t[4 * g + 1], t[4 * g + 2], t[4 * g + 3]);
+                u[4 * g] = _mm512_shuffle_ps::<0x44>(a, c);
+                u[4 * g + 1] = _mm512_shuffle_ps::<0xEE>(a, c);
+                u[4 * g + 2] = _mm512_shuffle_ps::<0x44>(b, d);
+                u[4 * g + 3] = _mm512_shuffle_ps::<0xEE>(b, d);
+            }
+            let mut w = [_mm512_setzero_ps(); LANES];
+            for h in 0..2 {
+                for i in 0..4 {
+                    let (a, b) = (u[8 * h + i], u[8 * h + 4 + i]);
+                    w[8 * h + i] = _mm512_shuffle_f32x4::<0x88>(a, b);
+                    w[8 * h + 4 + i] = _mm512_shuffle_f32x4::<0xDD>(a, b);
+                }
+            }
+            let mut out = [_mm512_setzero_ps(); LANES];
+            for i in 0..8 {
+                out[i] = _mm512_shuffle_f32x4::<0x88>(w[i], w[8 + i]);
+                out[8 + i] = _mm512_shuffle_f32x4::<0xDD>(w[i], w[8 + i]);
+            }
+            out
+        }
+    }
+
+    #[cfg(test)]
+    #[test]
+    fn transpose16_transposes() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        let values: Vec<f32> = (0..256).map(|i| i as f32).collect();
+        // SAFETY: AVX-512F checked above; loads and stores of 16 values inside 256.
+        unsafe {
+            let mut rows = [_mm512_setzero_ps(); LANES];
+            for (r, row) in rows.iter_mut().enumerate() {
+                *row = _mm512_loadu_ps(values.as_ptr().add(16 * r));
+            }
+            let columns = transpose16(rows);
+            let mut out = [0.0f32; 256];
+            for (c, column) in columns.iter().enumerate() {
+                _mm512_storeu_ps(out.as_mut_ptr().add(16 * c), *column);
+            }
+            for r in 0..16 {
+                for c in 0..16 {
+                    assert_eq!(out[16 * c + r], values[16 * r + c], "row {r} column {c}");
+                }
+            }
+        }
+    }
+
+    /// One tile of `C` and the slices of `A` and `B` it sums over.
+    struct Block {
+        /// Element (first row, first kk) of A (row-major).
+        a: *const f32,
+        /// Step between rows of A.
+        a_row: usize,
+        /// Steps of kk.
+        kc: usize,
+        /// First column of the tile in row kk = 0 of B.
+        b: *const f32,
+        /// Step between rows of B.
+        b_step: usize,
+        /// Element (first row, first column) of the tile in C.
+        c: *mut f32,
+        /// Row length of C.
+        n: usize,
+        /// Columns of the tile inside C (the rest are masked off).
+        columns: usize,
+        update: Update,
+    }
+
+    impl Block {
+        /// Sums the `R`-row tile and writes or adds it into C.
+        ///
+        /// # Safety
+        /// AVX-512F; `R` rows of A from `a` (steps `a_row`) with `kc` values each, `kc`
+        /// rows of B from `b` (step `b_step`) with `columns` values each, and `R` rows of C from
+        /// `c` (step `n`) with `columns` values each, all in bounds.
+        #[inline(always)]
+        unsafe fn run<const R: usize, const V: usize>(&self) {
+            let mut masks = [0u16; V];
+            for (v, mask) in masks.iter_mut().enumerate() {
+                let lanes = self.columns.saturating_sub(v * LANES).min(LANES);
+                *mask = ((1u32 << lanes) - 1) as u16;
+            }
+            // SAFETY: the loads and stores stay within the rows and columns the caller vouches
+            // for (masked-off lanes are neither read nor written), on a CPU with AVX-512F.
+            unsafe {
+                let mut sums = [[_mm512_setzero_ps(); V]; R];
+                for kk in 0..self.kc {
+                    let b_row = self.b.add(kk * self.b_step);
+                    let mut bv = [_mm512_setzero_ps(); V];
+                    for v in 0..V {
+                        bv[v] = _mm512_maskz_loadu_ps(masks[v], b_row.add(v * LANES));
+                    }
+                    let a_col = self.a.add(kk);
+                    for r in 0..R {
+                        let x = _mm512_set1_ps(*a_col.add(r * self.a_row));
+                        for v in 0..V {
+                            sums[r][v] = _mm512_fmadd_ps(x, bv[v], sums[r][v]);
+                        }
+                    }
+                }
+                for (r, row) in sums.iter().enumerate() {
+                    for v in 0..V {
+                        let out = self.c.add(r * self.n + v * LANES);
+                        let value = match self.update {
+                            Update::Overwrite => row[v],
+                            Update::Accumulate => {
+                                _mm512_add_ps(_mm512_maskz_loadu_ps(masks[v], out), row[v])
+                            }
+                        };
+                        _mm512_mask_storeu_ps(out, masks[v], value);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Whether this CPU runs the kernels (otherwise both sides below are `sgemm`).
+    fn kernels_run() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::arch::is_x86_feature_detected!("avx512f")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
+
+    fn values(len: usize, seed: u64) -> Vec<f32> {
+        // A small LCG: the values only need to be varied and reproducible.
+        let mut s = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+        (0..len)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 4.0
+            })
+            .collect()
+    }
+
+    /// Compares `matmul` with matrixmultiply's `sgemm` bit for bit.
+    fn check(shape: (usize, usize, usize), layouts: (Layout, Layout), update: Update, seed: u64) {
+        let (m, k, n) = shape;
+        let a = values(m * k, seed);
+        let b = values(k * n, seed ^ 0xb);
+        let ops = Operands {
+            a: &a,
+            a_layout: layouts.0,
+            b: &b,
+            b_layout: layouts.1,
+            m,
+            k,
+            n,
+        };
+        let c0 = values(m * n, seed ^ 0xc);
+        let (mut ours, mut theirs) = (c0.clone(), c0);
+        matmul(ops, &mut ours, update, &mut Vec::new());
+        sgemm(ops, &mut theirs, update);
+        for (i, (x, y)) in ours.iter().zip(&theirs).enumerate() {
+            assert_eq!(
+                x.to_bits(),
+                y.to_bits(),
+                "{m}×{k}·{k}×{n} {layouts:?} {update:?}, element {i}: {x} against sgemm's {y}"
+            );
+        }
+    }
+
+    fn layout(transposed: bool) -> Layout {
+        if transposed {
+            Layout::Transposed
+        } else {
+            Layout::RowMajor
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+        /// Any shape (rows not a multiple of 8, columns not of 16, `k` across the 256 block, one
+        /// row), layout and update gives matrixmultiply's result bit for bit.
+        #[test]
+        fn products_match_matrixmultiply_bit_for_bit(
+            m in 1usize..40,
+            k in 1usize..600,
+            n in 1usize..300,
+            a_transposed in any::<bool>(),
+            b_transposed in any::<bool>(),
+            accumulate in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let update = if accumulate { Update::Accumulate } else { Update::Overwrite };
+            check((m, k, n), (layout(a_transposed), layout(b_transposed)), update, seed);
+        }
+    }
+
+    #[test]
+    fn the_network_shapes_match_matrixmultiply_bit_for_bit() {
+        if !kernels_run() {
+            eprintln!("no AVX-512F on this CPU: both sides of the comparison are sgemm");
+        }
+        // Acting (one row), minibatches, weight gradients (k = batch), heads of a few columns,
+        // the discriminator's and the curiosity module's 256- and 512-wide layers.
+        let shapes = [
+            (1, 28, 128),
+            (1, 128, 128),
+            (1, 128, 6),
+            (8, 128, 128),
+            (64, 128, 128),
+            (128, 64, 128),
+            (64, 128, 6),
+            (64, 512, 256),
+            (262, 64, 256),
+            (2048, 256, 256),
+        ];
+        for (i, &shape) in shapes.iter().enumerate() {
+            for a_t in [false, true] {
+                for b_t in [false, true] {
+                    for update in [Update::Overwrite, Update::Accumulate] {
+                        check(shape, (layout(a_t), layout(b_t)), update, i as u64);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn an_empty_inner_dimension_gives_zero_or_leaves_c() {
+        let ops = Operands {
+            a: &[],
+            a_layout: Layout::RowMajor,
+            b: &[],
+            b_layout: Layout::RowMajor,
+            m: 2,
+            k: 0,
+            n: 3,
+        };
+        let mut c = vec![3.0; 6];
+        matmul(ops, &mut c, Update::Accumulate, &mut Vec::new());
+        assert_eq!(c, vec![3.0; 6]);
+        matmul(ops, &mut c, Update::Overwrite, &mut Vec::new());
+        assert_eq!(c, vec![0.0; 6]);
+    }
+}
+/// Per-shape timings of the kernels against `sgemm`, for BENCHMARKS.md:
+/// `cargo test -p av-ppo --release --lib gemm::timing -- --ignored --nocapture`.
+/// It asserts nothing (times are not test outcomes); the shapes are a racing run's.
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    #[test]
+    #[ignore = "a measurement, not a check: run it with --ignored --nocapture"]
+    fn per_shape_timings_against_sgemm() {
+        // (m, k, n, A transposed, B transposed): forward passes, δ·Wᵀ, Xᵀ·δ, acting.
+        let shapes = [
+            (1, 128, 128, false, false),
+            (8, 128, 128, false, false),
+            (64, 128, 128, false, false),
+            (64, 128, 6, false, false),
+            (64, 256, 256, false, false),
+            (64, 512, 256, false, false),
+            (128, 256, 256, false, false),
+            (64, 128, 128, false, true),
+            (64, 256, 512, false, true),
+            (128, 64, 128, true, false),
+        ];
+        println!("| m × k × n | A, B stored | kernels, µs | sgemm, µs | speed-up |");
+        println!("|---|---|---|---|---|");
+        for (m, k, n, a_t, b_t) in shapes {
+            let a: Vec<f32> = (0..m * k)
+                .map(|i| ((i * 7919) % 1000) as f32 / 1e3 - 0.5)
+                .collect();
+            let b: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 104_729) % 1000) as f32 / 1e3 - 0.5)
+                .collect();
+            let layout = |t| {
+                if t {
+                    Layout::Transposed
+                } else {
+                    Layout::RowMajor
+                }
+            };
+            let ops = Operands {
+                a: &a,
+                a_layout: layout(a_t),
+                b: &b,
+                b_layout: layout(b_t),
+                m,
+                k,
+                n,
+            };
+            let mut c = vec![0.0f32; m * n];
+            let mut scratch = Vec::new();
+            let reps = (2_000_000 / (m * k * n)).max(5);
+            // The best of 7 trials of `reps` products each, to see past a shared machine.
+            let mut best = [f64::MAX; 2];
+            for _ in 0..7 {
+                let t = std::time::Instant::now();
+                for _ in 0..reps {
+                    matmul(ops, &mut c, Update::Overwrite, &mut scratch);
+                }
+                best[0] = best[0].min(t.elapsed().as_secs_f64() / reps as f64 * 1e6);
+                let t = std::time::Instant::now();
+                for _ in 0..reps {
+                    sgemm(ops, &mut c, Update::Overwrite);
+                }
+                best[1] = best[1].min(t.elapsed().as_secs_f64() / reps as f64 * 1e6);
+            }
+            let stored = |t| if t { "transposed" } else { "row-major" };
+            println!(
+                "| {m} × {k} × {n} | {}, {} | {:.1} | {:.1} | {:.2}× |",
+                stored(a_t),
+                stored(b_t),
+                best[0],
+                best[1],
+                best[1] / best[0]
+            );
+        }
+    }
+}
