@@ -5,7 +5,7 @@ use rand::Rng;
 
 use crate::error::{SensorError, buffer, finite, interval, positive};
 use crate::scene3d::RayCast3d;
-use crate::sensor::{Sensor, UpdateClock};
+use crate::sensor::{GaussianNoise, Sensor, UpdateClock};
 use crate::state::BodyState;
 
 /// How the sensor's aspect ratio meets the image's when they differ (the paper's 3.68 × 2.76 mm
@@ -234,6 +234,7 @@ pub struct PinholeCamera {
     projection: Matrix4<f64>,
     clock: UpdateClock,
     image: Option<CameraImage>,
+    depth_noise: Option<GaussianNoise>,
 }
 
 /// Camera frame (x forward, y left, z up) to OpenGL eye frame (x right, y up, looking down −z).
@@ -257,7 +258,16 @@ impl PinholeCamera {
             projection: Self::projection_of(&frustum),
             clock: UpdateClock::new(config.rate_hz)?,
             image: None,
+            depth_noise: None,
         })
+    }
+
+    /// With Gaussian noise on each rendered depth, m, as [`Sensor::update`] takes frames (pixels
+    /// that hit nothing stay infinite; noisy depths are clamped to [near, far]). Labels are exact,
+    /// and [`PinholeCamera::render_into`] stays a noise-free render.
+    pub fn with_depth_noise(mut self, noise: GaussianNoise) -> Self {
+        self.depth_noise = Some(noise);
+        self
     }
 
     /// The configuration.
@@ -496,16 +506,23 @@ impl<S: RayCast3d + ?Sized> Sensor<CameraTruth<'_, S>> for PinholeCamera {
         &mut self.clock
     }
 
-    /// Renders a frame into the camera's own image (allocated on the first frame only).
+    /// Renders a frame into the camera's own image (allocated on the first frame only), with the
+    /// depth noise if one is set.
     fn measure<R: Rng + ?Sized>(
         &mut self,
         truth: &CameraTruth<'_, S>,
-        _rng: &mut R,
+        rng: &mut R,
     ) -> &CameraImage {
         let mut image = self.image.take().unwrap_or_else(|| CameraImage::new(self));
         let camera_pose = self.camera_pose(&truth.state.pose);
         // The image has the camera's size by construction, so rendering cannot fail.
         let _ = self.render_into(&camera_pose, truth.scene, &mut image);
+        if let Some(noise) = self.depth_noise {
+            let (near, far) = (self.config.near as f32, self.config.far as f32);
+            for depth in image.depth.iter_mut().filter(|d| d.is_finite()) {
+                *depth = (*depth + noise.sample(rng) as f32).clamp(near, far);
+            }
+        }
         self.image.insert(image)
     }
 }

@@ -5,7 +5,7 @@ use std::f64::consts::TAU;
 use rand::Rng;
 
 use crate::error::{SensorError, positive};
-use crate::sensor::{Sensor, UpdateClock};
+use crate::sensor::{GaussianNoise, Sensor, UpdateClock};
 
 /// The sense of the last tick change.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -42,7 +42,9 @@ pub struct EncoderReading {
 /// PARAMETERS.md), with Δt the time between readings from the sensor's clock. The first reading has no
 /// previous one and reports a zero rate.
 ///
-/// An encoder has no additive noise model: its error is the quantisation to whole ticks.
+/// Without noise its only error is the quantisation to whole ticks. [`IncrementalEncoder::with_tick_noise`]
+/// adds a Gaussian error to each reading's count (edge-detection jitter), rounded to whole ticks;
+/// it does not accumulate, and the speed estimate sees it through Δticks.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct IncrementalEncoder {
@@ -52,6 +54,8 @@ pub struct IncrementalEncoder {
     next_rate: usize,
     rate_count: usize,
     last_ticks: Option<i64>,
+    #[cfg_attr(feature = "serde", serde(default))]
+    tick_noise: Option<GaussianNoise>,
 }
 
 impl IncrementalEncoder {
@@ -75,6 +79,7 @@ impl IncrementalEncoder {
             next_rate: 0,
             rate_count: 0,
             last_ticks: None,
+            tick_noise: None,
         })
     }
 
@@ -87,6 +92,14 @@ impl IncrementalEncoder {
     /// With its own update clock.
     pub fn with_clock(mut self, clock: UpdateClock) -> Self {
         self.clock = clock;
+        self
+    }
+
+    /// With Gaussian noise on each reading's tick count, in ticks (rounded to whole ticks). The
+    /// error is per reading, not accumulated: the count stays the wheel angle's plus this reading's
+    /// error, as when the edges of the pulse train are detected with jitter.
+    pub fn with_tick_noise(mut self, noise: GaussianNoise) -> Self {
+        self.tick_noise = Some(noise);
         self
     }
 
@@ -127,8 +140,11 @@ impl Sensor<f64> for IncrementalEncoder {
         &mut self.clock
     }
 
-    fn measure<R: Rng + ?Sized>(&mut self, wheel_angle: &f64, _rng: &mut R) -> EncoderReading {
-        let ticks = self.ticks_at(*wheel_angle);
+    fn measure<R: Rng + ?Sized>(&mut self, wheel_angle: &f64, rng: &mut R) -> EncoderReading {
+        let error = self
+            .tick_noise
+            .map_or(0, |noise| noise.sample(rng).round() as i64);
+        let ticks = self.ticks_at(*wheel_angle).saturating_add(error);
         let interval = self.clock.last_interval();
         let delta = self.last_ticks.map_or(0, |last| ticks.saturating_sub(last));
         if self.last_ticks.is_some() && interval > 0.0 {

@@ -1,6 +1,6 @@
 use av_sensors::{
-    BodyState, CameraConfig, CameraImage, CameraTruth, PinholeCamera, RadialDistortion, Scene3d,
-    Sensor, SensorFit,
+    BodyState, CameraConfig, CameraImage, CameraTruth, GaussianNoise, PinholeCamera,
+    RadialDistortion, Scene3d, Sensor, SensorFit,
 };
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use parry3d_f64::shape::SharedShape;
@@ -141,6 +141,54 @@ fn a_wall_square_to_the_optical_axis_has_one_depth_everywhere() {
             assert!((depth - 3.0).abs() < 1e-5);
         }
     }
+}
+
+#[test]
+fn depth_noise_perturbs_hits_only_by_its_size_and_keeps_labels() {
+    // A wall 3 m ahead across the lower part of the view, nothing above the horizon.
+    let config = CameraConfig {
+        mount: Isometry3::identity(),
+        ..CameraConfig::autodrive().with_resolution(64, 36)
+    };
+    let sigma = 0.05;
+    let mut noisy = PinholeCamera::new(config)
+        .unwrap()
+        .with_depth_noise(GaussianNoise::new(sigma).unwrap());
+    let exact = PinholeCamera::new(config).unwrap();
+    let mut scene = Scene3d::new();
+    scene.add_box(
+        Isometry3::translation(3.5, 0.0, -50.0),
+        Vector3::new(1.0, 100.0, 100.0),
+        7,
+    );
+    let mut reference = CameraImage::new(&exact);
+    exact
+        .render_into(&Isometry3::identity(), &scene, &mut reference)
+        .unwrap();
+    let state = BodyState::default();
+    let truth = CameraTruth {
+        state: &state,
+        scene: &scene,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let image = noisy.measure(&truth, &mut rng);
+    assert_eq!(image.labels, reference.labels);
+    let (mut sum, mut sum_sq, mut hits) = (0.0, 0.0, 0usize);
+    for (noisy_depth, exact_depth) in image.depth.iter().zip(&reference.depth) {
+        if exact_depth.is_finite() {
+            let error = f64::from(noisy_depth - exact_depth);
+            sum += error;
+            sum_sq += error * error;
+            hits += 1;
+        } else {
+            assert_eq!(*noisy_depth, f32::INFINITY, "a miss stays a miss");
+        }
+    }
+    assert!(hits > 500 && hits < 64 * 36, "{hits} pixels hit the wall");
+    let mean = sum / hits as f64;
+    let std = (sum_sq / hits as f64 - mean * mean).sqrt();
+    assert!(mean.abs() < 0.01, "mean error {mean} m");
+    assert!((std - sigma).abs() < 0.01, "error std {std} m");
 }
 
 #[test]

@@ -87,3 +87,59 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn tick_noise_is_per_reading_unbiased_and_of_its_size() {
+    use av_sensors::GaussianNoise;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let sigma = 3.0;
+    let mut encoder =
+        IncrementalEncoder::autodrive().with_tick_noise(GaussianNoise::new(sigma).unwrap());
+    let dt = 0.01;
+    let speed = TAU; // one revolution per second
+    let (mut angle, mut sum, mut sum_sq, mut worst) = (0.0, 0.0, 0.0, 0i64);
+    let n = 20_000;
+    let mut last = None;
+    for _ in 0..n {
+        angle += speed * dt;
+        let reading = encoder.update(dt, &angle, &mut rng).unwrap();
+        let error = reading.ticks - encoder.ticks_at(angle);
+        sum += error as f64;
+        sum_sq += (error * error) as f64;
+        worst = worst.max(error.abs());
+        last = Some(reading);
+    }
+    let mean = sum / n as f64;
+    let std = (sum_sq / n as f64 - mean * mean).sqrt();
+    // Rounding adds 1/12 tick² of variance to σ².
+    let expected = (sigma * sigma + 1.0 / 12.0).sqrt();
+    assert!(mean.abs() < 0.1, "mean error {mean} ticks");
+    assert!(
+        (std - expected).abs() < 0.1,
+        "error std {std}, expected {expected}"
+    );
+    // Not accumulated: after 200 revolutions the error is still a few σ.
+    assert!(worst <= (6.0 * sigma) as i64, "worst error {worst} ticks");
+    // The speed estimate, a 5-reading average of Δticks/Δt, telescopes to the difference of two
+    // noisy counts over 5·Δt: its error has std σ·√2 / (5·Δt) ≈ 85 ticks/s here.
+    let rate = last.unwrap().tick_rate;
+    let rate_std = sigma * 2f64.sqrt() / (5.0 * dt);
+    assert!((rate - 1920.0).abs() < 5.0 * rate_std, "rate {rate}");
+}
+
+#[test]
+fn zero_tick_noise_reads_like_no_noise() {
+    use av_sensors::GaussianNoise;
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut exact = IncrementalEncoder::autodrive();
+    let mut zero =
+        IncrementalEncoder::autodrive().with_tick_noise(GaussianNoise::new(0.0).unwrap());
+    let mut angle = 0.0;
+    for _ in 0..500 {
+        angle += 0.037;
+        assert_eq!(
+            exact.update(0.01, &angle, &mut rng),
+            zero.update(0.01, &angle, &mut rng)
+        );
+    }
+}
