@@ -17,12 +17,14 @@
 //! **Arithmetic.** Every element of a product is a sequential fused multiply-add over `k`,
 //! starting from zero, in blocks of [`KC`] = 256; each block's sum is added to `C` with one
 //! rounding. That is exactly what matrixmultiply 0.3's AVX-512 and AVX2 + FMA kernels do (`KC` =
-//! 256), so the two paths give the same bits (a property test compares them on random shapes and
-//! layouts), and every result published before these kernels existed reproduces bit for bit.
+//! 256), so on every CPU with FMA the two paths give the same bits (property and grid tests
+//! compare them), and every result published before these kernels existed reproduces bit for bit.
+//! (On an x86 CPU with AVX but no FMA, matrixmultiply multiplies and adds separately, and results
+//! differ in the last bits, as they always did.)
 //!
 //! **Safety.** This is the one module of the crate with `unsafe`: the intrinsics' loads and
 //! stores, behind a run-time check for AVX-512F and an assertion that every buffer holds its
-//! shape.
+//! shape. Lanes past a tile's last column are masked off, so they are neither read nor written.
 
 use ndarray::linalg::general_mat_mul;
 use ndarray::{ArrayView2, ArrayViewMut2};
@@ -70,17 +72,20 @@ pub(crate) struct Operands<'a> {
     pub n: usize,
 }
 
-/// `C = A·B` or `C += A·B` into the row-major `m × n` matrix at the start of `c`. `scratch` holds
-/// a packed copy of `B` when the kernels want one; it grows to the largest product, then the call
-/// allocates nothing.
+/// `C = A·B` or `C += A·B` into the row-major `m × n` matrix at the start of `c` (values past
+/// `m·n` are left alone). `scratch` receives the packed block of a transposed `B` (at most
+/// `256 · n` values, rounded up to whole tiles); once it has grown, the call allocates nothing.
 ///
 /// # Panics
-/// If a buffer is shorter than its shape (a programming error inside the crate).
+/// If a buffer is shorter than its shape, or a shape overflows `usize` (programming errors inside
+/// the crate).
 #[allow(unsafe_code)]
 pub(crate) fn matmul(ops: Operands<'_>, c: &mut [f32], update: Update, scratch: &mut Vec<f32>) {
     let Operands { a, b, m, k, n, .. } = ops;
+    let holds =
+        |len: usize, rows: usize, cols: usize| rows.checked_mul(cols).is_some_and(|v| v <= len);
     assert!(
-        a.len() >= m * k && b.len() >= k * n && c.len() >= m * n,
+        holds(a.len(), m, k) && holds(b.len(), k, n) && holds(c.len(), m, n),
         "matmul: buffers shorter than {m}×{k} · {k}×{n}"
     );
     // The weight gradient `Xᵀ·δ` (A transposed, k = the batch) measured faster on sgemm.
@@ -96,7 +101,8 @@ pub(crate) fn matmul(ops: Operands<'_>, c: &mut [f32], update: Update, scratch: 
     sgemm(ops, c, update);
 }
 
-/// The product on matrixmultiply's `sgemm`, for CPUs without AVX-512F.
+/// The product on matrixmultiply's `sgemm`: every product on CPUs without AVX-512F, and `Xᵀ·δ`
+/// (a transposed `A`) on all.
 fn sgemm(ops: Operands<'_>, c: &mut [f32], update: Update) {
     let Operands {
         a,
@@ -236,9 +242,9 @@ mod avx512 {
     /// Packs rows `k0..k0 + kc` of `B` from its transpose `b` (`n × k`, row-major) into `scratch`
     /// as tiles `width` columns wide, each tile's rows contiguous and the last tile zero-padded.
     ///
-    /// 16 rows of `b` × 16 values of `kk` at a time are loaded as vectors (masked past `n` and
-    /// `kc`), transposed in registers and stored as 16 tile rows: 2.5 times faster than gathering
-    /// (and than scalar copies) on the run's 128 × 128 layers.
+    /// 16 rows of `b` × 16 values of `kk` at a time are loaded as vectors (masked past `kc`; rows
+    /// past `n` are not loaded and stay zero), transposed in registers and stored as 16 tile rows.
+    /// The 64 × 128 × 128 `δ·Wᵀ` took 31 µs this way against 42 µs with gathers (BENCHMARKS.md).
     ///
     /// # Safety
     /// AVX-512F, and `b` holds `n·k` values.
@@ -261,8 +267,9 @@ mod avx512 {
                 for kk0 in (0..kc).step_by(LANES) {
                     let steps = (kc - kk0).min(LANES);
                     let mask = ((1u32 << steps) - 1) as u16;
-                    // SAFETY: rows first + r < n of b, values k0 + kk0 .. + steps ≤ k (masked);
-                    // the stores go to tile rows kk0 .. + steps ≤ kc, lanes v·16 .. + 16 ≤ width.
+                    // SAFETY: AVX-512F (the caller's promise, which `transpose16` needs too);
+                    // rows first + r < n of b, values k0 + kk0 .. + steps ≤ k (masked); the
+                    // stores go to tile rows kk0 .. + steps ≤ kc, lanes v·16 .. + 16 ≤ width.
                     // Rows past n stay zero: the padding.
                     unsafe {
                         let mut block = [_mm512_setzero_ps(); LANES];
@@ -283,9 +290,12 @@ mod avx512 {
 
     /// The transpose of a 16 × 16 block held as 16 row vectors: element `r` of output `c` is
     /// element `c` of input `r`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
     #[inline(always)]
-    fn transpose16(rows: [__m512; LANES]) -> [__m512; LANES] {
-        // SAFETY: value intrinsics; AVX-512F is the caller's (this is inlined into it).
+    unsafe fn transpose16(rows: [__m512; LANES]) -> [__m512; LANES] {
+        // SAFETY: value intrinsics only, on a CPU with AVX-512F (the caller's promise).
         unsafe {
             let r = rows;
             let mut t = [_mm512_setzero_ps(); LANES];
@@ -322,6 +332,7 @@ mod avx512 {
     #[test]
     fn transpose16_transposes() {
         if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("no AVX-512F on this CPU: transpose16 is not run");
             return;
         }
         let values: Vec<f32> = (0..256).map(|i| i as f32).collect();
@@ -374,6 +385,7 @@ mod avx512 {
         /// `c` (step `n`) with `columns` values each, all in bounds.
         #[inline(always)]
         unsafe fn run<const R: usize, const V: usize>(&self) {
+            debug_assert!(self.columns <= V * LANES);
             let mut masks = [0u16; V];
             for (v, mask) in masks.iter_mut().enumerate() {
                 let lanes = self.columns.saturating_sub(v * LANES).min(LANES);
@@ -387,7 +399,9 @@ mod avx512 {
                     let b_row = self.b.add(kk * self.b_step);
                     let mut bv = [_mm512_setzero_ps(); V];
                     for v in 0..V {
-                        bv[v] = _mm512_maskz_loadu_ps(masks[v], b_row.add(v * LANES));
+                        // `wrapping_add`: a vector wholly past the last column has mask 0 and a
+                        // pointer that may lie past the allocation; it is never dereferenced.
+                        bv[v] = _mm512_maskz_loadu_ps(masks[v], b_row.wrapping_add(v * LANES));
                     }
                     let a_col = self.a.add(kk);
                     for r in 0..R {
@@ -399,7 +413,7 @@ mod avx512 {
                 }
                 for (r, row) in sums.iter().enumerate() {
                     for v in 0..V {
-                        let out = self.c.add(r * self.n + v * LANES);
+                        let out = self.c.wrapping_add(r * self.n + v * LANES);
                         let value = match self.update {
                             Update::Overwrite => row[v],
                             Update::Accumulate => {
@@ -444,8 +458,15 @@ mod tests {
             .collect()
     }
 
-    /// Compares `matmul` with matrixmultiply's `sgemm` bit for bit.
-    fn check(shape: (usize, usize, usize), layouts: (Layout, Layout), update: Update, seed: u64) {
+    /// Compares `matmul` with matrixmultiply's `sgemm` bit for bit, with a sentinel tail after C
+    /// that must survive, and the caller's `scratch` (reused across calls, as `Mlp` does).
+    fn check(
+        shape: (usize, usize, usize),
+        layouts: (Layout, Layout),
+        update: Update,
+        seed: u64,
+        scratch: &mut Vec<f32>,
+    ) {
         let (m, k, n) = shape;
         let a = values(m * k, seed);
         let b = values(k * n, seed ^ 0xb);
@@ -458,9 +479,11 @@ mod tests {
             k,
             n,
         };
-        let c0 = values(m * n, seed ^ 0xc);
-        let (mut ours, mut theirs) = (c0.clone(), c0);
-        matmul(ops, &mut ours, update, &mut Vec::new());
+        const TAIL: usize = 40;
+        let mut ours = values(m * n, seed ^ 0xc);
+        let mut theirs = ours.clone();
+        ours.extend([f32::NAN; TAIL]);
+        matmul(ops, &mut ours, update, scratch);
         sgemm(ops, &mut theirs, update);
         for (i, (x, y)) in ours.iter().zip(&theirs).enumerate() {
             assert_eq!(
@@ -469,6 +492,10 @@ mod tests {
                 "{m}×{k}·{k}×{n} {layouts:?} {update:?}, element {i}: {x} against sgemm's {y}"
             );
         }
+        assert!(
+            ours[m * n..].iter().all(|v| v.is_nan()),
+            "{m}×{k}·{k}×{n}: values past C were written"
+        );
     }
 
     fn layout(transposed: bool) -> Layout {
@@ -479,30 +506,59 @@ mod tests {
         }
     }
 
+    fn update(accumulate: bool) -> Update {
+        if accumulate {
+            Update::Accumulate
+        } else {
+            Update::Overwrite
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
-        /// Any shape (rows not a multiple of 8, columns not of 16, `k` across the 256 block, one
-        /// row), layout and update gives matrixmultiply's result bit for bit.
+        /// Any shape (rows not a multiple of 8, columns not of 16, `k` across the 256 block, a
+        /// single row a quarter of the time), `B` layout and update gives matrixmultiply's
+        /// result bit for bit. (A transposed `A` always goes to `sgemm`; the grid test covers it.)
         #[test]
         fn products_match_matrixmultiply_bit_for_bit(
-            m in 1usize..40,
+            m in prop_oneof![Just(1usize), 1usize..40],
             k in 1usize..600,
             n in 1usize..300,
-            a_transposed in any::<bool>(),
             b_transposed in any::<bool>(),
             accumulate in any::<bool>(),
             seed in any::<u64>(),
         ) {
-            let update = if accumulate { Update::Accumulate } else { Update::Overwrite };
-            check((m, k, n), (layout(a_transposed), layout(b_transposed)), update, seed);
+            let layouts = (Layout::RowMajor, layout(b_transposed));
+            check((m, k, n), layouts, update(accumulate), seed, &mut Vec::new());
+        }
+    }
+
+    /// The tile edges (rows 1, 7–9, 17; columns around 16, 32 and 128; `k` around 16 and 256),
+    /// one scratch reused from large products to small.
+    #[test]
+    fn tile_edges_match_matrixmultiply_bit_for_bit() {
+        if !kernels_run() {
+            eprintln!("no AVX-512F on this CPU: both sides of the comparison are sgemm");
+        }
+        let mut scratch = Vec::new();
+        let mut seed = 0;
+        for k in [513, 257, 256, 255, 17, 16, 1] {
+            for n in [257, 129, 128, 127, 33, 31, 17, 16, 15, 1] {
+                for m in [17, 9, 8, 7, 2, 1] {
+                    for b_t in [false, true] {
+                        for accumulate in [false, true] {
+                            seed += 1;
+                            let layouts = (Layout::RowMajor, layout(b_t));
+                            check((m, k, n), layouts, update(accumulate), seed, &mut scratch);
+                        }
+                    }
+                }
+            }
         }
     }
 
     #[test]
     fn the_network_shapes_match_matrixmultiply_bit_for_bit() {
-        if !kernels_run() {
-            eprintln!("no AVX-512F on this CPU: both sides of the comparison are sgemm");
-        }
         // Acting (one row), minibatches, weight gradients (k = batch), heads of a few columns,
         // the discriminator's and the curiosity module's 256- and 512-wide layers.
         let shapes = [
@@ -517,11 +573,13 @@ mod tests {
             (262, 64, 256),
             (2048, 256, 256),
         ];
+        let mut scratch = Vec::new();
         for (i, &shape) in shapes.iter().enumerate() {
             for a_t in [false, true] {
                 for b_t in [false, true] {
-                    for update in [Update::Overwrite, Update::Accumulate] {
-                        check(shape, (layout(a_t), layout(b_t)), update, i as u64);
+                    for accumulate in [false, true] {
+                        let layouts = (layout(a_t), layout(b_t));
+                        check(shape, layouts, update(accumulate), i as u64, &mut scratch);
                     }
                 }
             }
@@ -529,23 +587,29 @@ mod tests {
     }
 
     #[test]
-    fn an_empty_inner_dimension_gives_zero_or_leaves_c() {
-        let ops = Operands {
-            a: &[],
-            a_layout: Layout::RowMajor,
-            b: &[],
-            b_layout: Layout::RowMajor,
-            m: 2,
-            k: 0,
-            n: 3,
-        };
-        let mut c = vec![3.0; 6];
-        matmul(ops, &mut c, Update::Accumulate, &mut Vec::new());
-        assert_eq!(c, vec![3.0; 6]);
-        matmul(ops, &mut c, Update::Overwrite, &mut Vec::new());
-        assert_eq!(c, vec![0.0; 6]);
+    fn empty_shapes_give_zero_or_leave_c() {
+        for (m, k, n) in [(2, 0, 3), (0, 4, 3), (2, 4, 0)] {
+            let (a, b) = (vec![1.0; m * k], vec![1.0; k * n]);
+            let ops = Operands {
+                a: &a,
+                a_layout: Layout::RowMajor,
+                b: &b,
+                b_layout: Layout::RowMajor,
+                m,
+                k,
+                n,
+            };
+            let mut c = vec![3.0; m * n + 2];
+            matmul(ops, &mut c, Update::Accumulate, &mut Vec::new());
+            assert_eq!(c, vec![3.0; m * n + 2]);
+            matmul(ops, &mut c, Update::Overwrite, &mut Vec::new());
+            let mut expected = vec![0.0; m * n];
+            expected.extend([3.0, 3.0]);
+            assert_eq!(c, expected, "{m}×{k}·{k}×{n}");
+        }
     }
 }
+
 /// Per-shape timings of the kernels against `sgemm`, for BENCHMARKS.md:
 /// `cargo test -p av-ppo --release --lib gemm::timing -- --ignored --nocapture`.
 /// It asserts nothing (times are not test outcomes); the shapes are a racing run's.
