@@ -446,16 +446,9 @@ mod tests {
     }
 
     fn values(len: usize, seed: u64) -> Vec<f32> {
-        // A small LCG: the values only need to be varied and reproducible.
-        let mut s = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
-        (0..len)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6_364_136_223_846_793_005)
-                    .wrapping_add(1_442_695_040_888_963_407);
-                ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 4.0
-            })
-            .collect()
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..len).map(|_| rng.random_range(-2.0..2.0)).collect()
     }
 
     /// Compares `matmul` with matrixmultiply's `sgemm` bit for bit, with a sentinel tail after C
@@ -518,7 +511,7 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(300))]
         /// Any shape (rows not a multiple of 8, columns not of 16, `k` across the 256 block, a
         /// single row a quarter of the time), `B` layout and update gives matrixmultiply's
-        /// result bit for bit. (A transposed `A` always goes to `sgemm`; the grid test covers it.)
+        /// result bit for bit. (A transposed `A` always goes to `sgemm`; the network-shape test checks it is routed there.)
         #[test]
         fn products_match_matrixmultiply_bit_for_bit(
             m in prop_oneof![Just(1usize), 1usize..40],

@@ -173,20 +173,17 @@ fn depth_noise_perturbs_hits_only_by_its_size_and_keeps_labels() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let image = noisy.measure(&truth, &mut rng);
     assert_eq!(image.labels, reference.labels);
-    let (mut sum, mut sum_sq, mut hits) = (0.0, 0.0, 0usize);
+    let mut errors = Vec::new();
     for (noisy_depth, exact_depth) in image.depth.iter().zip(&reference.depth) {
         if exact_depth.is_finite() {
-            let error = f64::from(noisy_depth - exact_depth);
-            sum += error;
-            sum_sq += error * error;
-            hits += 1;
+            errors.push(f64::from(noisy_depth - exact_depth));
         } else {
             assert_eq!(*noisy_depth, f32::INFINITY, "a miss stays a miss");
         }
     }
+    let hits = errors.len();
     assert!(hits > 500 && hits < 64 * 36, "{hits} pixels hit the wall");
-    let mean = sum / hits as f64;
-    let std = (sum_sq / hits as f64 - mean * mean).sqrt();
+    let (mean, std) = crate::mean_and_std(&errors);
     assert!(mean.abs() < 0.01, "mean error {mean} m");
     assert!((std - sigma).abs() < 0.01, "error std {std} m");
 }

@@ -97,20 +97,15 @@ fn tick_noise_is_per_reading_unbiased_and_of_its_size() {
         IncrementalEncoder::autodrive().with_tick_noise(GaussianNoise::new(sigma).unwrap());
     let dt = 0.01;
     let speed = TAU; // one revolution per second
-    let (mut angle, mut sum, mut sum_sq, mut worst) = (0.0, 0.0, 0.0, 0i64);
-    let n = 20_000;
-    let mut last = None;
-    for _ in 0..n {
+    let (mut angle, mut errors, mut last) = (0.0, Vec::new(), None);
+    for _ in 0..20_000 {
         angle += speed * dt;
         let reading = encoder.update(dt, &angle, &mut rng).unwrap();
-        let error = reading.ticks - encoder.ticks_at(angle);
-        sum += error as f64;
-        sum_sq += (error * error) as f64;
-        worst = worst.max(error.abs());
+        errors.push((reading.ticks - encoder.ticks_at(angle)) as f64);
         last = Some(reading);
     }
-    let mean = sum / n as f64;
-    let std = (sum_sq / n as f64 - mean * mean).sqrt();
+    let (mean, std) = crate::mean_and_std(&errors);
+    let worst = errors.iter().fold(0.0f64, |w, e| w.max(e.abs()));
     // Rounding adds 1/12 tick² of variance to σ².
     let expected = (sigma * sigma + 1.0 / 12.0).sqrt();
     assert!(mean.abs() < 0.1, "mean error {mean} ticks");
@@ -119,7 +114,7 @@ fn tick_noise_is_per_reading_unbiased_and_of_its_size() {
         "error std {std}, expected {expected}"
     );
     // Not accumulated: after 200 revolutions the error is still a few σ.
-    assert!(worst <= (6.0 * sigma) as i64, "worst error {worst} ticks");
+    assert!(worst <= 6.0 * sigma, "worst error {worst} ticks");
     // The speed estimate, a 5-reading average of Δticks/Δt, telescopes to the difference of two
     // noisy counts over 5·Δt: its error has std σ·√2 / (5·Δt) ≈ 85 ticks/s here.
     let rate = last.unwrap().tick_rate;

@@ -33,12 +33,28 @@ fn an_edited_file_is_validated() {
 
 #[test]
 fn a_state_saved_before_the_angular_acceleration_reads_as_zero() {
+    use av_vehicle_dynamics::{VehicleInput, VehicleState, WheelInput};
     let mut car = Vehicle::new(VehicleParams::f1tenth()).unwrap();
     car.set_forward_speed(2.0);
+    // Steer into a turn so that the state carries a non-zero angular acceleration.
+    let input = VehicleInput {
+        wheels: std::array::from_fn(|i| WheelInput {
+            drive_torque: 0.0,
+            drive_damping: 0.0,
+            brake_torque: 0.0,
+            steer_angle: if i < 2 { 0.3 } else { 0.0 },
+        }),
+    };
+    for _ in 0..5 {
+        car.step(&input, 0.01).unwrap();
+    }
     let state = car.state();
+    assert!(state.angular_acceleration.norm() > 0.1);
     let mut json = serde_json::to_value(state).unwrap();
+    let kept: VehicleState = serde_json::from_value(json.clone()).unwrap();
+    assert_eq!(kept.angular_acceleration, state.angular_acceleration);
     json.as_object_mut().unwrap().remove("angular_acceleration");
-    let back: av_vehicle_dynamics::VehicleState = serde_json::from_value(json).unwrap();
+    let back: VehicleState = serde_json::from_value(json).unwrap();
     assert_eq!(back.angular_acceleration.norm(), 0.0);
     assert_eq!(back.linear_velocity, state.linear_velocity);
 }
