@@ -4,6 +4,7 @@
 pub mod interrupt;
 pub mod plot;
 pub mod racing_support;
+pub mod selection;
 pub mod tensorboard;
 
 use std::fmt::Write as _;

@@ -23,6 +23,7 @@ use rand::{Rng, SeedableRng};
 use serde_json::json;
 
 use crate::CliError;
+use crate::selection::Score;
 
 /// Deadband on the pure-pursuit steer below which the discretised driver steers straight.
 pub const STEER_DEADBAND: f64 = 0.1;
@@ -111,13 +112,15 @@ pub fn load_track(source: &TrackSource) -> Result<Arc<Track>, CliError> {
 
 /// The settings of a single-car session of car `car` of the race `race`: one car, in that car's
 /// grid slot (same phase shift behind the line and same side), so that demonstrations and solo
-/// laps start where the car starts in the race.
+/// laps start where the car starts in the race. Without the training's top-speed governor
+/// ([`RacingConfig::top_speed_range`]): a car alone runs at its own pace.
 pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
     let (s, d) = race.start_grid().slot(car);
     RacingConfig {
         cars: 1,
         grid_first_s: s,
         grid_lateral_offset: d,
+        top_speed_range: None,
         ..race.clone()
     }
 }
@@ -320,6 +323,11 @@ pub fn best_policy_path(dir: &Path, car: usize) -> PathBuf {
     dir.join(format!("best_policy_car{car}.json"))
 }
 
+/// The file of the score of car `car`'s best validated policy in a run folder.
+pub fn best_policy_score_path(dir: &Path, car: usize) -> PathBuf {
+    dir.join(format!("best_policy_score_car{car}.json"))
+}
+
 /// How a policy drove in [`validate_alone`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Validation {
@@ -333,14 +341,18 @@ pub struct Validation {
     pub best_lap_s: f64,
 }
 
-impl Validation {
-    /// Smaller is better: collisions and missing laps, then the best lap.
-    pub fn score(&self) -> (usize, f64) {
-        (self.collisions + self.missing_laps, self.best_lap_s)
+impl Score for Validation {
+    fn steps(&self) -> u64 {
+        self.steps
     }
 
-    /// As JSON.
-    pub fn to_json(self) -> serde_json::Value {
+    /// Fewer collisions and missing laps, then the faster best lap.
+    fn at_least_as_good_as(&self, best: &Self) -> bool {
+        (self.collisions + self.missing_laps, self.best_lap_s)
+            <= (best.collisions + best.missing_laps, best.best_lap_s)
+    }
+
+    fn to_json(&self) -> serde_json::Value {
         json!({
             "steps": self.steps,
             "collisions": self.collisions,
@@ -349,8 +361,7 @@ impl Validation {
         })
     }
 
-    /// From [`to_json`](Self::to_json)'s form.
-    pub fn from_json(value: &serde_json::Value) -> Option<Self> {
+    fn from_json(value: &serde_json::Value) -> Option<Self> {
         Some(Self {
             steps: value["steps"].as_u64()?,
             collisions: value["collisions"].as_u64()? as usize,
@@ -657,6 +668,31 @@ pub struct Overtake {
     pub passed: usize,
 }
 
+/// How closely a car followed the car directly ahead of it by race distance during a deployment
+/// (see [`deploy`]): what tells a race without an overtake because the cars were never close
+/// from one where the car behind was close and did not get by.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Following {
+    /// The smallest race-distance gap to the car directly ahead, m (infinite if the car was never
+    /// behind another one).
+    pub closest_gap_m: f64,
+    /// Time spent within [`CLOSE_GAP_M`] behind the car ahead, s.
+    pub close_s: f64,
+}
+
+impl Default for Following {
+    fn default() -> Self {
+        Self {
+            closest_gap_m: f64::INFINITY,
+            close_s: 0.0,
+        }
+    }
+}
+
+/// Race-distance gap, m, within which a car counts as close behind another ([`Following`]): the
+/// grid's phase shift, two car lengths.
+pub const CLOSE_GAP_M: f64 = 1.0;
+
 /// How [`deploy`] chooses actions and what it keeps.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct DeployOptions {
@@ -682,6 +718,8 @@ pub struct RaceResult {
     /// Every counted overtake, in order: a car going from behind another to ahead of it by race
     /// distance (see [`deploy`]), neither having just restarted.
     pub overtake_log: Vec<Overtake>,
+    /// Per car, how closely it followed the car ahead (until it finished).
+    pub following: Vec<Following>,
     /// With [`DeployOptions::record_poses`]: every car's pose at the start (entry 0) and after
     /// every decision; empty otherwise.
     pub history: Vec<Vec<Pose2>>,
@@ -692,6 +730,13 @@ pub struct RaceResult {
 }
 
 impl RaceResult {
+    /// Collisions of every car, and the laps they completed (what collisions per lap divide by).
+    pub fn collisions_and_laps(&self) -> (usize, usize) {
+        let collisions = self.cars.iter().map(LapRecord::collisions).sum();
+        let laps = self.cars.iter().map(|c| c.lap_times.len()).sum();
+        (collisions, laps)
+    }
+
     /// The winner: the first car to complete every lap; if none did, the car ahead by race
     /// distance at the end (so laps first, then the distance into the current lap), provided it
     /// completed a lap; none if no car did.
@@ -745,8 +790,10 @@ pub fn deploy(
     let mut actions = vec![0usize; 2 * n];
     let mut result = RaceResult {
         cars: vec![LapRecord::default(); n],
+        following: vec![Following::default(); n],
         ..RaceResult::default()
     };
+    let period = env.config().decision_period;
     let lap_length = env.track().lap_length();
     // Race distance over the whole deployment: the laps of earlier episodes plus the race distance
     // of the current one, so a car that crashes keeps its completed laps and restarts the lap
@@ -837,6 +884,20 @@ pub fn deploy(
                     });
                 }
                 order[i * n + j] = now;
+            }
+        }
+        for i in (0..n).filter(|&i| result.cars[i].finish_time_s.is_none()) {
+            let own = distance(env, &earlier, i);
+            let gap = (0..n)
+                .map(|j| distance(env, &earlier, j) - own)
+                .filter(|&g| g > 0.0)
+                .reduce(f64::min);
+            if let Some(gap) = gap {
+                let following = &mut result.following[i];
+                following.closest_gap_m = following.closest_gap_m.min(gap);
+                if gap < CLOSE_GAP_M {
+                    following.close_s += period;
+                }
             }
         }
         let l = leader(env, &earlier);

@@ -49,6 +49,22 @@ fn s(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 
+/// `race` with the policies of `run`, `laps` laps and its output written into `run`, plus
+/// `flags`; its JSON summary.
+fn race_in(run: &Path, laps: &str, flags: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "race",
+        "--policies",
+        s(run),
+        "--laps",
+        laps,
+        "--out",
+        s(run),
+    ];
+    args.extend_from_slice(flags);
+    ok(&racing(&args))
+}
+
 fn fails_cleanly(args: &[&str], expected: &str) {
     let output = racing(args);
     let stderr = String::from_utf8_lossy(&output.stderr);
@@ -139,6 +155,8 @@ fn record_train_race_and_solo_end_to_end() {
     let identity = json_file(&run.join("run.json"));
     assert!(identity.get("overtake_reward").is_none(), "{identity}");
     assert!(identity.get("shuffle_grid").is_none(), "{identity}");
+    assert!(train["top_speed_range"].is_null(), "{train}");
+    assert!(identity.get("top_speed_range").is_none(), "{identity}");
     assert_eq!(json_file(&run.join("train.json")), train);
     for car in 0..2 {
         let policy = Policy::load(run.join(format!("policy_car{car}.json"))).unwrap();
@@ -180,16 +198,7 @@ fn record_train_race_and_solo_end_to_end() {
         "drop `--steps`",
     );
 
-    let race = ok(&racing(&[
-        "race",
-        "--policies",
-        s(&run),
-        "--laps",
-        "2",
-        "--snapshots",
-        "--out",
-        s(&run),
-    ]));
+    let race = race_in(&run, "2", &["--snapshots"]);
     assert_eq!(json_file(&run.join("race.json")), race);
     assert_eq!(race["mode"], "head-to-head");
     assert_eq!(race["cars"].as_array().unwrap().len(), 2);
@@ -202,6 +211,14 @@ fn record_train_race_and_solo_end_to_end() {
         assert_eq!(car["lap_times_s"].as_array().unwrap().len() as u64, laps);
         assert!(car["collisions"]["wall"].is_u64() && car["collisions"]["opponent"].is_u64());
     }
+    // Car 1 starts one grid slot (1 m of race distance) behind car 0: it follows closely at once.
+    let following = &race["cars"][1]["following"];
+    let closest = following["closest_gap_m"].as_f64().unwrap();
+    assert!(closest > 0.0 && closest < 1.5, "{following}");
+    assert!(
+        following["close_behind_s"].as_f64().unwrap() >= 0.0,
+        "{following}"
+    );
     assert_eq!(race["actions"], "greedy");
     assert_eq!(race["policies"], "best validated");
     // Snapshots: three frames of the first overtake, or none and a message saying why.
@@ -233,17 +250,7 @@ fn record_train_race_and_solo_end_to_end() {
 
     assert_eq!(race["race"]["pole"], "car0");
     // The reversed grid: car 1 on pole, the same cars listed in car order.
-    let reversed = ok(&racing(&[
-        "race",
-        "--policies",
-        s(&run),
-        "--laps",
-        "1",
-        "--pole",
-        "1",
-        "--out",
-        s(&run),
-    ]));
+    let reversed = race_in(&run, "1", &["--pole", "1"]);
     assert_eq!(reversed["race"]["pole"], "car1");
     // Listed by car; each car's slot is the environment's.
     for (car, value) in reversed["cars"].as_array().unwrap().iter().enumerate() {
@@ -262,18 +269,61 @@ fn record_train_race_and_solo_end_to_end() {
         &["race", "--solo", "--snapshots", "--policies", s(&run)],
         "drop `--solo`",
     );
-    let solo = ok(&racing(&[
-        "race",
-        "--solo",
-        "--sample",
-        "--final",
-        "--policies",
-        s(&run),
-        "--laps",
-        "1",
-        "--out",
-        s(&run),
-    ]));
+    // A series of sampled races: one summary per race and the totals over all of them.
+    let series = race_in(&run, "1", &["--sample", "--races", "3", "--seed", "7"]);
+    assert_eq!(json_file(&run.join("races.json")), series);
+    assert_eq!(series["mode"], "head-to-head series");
+    let rows = series["races"].as_array().unwrap();
+    assert_eq!(
+        rows.iter()
+            .map(|r| r["seed"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
+        [7, 8, 9]
+    );
+    let totals = &series["series"];
+    for key in ["collisions", "laps_driven", "overtakes"] {
+        let sum: u64 = rows.iter().map(|r| r[key].as_u64().unwrap()).sum();
+        assert_eq!(totals[key], sum, "{key}");
+    }
+    // Each race of the series is the single race of its seed.
+    let single = race_in(&run, "1", &["--sample", "--seed", "8"]);
+    for key in [
+        "collisions",
+        "collisions_per_lap",
+        "overtakes",
+        "winner",
+        "meets_target",
+    ] {
+        assert_eq!(rows[1][key], single["race"][key], "{key}");
+    }
+    let wins: u64 = totals["wins"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w.as_u64().unwrap())
+        .sum();
+    assert!(wins <= 3);
+    fails_cleanly(
+        &["race", "--races", "3", "--policies", s(&run)],
+        "add `--sample`",
+    );
+    fails_cleanly(
+        &[
+            "race",
+            "--sample",
+            "--races",
+            "3",
+            "--snapshots",
+            "--policies",
+            s(&run),
+        ],
+        "drop `--solo` and `--snapshots`",
+    );
+    fails_cleanly(
+        &["race", "--races", "0", "--policies", s(&run)],
+        "`--races` must be at least 1",
+    );
+    let solo = race_in(&run, "1", &["--solo", "--sample", "--final"]);
     assert_eq!(json_file(&run.join("solo.json")), solo);
     assert_eq!(solo["mode"], "solo");
     assert_eq!(solo["actions"], "sampled");
@@ -296,6 +346,8 @@ fn train_records_its_own_demonstrations() {
         "--shuffle-grid",
         "--overtake-reward",
         "0.5",
+        "--top-speed-range",
+        "3.5,6",
         "--out",
         s(&dir),
     ]));
@@ -305,6 +357,8 @@ fn train_records_its_own_demonstrations() {
     let identity = json_file(&dir.join("run.json"));
     assert_eq!(identity["shuffle_grid"], true);
     assert_eq!(identity["overtake_reward"], 0.5);
+    assert_eq!(train["top_speed_range"], serde_json::json!([3.5, 6.0]));
+    assert_eq!(identity["top_speed_range"], serde_json::json!([3.5, 6.0]));
     for car in 0..2 {
         let d = Demonstrations::load(dir.join(format!("demos/demos_car{car}.json"))).unwrap();
         // Five laps of about 11.5 s at 50 decisions per second.
@@ -351,6 +405,14 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--overtake-reward", "-1", "--out", s(&out)],
         "`--overtake-reward` must be a non-negative number",
+    );
+    fails_cleanly(
+        &["train", "--top-speed-range", "6", "--out", s(&out)],
+        "takes LOW,HIGH in m/s",
+    );
+    fails_cleanly(
+        &["train", "--top-speed-range", "6,3", "--out", s(&out)],
+        "top_speed_range: needs 0 < low <= high",
     );
 
     // A policy of the other study: the intersection's 14 observations and one steer branch.

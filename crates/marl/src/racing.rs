@@ -159,6 +159,17 @@ pub struct RacingConfig {
     /// The car that starts on pole (0); the others follow in turn (car `pole + k` in slot `k`).
     /// Ignored with `shuffle_grid`.
     pub pole: usize,
+    /// Extension: a top-speed governor, m/s. At every restart each car draws its limit uniformly
+    /// from `[low, high]`, and its throttle is capped at `limit / top_speed` of its drive
+    /// ([`DriveParams::top_speed`](av_actuators::DriveParams), 22.88 m/s on the F1TENTH), so
+    /// that the motor's back-EMF holds its wheels, and the car, to about the limit: a car with a
+    /// slower motor. Cars of different pace in training give the one behind a slower car to
+    /// pass. `None` (the default, and the paper): no governor.
+    pub top_speed_range: Option<[f64; 2]>,
+    /// Extension: a collision restarts every car. The cars that collided terminate, the others
+    /// are truncated, and all line up on the grid again: a standing start, the part of a race
+    /// where the cars are closest. Off (the default): only the cars that collided restart.
+    pub restart_together: bool,
 }
 
 impl Default for RacingConfig {
@@ -182,6 +193,8 @@ impl Default for RacingConfig {
             speed_observation: SpeedObservation::Encoder,
             shuffle_grid: false,
             pole: 0,
+            top_speed_range: None,
+            restart_together: false,
         }
     }
 }
@@ -257,6 +270,14 @@ impl RacingConfig {
                 return bad(field, format!("must be finite, got {value}"));
             }
         }
+        if let Some([low, high]) = self.top_speed_range
+            && !(positive(low) && high.is_finite() && low <= high)
+        {
+            return bad(
+                "top_speed_range",
+                format!("needs 0 < low <= high, both finite, got [{low}, {high}]"),
+            );
+        }
         let r = self.rewards;
         for (field, value) in [
             ("rewards.checkpoint", r.checkpoint),
@@ -317,6 +338,10 @@ pub struct RaceCar {
     episode: EpisodeCounters,
     step: StepEvents,
     restarted: bool,
+    /// The governor's limit this episode, m/s (infinite without one).
+    top_speed: f64,
+    /// The throttle that holds the car to `top_speed` (infinite without a governor).
+    throttle_cap: f64,
 }
 
 /// Per-episode tallies.
@@ -346,6 +371,12 @@ impl RaceCar {
     /// The simulated car (vehicle, actuators, sensors).
     pub fn car(&self) -> &Car {
         &self.car
+    }
+
+    /// The top-speed governor's limit for this episode, m/s ([`RacingConfig::top_speed_range`]);
+    /// `None` without a governor.
+    pub fn top_speed(&self) -> Option<f64> {
+        self.top_speed.is_finite().then_some(self.top_speed)
     }
 
     /// The held LIDAR scan, m (infinity for a miss).
@@ -534,6 +565,8 @@ impl RayCast2d for LidarView<'_> {
 ///   still for the rest of that decision. Both cars of a car–car collision terminate.
 /// * The per-episode time limit (`time_limit_s`, 60 s = 3000 decisions by default) truncates.
 /// * With `one_lap_episodes` (the original's setting), completing a lap also terminates.
+/// * With [`RacingConfig::restart_together`], a collision also truncates every car that did not
+///   collide, so that all restart together.
 /// * **Respawn.** After a collision or a truncation the car restarts at rest in its own start-grid
 ///   slot, behind the line, with a fresh lap counter; if another car's footprint is within 0.8 m of
 ///   that slot, the next slots further back on the grid (same phase shift, alternating sides) are
@@ -584,6 +617,8 @@ pub struct RacingEnv {
     rng: ChaCha8Rng,
     time: f64,
     substeps: usize,
+    /// The cars' drive top speed, m/s: what a throttle of 1 holds the wheels to.
+    motor_top_speed: f64,
     time_limit_steps: u32,
     /// `ahead[i * n + j]`: car i was ahead of car j after the last step.
     ahead: Vec<bool>,
@@ -643,6 +678,7 @@ impl RacingEnv {
             config.lidar_rate_hz,
             Isometry3::translation(0.2733, 0.0, 0.096),
         )?)?;
+        let motor_top_speed = car.drive.top_speed;
         let template = Car::new(car).map_err(RacingError::Car)?;
         let lidar_clock = UpdateClock::new(config.lidar_rate_hz)?;
         let slots = track.start_poses(&config.start_grid(), n);
@@ -665,6 +701,8 @@ impl RacingEnv {
                 episode: EpisodeCounters::default(),
                 step: StepEvents::default(),
                 restarted: false,
+                top_speed: f64::INFINITY,
+                throttle_cap: f64::INFINITY,
             })
             .collect();
         let beams = config.lidar_beams;
@@ -681,6 +719,7 @@ impl RacingEnv {
         let footprint = Footprint::f1tenth();
         let mut env = Self {
             substeps: config.substeps(),
+            motor_top_speed,
             time_limit_steps: (config.time_limit_s / config.decision_period)
                 .round()
                 .max(1.0) as u32,
@@ -896,6 +935,11 @@ impl RacingEnv {
         car.episode = EpisodeCounters::default();
         car.lidar_clock.reset();
         car.restarted = true;
+        car.top_speed = match self.config.top_speed_range {
+            Some([low, high]) => self.rng.random_range(low..=high),
+            None => f64::INFINITY,
+        };
+        car.throttle_cap = car.top_speed / self.motor_top_speed;
     }
 
     fn refresh_boxes(&mut self) {
@@ -1005,6 +1049,7 @@ impl RacingEnv {
                 }
                 let from = self.poses[i].position();
                 let [throttle, steer] = self.controls[i];
+                let throttle = throttle.min(self.cars[i].throttle_cap);
                 self.cars[i]
                     .car
                     .drive(throttle, steer, dt, 1, &mut self.rng);
@@ -1055,6 +1100,11 @@ impl RacingEnv {
         }
         self.update_order();
         let rewards = self.config.rewards;
+        let red_flag = self.config.restart_together
+            && self
+                .cars
+                .iter()
+                .any(|car| car.collided_wall || car.collided_car);
         for i in 0..n {
             let position = self.position(i) as f64;
             let car = &mut self.cars[i];
@@ -1072,7 +1122,7 @@ impl RacingEnv {
             car.episode.steps += 1;
             car.episode.reward += reward;
             let terminated = collided || (self.config.one_lap_episodes && car.step.laps > 0);
-            let truncated = !terminated && car.episode.steps >= self.time_limit_steps;
+            let truncated = !terminated && (red_flag || car.episode.steps >= self.time_limit_steps);
             out.rewards[i] = reward as f32;
             out.terminated[i] = terminated;
             out.truncated[i] = truncated;

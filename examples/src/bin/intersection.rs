@@ -32,6 +32,7 @@
 
 use std::path::{Path, PathBuf};
 
+use av_examples::selection::{BestPolicy, Score};
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, GifWriter, Progress, act, check_run, interrupt,
@@ -229,7 +230,6 @@ fn train(args: &Args) -> Result<(), CliError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let trainer = Trainer::new(config, spec, None, &mut rng).map_err(CliError::new)?;
         save_run(&out, &run)?;
-        Selection::forget(&out);
         (trainer, rng)
     };
     let steps = if resume {
@@ -246,22 +246,22 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut progress = Progress::starting_at(first_step, steps);
     let mut window = EpisodeWindow::default();
     let mut last = EpisodeWindow::default();
-    let mut selection = Selection {
-        every: select_every,
-        next: first_step + select_every,
-        env: IntersectionEnvConfig {
-            dense_shaping: false,
-            ..env.clone()
-        },
-        seed: seed + SELECTION_SEED,
-        out: out.clone(),
-        // A resumed run competes with the best policy saved before the interruption.
-        best: if resume {
-            Selection::saved_best(&out)
-        } else {
-            None
-        },
-        history: Vec::new(),
+    // A resumed run competes with the best policy saved before the interruption; a fresh one
+    // forgets an earlier run's.
+    let mut selection = BestPolicy::<Validation>::new(
+        select_every,
+        first_step,
+        out.join("best_policy.json"),
+        out.join("best_policy_score.json"),
+        resume,
+    );
+    let validation_env = IntersectionEnvConfig {
+        dense_shaping: false,
+        ..env.clone()
+    };
+    let validate_and_offer = |selection: &mut BestPolicy<Validation>, trainer: &Trainer| {
+        let score = validate(trainer.policy(), trainer.steps(), &validation_env, seed)?;
+        selection.offer(trainer.policy(), score)
     };
     while trainer.steps() < steps {
         act(&mut trainer, runner.policy_mut(0), &mut rng)?;
@@ -289,7 +289,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             );
             progress.report(trainer.steps(), &tail);
             if selection.due(trainer.steps()) {
-                selection.validate(trainer.policy(), trainer.steps())?;
+                validate_and_offer(&mut selection, &trainer)?;
             }
             if interrupt.requested() {
                 break;
@@ -305,11 +305,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         .map_err(CliError::new)?;
     // The last update rarely lands on an interval: the final policy is a candidate too (after
     // the saves, so that a failed validation loses no training).
-    if selection.every > 0
-        && !interrupt.requested()
-        && selection.last_validated() != Some(trainer.steps())
-    {
-        selection.validate(trainer.policy(), trainer.steps())?;
+    if !interrupt.requested() && selection.final_due(trainer.steps()) {
+        validate_and_offer(&mut selection, &trainer)?;
     }
     progress.finish();
     let wall = progress.elapsed();
@@ -343,8 +340,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         "resumed_at": resume.then_some(first_step),
         "seed": seed,
         "env_copies": copies,
-        "best_policy": selection.best.map(|best| best.to_json()),
-        "validations": selection.history.iter().map(|v| v.to_json()).collect::<Vec<_>>(),
+        "best_policy": selection.best().map(|best| best.to_json()),
+        "validations": selection.history().iter().map(Score::to_json).collect::<Vec<_>>(),
     });
     write_json(&out.join("train.json"), &summary)?;
     av_examples::outln!(
@@ -621,27 +618,10 @@ fn snapshots(
     Ok(written)
 }
 
-/// Best-policy selection (`--select-every`): greedy validation episodes of the current policy
-/// every `every` steps and at the end of training; the policy whose worst car does best (then the
-/// best mean) is kept as `best_policy.json`, its score as `best_policy_score.json`.
-struct Selection {
-    /// Steps between validations (0: off).
-    every: u64,
-    /// Steps at which the next validation is due.
-    next: u64,
-    /// The environment validated on (the training one without shaping).
-    env: IntersectionEnvConfig,
-    /// Runner seed of the validation episodes.
-    seed: u64,
-    /// Where `best_policy.json` and its score go.
-    out: PathBuf,
-    /// The best validation so far.
-    best: Option<Validation>,
-    /// Every validation of this run, in order.
-    history: Vec<Validation>,
-}
-
-/// One validation of a policy.
+/// One validation of a policy for best-policy selection (`--select-every`): greedy validation
+/// episodes of the current policy every `every` steps and at the end of training; the policy
+/// whose worst car does best (then the best mean) is kept as `best_policy.json`, its score as
+/// `best_policy_score.json`.
 #[derive(Debug, Clone, Copy)]
 struct Validation {
     steps: u64,
@@ -649,13 +629,17 @@ struct Validation {
     mean: f64,
 }
 
-impl Validation {
-    /// The order selection keeps: the worst car (the study's target is per car), then the mean.
-    fn score(&self) -> (f64, f64) {
-        (self.worst_car, self.mean)
+impl Score for Validation {
+    fn steps(&self) -> u64 {
+        self.steps
     }
 
-    fn to_json(self) -> serde_json::Value {
+    /// The order selection keeps: the worst car (the study's target is per car), then the mean.
+    fn at_least_as_good_as(&self, best: &Self) -> bool {
+        (self.worst_car, self.mean) >= (best.worst_car, best.mean)
+    }
+
+    fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
             "steps": self.steps,
             "validation_success_rate": self.mean,
@@ -672,66 +656,31 @@ impl Validation {
     }
 }
 
-impl Selection {
-    /// Validation episodes per candidate.
-    const EPISODES: usize = 256;
+/// Validation episodes per candidate.
+const VALIDATION_EPISODES: usize = 256;
 
-    /// Removes a best policy and score an earlier run left in `out`, so that a fresh run's
-    /// `best_policy.json` is its own.
-    fn forget(out: &Path) {
-        for file in ["best_policy.json", "best_policy_score.json"] {
-            let _ = std::fs::remove_file(out.join(file));
-        }
-    }
-
-    fn saved_best(out: &Path) -> Option<Validation> {
-        let text = std::fs::read_to_string(out.join("best_policy_score.json")).ok()?;
-        Validation::from_json(&serde_json::from_str(&text).ok()?)
-    }
-
-    fn due(&self, steps: u64) -> bool {
-        self.every > 0 && steps >= self.next
-    }
-
-    fn last_validated(&self) -> Option<u64> {
-        self.history.last().map(|v| v.steps)
-    }
-
-    /// Validates `policy` (trained for `steps`) and keeps it if it is the best so far.
-    fn validate(&mut self, policy: &Policy, steps: u64) -> Result<(), CliError> {
-        while self.next <= steps {
-            self.next += self.every;
-        }
-        let mut candidate = policy.clone();
-        let evaluation = evaluate(
-            &mut candidate,
-            &self.env,
-            8,
-            Self::EPISODES,
-            self.seed,
-            false,
-        )?;
-        let validation = Validation {
-            steps,
-            worst_car: evaluation.worst_car(),
-            mean: evaluation.rate("success"),
-        };
-        self.history.push(validation);
-        if self
-            .best
-            .is_none_or(|best| validation.score() >= best.score())
-        {
-            candidate
-                .save(self.out.join("best_policy.json"))
-                .map_err(CliError::new)?;
-            write_json(
-                &self.out.join("best_policy_score.json"),
-                &validation.to_json(),
-            )?;
-            self.best = Some(validation);
-        }
-        Ok(())
-    }
+/// Validates `policy` (trained for `steps`) on `env` over [`VALIDATION_EPISODES`] greedy episodes
+/// of their own seed.
+fn validate(
+    policy: &Policy,
+    steps: u64,
+    env: &IntersectionEnvConfig,
+    seed: u64,
+) -> Result<Validation, CliError> {
+    let mut candidate = policy.clone();
+    let evaluation = evaluate(
+        &mut candidate,
+        env,
+        8,
+        VALIDATION_EPISODES,
+        seed + SELECTION_SEED,
+        false,
+    )?;
+    Ok(Validation {
+        steps,
+        worst_car: evaluation.worst_car(),
+        mean: evaluation.rate("success"),
+    })
 }
 
 /// Added to the training seed for the validation episodes of `--select-every`, so that they are

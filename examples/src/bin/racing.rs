@@ -26,10 +26,15 @@
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
 //! `DEFAULT_SPEED_OBSERVATION`), behavioural cloning fades out linearly over the run
 //! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
-//! `behavioral_cloning.steps` is kept). Two extensions were measured and are off by default:
+//! `behavioral_cloning.steps` is kept). Four extensions were measured and are off by default:
 //! `--shuffle-grid` draws the grid order at random at every standing start, so that each car
-//! trains from pole and from behind (`RacingConfig::shuffle_grid`), and `--overtake-reward R` pays
-//! R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`). Without `--demos` it records the
+//! trains from pole and from behind (`RacingConfig::shuffle_grid`), `--overtake-reward R` pays
+//! R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`), and `--top-speed-range LOW,HIGH`
+//! gives each car a top-speed governor (m/s) drawn at every restart of training
+//! (`RacingConfig::top_speed_range`; validation and `race` run without it), and
+//! `--restart-together` sends both cars back to the grid whenever one collides
+//! (`RacingConfig::restart_together`; `race` keeps its own rule: only the car that collided
+//! restarts). Without `--demos` it records the
 //! demonstrations first (into `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
@@ -51,7 +56,8 @@
 //! `--pole 1` reverses the grid, so that either car can start behind), greedily or with `--sample` sampling their actions
 //! (as ML-Agents' inference does),
 //! printing a JSON summary (also written to `race.json`): per car laps, lap times, best lap and
-//! collisions (wall, opponent); for the race overtakes, leader changes and the winner; and three
+//! collisions (wall, opponent), how closely each car followed the car ahead; for the race
+//! overtakes, leader changes and the winner; and three
 //! references on the same track (one car, centerline): the pure-pursuit baseline, the baseline
 //! tuned for the track and the discretised driver (`racing_support::tuned_baseline`,
 //! `discretised_driver_config`). With `--solo` each car runs alone for K laps instead (the
@@ -63,11 +69,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use av_examples::racing_support::{
-    DeployOptions, LapRecord, RaceResult, Validation, best_policy_path, check_policy,
-    demo_driver_config, demo_path, deploy, discretised_driver_config, load_track, ms, ms_all,
-    policy_path, pursuit_baseline, record_demonstrations, solo_config, track_source,
-    tuned_baseline, validate_alone,
+    CLOSE_GAP_M, DeployOptions, LapRecord, RaceResult, Validation, best_policy_path,
+    best_policy_score_path, check_policy, demo_driver_config, demo_path, deploy,
+    discretised_driver_config, load_track, ms, ms_all, policy_path, pursuit_baseline,
+    record_demonstrations, solo_config, track_source, tuned_baseline, validate_alone,
 };
+use av_examples::selection::{BestPolicy, Score};
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
@@ -332,6 +339,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--select-every",
         "--overtake-reward",
         "--shuffle-grid",
+        "--top-speed-range",
+        "--restart-together",
     ])?;
     let resume = args.has("--resume");
     if resume
@@ -344,6 +353,8 @@ fn train(args: &Args) -> Result<(), CliError> {
             "--bc-steps",
             "--overtake-reward",
             "--shuffle-grid",
+            "--top-speed-range",
+            "--restart-together",
         ]
         .iter()
         .any(|f| args.has(f))
@@ -351,7 +362,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         return Err(CliError(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
-             `--bc-steps`, `--overtake-reward` and `--shuffle-grid`"
+             `--bc-steps`, `--overtake-reward`, `--shuffle-grid`, `--top-speed-range` and \
+             `--restart-together`"
                 .into(),
         ));
     }
@@ -399,6 +411,27 @@ fn train(args: &Args) -> Result<(), CliError> {
         Some(run) => run["shuffle_grid"].as_bool().unwrap_or(false),
         None => args.has("--shuffle-grid"),
     };
+    race.restart_together = match &saved {
+        Some(run) => run["restart_together"].as_bool().unwrap_or(false),
+        None => args.has("--restart-together"),
+    };
+    race.top_speed_range = match &saved {
+        Some(run) => serde_json::from_value(run["top_speed_range"].clone()).unwrap_or(None),
+        None => args
+            .value("--top-speed-range")?
+            .map(|text| {
+                text.split_once(',')
+                    .and_then(|(low, high)| {
+                        Some([low.trim().parse().ok()?, high.trim().parse().ok()?])
+                    })
+                    .ok_or_else(|| {
+                        CliError(format!(
+                            "`--top-speed-range` takes LOW,HIGH in m/s, got `{text}`"
+                        ))
+                    })
+            })
+            .transpose()?,
+    };
     race.speed_observation = match &saved {
         Some(run) => run_speed_observation(run),
         None => match args.value("--speed-observation")? {
@@ -426,6 +459,12 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     if race.shuffle_grid {
         run["shuffle_grid"] = json!(true);
+    }
+    if let Some(range) = race.top_speed_range {
+        run["top_speed_range"] = json!(range);
+    }
+    if race.restart_together {
+        run["restart_together"] = json!(true);
     }
     if race.speed_observation == SpeedObservation::True {
         run["speed_observation"] = json!(race.speed_observation);
@@ -483,7 +522,6 @@ fn train(args: &Args) -> Result<(), CliError> {
             rngs.push(rng);
         }
         save_run(&out, &run)?;
-        Selection::forget(&out);
         Some(dir)
     };
     let steps = if resume {
@@ -505,15 +543,19 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut progress = Progress::starting_at(first_step, steps);
     let mut windows = vec![EpisodeWindow::default(); CARS];
     let mut last = vec![EpisodeWindow::default(); CARS];
-    let mut selection = Selection {
-        every: select_every,
-        next: first_step + select_every,
-        // A resumed run competes with the best policies saved before the interruption.
-        best: (0..CARS)
-            .map(|car| resume.then(|| Selection::saved_best(&out, car)).flatten())
-            .collect(),
-        history: vec![Vec::new(); CARS],
-    };
+    // A resumed run competes with the best policies saved before the interruption; a fresh one
+    // forgets an earlier run's.
+    let mut selection: Vec<BestPolicy<Validation>> = (0..CARS)
+        .map(|car| {
+            BestPolicy::new(
+                select_every,
+                first_step,
+                best_policy_path(&out, car),
+                best_policy_score_path(&out, car),
+                resume,
+            )
+        })
+        .collect();
     while trainers[0].steps() < steps {
         for (car, trainer) in trainers.iter_mut().enumerate() {
             act(trainer, runner.policy_mut(car), &mut rngs[car])?;
@@ -550,8 +592,8 @@ fn train(args: &Args) -> Result<(), CliError> {
                 ));
             }
             progress.report(trainers[0].steps(), tail.trim_end_matches(" | "));
-            if selection.due(trainers[0].steps()) {
-                selection.validate(&trainers, &track, &race, &out)?;
+            if selection[0].due(trainers[0].steps()) {
+                validate_cars(&mut selection, &trainers, &track, &race)?;
             }
             if interrupt.requested() {
                 break;
@@ -570,11 +612,8 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     // The last update rarely lands on an interval: the final policies are candidates too (after
     // the saves, so that a failed validation loses no training).
-    if selection.every > 0
-        && !interrupt.requested()
-        && selection.last_validated() != Some(trainers[0].steps())
-    {
-        selection.validate(&trainers, &track, &race, &out)?;
+    if !interrupt.requested() && selection[0].final_due(trainers[0].steps()) {
+        validate_cars(&mut selection, &trainers, &track, &race)?;
     }
     progress.finish();
     let wall = progress.elapsed();
@@ -617,11 +656,13 @@ fn train(args: &Args) -> Result<(), CliError> {
         "collision_penalty": penalty,
         "overtake_reward": overtake,
         "shuffle_grid": race.shuffle_grid,
+        "top_speed_range": race.top_speed_range,
+        "restart_together": race.restart_together,
         "speed_observation": race.speed_observation,
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
         "demonstrations": demos_dir.map(|d| d.display().to_string()),
-        "best_policies": selection.best.iter().map(|b| b.map(|v| v.to_json())).collect::<Vec<_>>(),
-        "validations": selection.history.iter().map(|h| h.iter().map(|v| v.to_json()).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "best_policies": selection.iter().map(|s| s.best().map(|v| v.to_json())).collect::<Vec<_>>(),
+        "validations": selection.iter().map(|s| s.history().iter().map(Score::to_json).collect::<Vec<_>>()).collect::<Vec<_>>(),
         "last_window": (0..CARS).map(|car| json!({
             "car": car,
             "episodes": last[car].episodes,
@@ -640,74 +681,22 @@ const DEFAULT_SELECT_EVERY: u64 = 100_000;
 /// Laps of each validation session (see [`validate_alone`]).
 const VALIDATION_LAPS: usize = 10;
 
-/// Best-policy selection in `train`: every `every` steps per car and at the end, each car's
-/// policy is validated alone ([`validate_alone`]); the best so far is kept as
+/// Best-policy selection in `train`: every `--select-every` steps per car and at the end, each
+/// car's policy is validated alone ([`validate_alone`]); the best so far is kept as
 /// `best_policy_car{i}.json` with its score in `best_policy_score_car{i}.json`.
-struct Selection {
-    /// Steps between validations (0: off).
-    every: u64,
-    /// Steps at which the next validation is due.
-    next: u64,
-    /// Per car, the best validation so far.
-    best: Vec<Option<Validation>>,
-    /// Per car, every validation of this run.
-    history: Vec<Vec<Validation>>,
-}
-
-impl Selection {
-    fn score_path(dir: &Path, car: usize) -> PathBuf {
-        dir.join(format!("best_policy_score_car{car}.json"))
+fn validate_cars(
+    selection: &mut [BestPolicy<Validation>],
+    trainers: &[Trainer],
+    track: &Arc<Track>,
+    race: &RacingConfig,
+) -> Result<(), CliError> {
+    for (car, (trainer, selection)) in trainers.iter().zip(selection).enumerate() {
+        let steps = trainer.steps();
+        let validation =
+            validate_alone(track, race, trainer.policy(), car, VALIDATION_LAPS, steps)?;
+        selection.offer(trainer.policy(), validation)?;
     }
-
-    /// Removes best policies and scores an earlier run left in `dir`, so that `race` never
-    /// mistakes them for this run's.
-    fn forget(dir: &Path) {
-        for car in 0..CARS {
-            let _ = std::fs::remove_file(best_policy_path(dir, car));
-            let _ = std::fs::remove_file(Self::score_path(dir, car));
-        }
-    }
-
-    fn saved_best(dir: &Path, car: usize) -> Option<Validation> {
-        let text = std::fs::read_to_string(Self::score_path(dir, car)).ok()?;
-        Validation::from_json(&serde_json::from_str(&text).ok()?)
-    }
-
-    fn due(&self, steps: u64) -> bool {
-        self.every > 0 && steps >= self.next
-    }
-
-    fn last_validated(&self) -> Option<u64> {
-        self.history[0].last().map(|v| v.steps)
-    }
-
-    fn validate(
-        &mut self,
-        trainers: &[Trainer],
-        track: &Arc<Track>,
-        race: &RacingConfig,
-        dir: &Path,
-    ) -> Result<(), CliError> {
-        let steps = trainers[0].steps();
-        while self.next <= steps {
-            self.next += self.every;
-        }
-        for (car, trainer) in trainers.iter().enumerate() {
-            let validation =
-                validate_alone(track, race, trainer.policy(), car, VALIDATION_LAPS, steps)?;
-            self.history[car].push(validation);
-            if self.best[car].is_none_or(|best| validation.score() <= best.score()) {
-                let path = best_policy_path(dir, car);
-                trainer
-                    .policy()
-                    .save(&path)
-                    .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
-                write_json(&Self::score_path(dir, car), &validation.to_json())?;
-                self.best[car] = Some(validation);
-            }
-        }
-        Ok(())
-    }
+    Ok(())
 }
 
 fn race(args: &Args) -> Result<(), CliError> {
@@ -722,6 +711,7 @@ fn race(args: &Args) -> Result<(), CliError> {
         "--snapshots",
         "--final",
         "--pole",
+        "--races",
     ])?;
     let (source, track) = track(args)?;
     let laps: usize = args.parsed("--laps", 10)?;
@@ -748,6 +738,23 @@ fn race(args: &Args) -> Result<(), CliError> {
         sample: args.has("--sample"),
         record_poses: snapshots,
     };
+    let races: usize = args.parsed("--races", 1)?;
+    if races == 0 {
+        return Err(CliError("`--races` must be at least 1".into()));
+    }
+    if races > 1 && (solo || snapshots) {
+        return Err(CliError(
+            "`--races N` runs a series of head-to-head races: drop `--solo` and `--snapshots`"
+                .into(),
+        ));
+    }
+    if races > 1 && !options.sample {
+        return Err(CliError(
+            "`--races N` runs N sampled races: add `--sample` (a greedy race is deterministic, so \
+             every race of the series would be the same)"
+                .into(),
+        ));
+    }
     let mut race = race_config(&source);
     // The policies observe the speed they were trained with.
     race.speed_observation =
@@ -844,6 +851,58 @@ fn race(args: &Args) -> Result<(), CliError> {
             "cars": cars,
             "baseline": baseline_json,
         })
+    } else if races > 1 {
+        let mut rows = Vec::new();
+        let (mut collisions, mut laps_driven, mut overtakes) = (0, 0, 0);
+        let mut wins = vec![0usize; CARS];
+        let mut meeting = 0;
+        for k in 0..races as u64 {
+            let race_seed = seed + k;
+            let mut env =
+                RacingEnv::with_track(long_race.clone(), track.clone()).map_err(CliError::new)?;
+            let result = deploy(&mut env, &mut policies, laps, max_time, race_seed, options)?;
+            let (c, l) = result.collisions_and_laps();
+            let per_lap = c as f64 / l.max(1) as f64;
+            let passes = result.overtake_log.len();
+            let meets = meets_race_target(per_lap, passes);
+            (collisions, laps_driven, overtakes) =
+                (collisions + c, laps_driven + l, overtakes + passes);
+            meeting += usize::from(meets);
+            if let Some(w) = result.winner() {
+                wins[w] += 1;
+            }
+            rows.push(json!({
+                "seed": race_seed,
+                "laps_driven": l,
+                "collisions": c,
+                "collisions_per_lap": per_lap,
+                "overtakes": passes,
+                "winner": result.winner().map(|w| format!("car{w}")),
+                "finished": result.finished,
+                "meets_target": meets,
+            }));
+        }
+        let per_lap = collisions as f64 / laps_driven.max(1) as f64;
+        json!({
+            "mode": "head-to-head series",
+            "actions": "sampled",
+            "laps": laps,
+            "pole": format!("car{pole}"),
+            "seeds": [seed, seed + races as u64 - 1],
+            "series": {
+                "races": races,
+                "laps_driven": laps_driven,
+                "collisions": collisions,
+                "collisions_per_lap": per_lap,
+                "overtakes": overtakes,
+                "races_with_an_overtake": rows.iter().filter(|r| r["overtakes"] != 0).count(),
+                "races_meeting_target": meeting,
+                "meets_target": meets_race_target(per_lap, overtakes),
+                "wins": wins,
+            },
+            "races": rows,
+            "baseline": baseline_json,
+        })
     } else {
         let mut env = RacingEnv::with_track(long_race, track.clone()).map_err(CliError::new)?;
         let result = deploy(&mut env, &mut policies, laps, max_time, seed, options)?;
@@ -859,8 +918,20 @@ fn race(args: &Args) -> Result<(), CliError> {
     summary["speed_observation"] = json!(race.speed_observation);
     summary["policies"] = json!(if best { "best validated" } else { "final" });
     print_json(&summary)?;
-    let file = if solo { "solo.json" } else { "race.json" };
+    let file = if solo {
+        "solo.json"
+    } else if races > 1 {
+        "races.json"
+    } else {
+        "race.json"
+    };
     write_json(&out.join(file), &summary)
+}
+
+/// Whether a race, or a series of them, meets the study's head-to-head target: collisions in at
+/// most 5 % of the laps driven, and at least one overtake.
+fn meets_race_target(collisions_per_lap: f64, overtakes: usize) -> bool {
+    collisions_per_lap <= 0.05 && overtakes >= 1
 }
 
 /// The head-to-head summary of `result`, raced in `env`.
@@ -881,12 +952,17 @@ fn race_json(
             value["car"] = json!(car);
             value["grid_slot"] = json!(env.grid_slot(car));
             value["overtakes"] = json!(result.overtake_log.iter().filter(|o| o.car == car).count());
+            let following = result.following[car];
+            value["following"] = json!({
+                "closest_gap_m": following.closest_gap_m.is_finite().then(|| ms(following.closest_gap_m)),
+                "close_behind_s": ms(following.close_s),
+                "close_means_within_m": CLOSE_GAP_M,
+            });
             value["vs"] = ratios(record);
             value
         })
         .collect();
-    let collisions: usize = result.cars.iter().map(LapRecord::collisions).sum();
-    let laps_driven: usize = result.cars.iter().map(|c| c.lap_times.len()).sum();
+    let (collisions, laps_driven) = result.collisions_and_laps();
     Ok(json!({
         "mode": "head-to-head",
         "laps": laps,
@@ -901,6 +977,10 @@ fn race_json(
             "time_s": ms(result.time_s),
             "collisions": collisions,
             "collisions_per_lap": collisions as f64 / laps_driven.max(1) as f64,
+            "meets_target": meets_race_target(
+                collisions as f64 / laps_driven.max(1) as f64,
+                result.overtake_log.len(),
+            ),
         },
         "baseline": baseline,
     }))

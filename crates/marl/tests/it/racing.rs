@@ -296,6 +296,70 @@ fn scene(config: RacingConfig) -> (RacingEnv, StepBuffers) {
     (env, b)
 }
 
+/// Car 0's highest true forward speed over `decisions` decisions at full throttle, straight ahead
+/// (car 1 still).
+fn top_speed_at_full_throttle(env: &mut RacingEnv, b: &mut StepBuffers, decisions: usize) -> f64 {
+    let mut top: f64 = 0.0;
+    for _ in 0..decisions {
+        env.step_controls(&[[1.0, 0.0], [0.0, 0.0]], b.output())
+            .unwrap();
+        assert!(!b.terminated[0], "car 0 crashed");
+        top = top.max(env.cars()[0].car().vehicle().forward_speed());
+    }
+    top
+}
+
+#[test]
+fn the_top_speed_governor_holds_each_car_to_the_limit_it_drew() {
+    let (mut env, mut b) = scene(RacingConfig::default());
+    assert_eq!(env.cars()[0].top_speed(), None);
+    let free = top_speed_at_full_throttle(&mut env, &mut b, 60);
+    assert!(free > 3.5, "ungoverned: {free} m/s");
+
+    let range = [2.5, 3.0];
+    let mut limits = Vec::new();
+    for seed in 0..4 {
+        let mut env = RacingEnv::with_track(
+            RacingConfig {
+                top_speed_range: Some(range),
+                ..RacingConfig::default()
+            },
+            rectangle_track(),
+        )
+        .unwrap();
+        env.reset(seed, &mut b.observations);
+        let limit = env.cars()[0].top_speed().unwrap();
+        assert!((range[0]..=range[1]).contains(&limit), "{limit}");
+        limits.push(limit);
+        let top = top_speed_at_full_throttle(&mut env, &mut b, 60);
+        // The back-EMF holds the wheels to the limit: the car reaches it and does not pass it.
+        assert!(
+            top <= limit + 0.15 && top > limit - 0.1,
+            "limit {limit}, top {top}"
+        );
+    }
+    assert!(
+        limits.iter().any(|&l| (l - limits[0]).abs() > 0.05),
+        "the limit is drawn, not fixed: {limits:?}"
+    );
+    for bad in [[0.0, 2.0], [3.0, 2.0], [1.0, f64::INFINITY]] {
+        let config = RacingConfig {
+            top_speed_range: Some(bad),
+            ..RacingConfig::default()
+        };
+        assert!(
+            matches!(
+                config.validate(),
+                Err(av_marl::RacingError::Config {
+                    field: "top_speed_range",
+                    ..
+                })
+            ),
+            "{bad:?}"
+        );
+    }
+}
+
 /// Holds car 0 at about `speed` (the back-EMF throttle for it) and car 1 still.
 fn hold(env: &mut RacingEnv, b: &mut StepBuffers, speed: f64) {
     env.step_controls(&[[speed / 22.88, 0.0], [0.0, 0.0]], b.output())
@@ -884,6 +948,29 @@ fn cars_restarting_together_take_their_own_slots() {
         .unwrap();
     assert!(b.terminated[0] && b.terminated[1], "the cars must touch");
     assert!(in_slot(&env, 0, 0) && in_slot(&env, 1, 1));
+}
+
+#[test]
+fn with_restart_together_a_collision_sends_every_car_back_to_the_grid() {
+    for together in [false, true] {
+        let (mut env, mut b) = scene(RacingConfig {
+            restart_together: together,
+            ..RacingConfig::default()
+        });
+        drive_car_0_into_the_lower_wall(&mut env, &mut b);
+        assert!(b.terminated[0] && !b.terminated[1]);
+        // Car 1, on the far straight, is truncated (not terminated: it did nothing wrong) and
+        // lines up in its own slot behind car 0: a standing start.
+        assert_eq!(b.truncated[1], together);
+        assert_eq!(b.infos[1].episode.is_some(), together);
+        assert!(in_slot(&env, 0, 0));
+        assert_eq!(in_slot(&env, 1, 1), together);
+        if together {
+            let stats = b.infos[1].episode.as_ref().unwrap();
+            assert!(stats.truncated);
+            assert_eq!(stats.metric("collision"), Some(0.0));
+        }
+    }
 }
 
 #[test]

@@ -1,0 +1,184 @@
+//! Best-policy selection, shared by both studies' `train`: every `--select-every` steps (and at
+//! the end) the policy is validated, and the best one so far is kept on disk as a policy file with
+//! its score beside it, so that `eval` and `race` use it and a resumed run competes with it.
+
+use std::path::PathBuf;
+
+use av_ppo::Policy;
+
+use crate::{CliError, write_json};
+
+/// A validation result that [`BestPolicy`] ranks, records and saves.
+pub trait Score: Copy {
+    /// Training steps of the validated policy.
+    fn steps(&self) -> u64;
+
+    /// Whether a policy scoring `self` may replace one scoring `best` (ties included: the later
+    /// policy, trained longer, wins a tie).
+    fn at_least_as_good_as(&self, best: &Self) -> bool;
+
+    /// As JSON (the score file and `train.json`'s validations).
+    fn to_json(&self) -> serde_json::Value;
+
+    /// From [`to_json`](Self::to_json)'s form; `None` if `value` is not one.
+    fn from_json(value: &serde_json::Value) -> Option<Self>;
+}
+
+/// The validation schedule, every score so far and the best policy of one trainer.
+#[derive(Debug, Clone)]
+pub struct BestPolicy<S: Score> {
+    every: u64,
+    next: u64,
+    policy_file: PathBuf,
+    score_file: PathBuf,
+    best: Option<S>,
+    history: Vec<S>,
+}
+
+impl<S: Score> BestPolicy<S> {
+    /// Selection every `every` steps (0: off) from `first_step` on, keeping the best policy in
+    /// `policy_file` and its score in `score_file`. A `resume`d run competes with the score saved
+    /// there; a fresh one deletes both files, so that an earlier run's best is never taken for
+    /// this run's.
+    pub fn new(
+        every: u64,
+        first_step: u64,
+        policy_file: PathBuf,
+        score_file: PathBuf,
+        resume: bool,
+    ) -> Self {
+        let best = if resume {
+            std::fs::read_to_string(&score_file)
+                .ok()
+                .and_then(|text| serde_json::from_str(&text).ok())
+                .and_then(|value| S::from_json(&value))
+        } else {
+            let _ = std::fs::remove_file(&policy_file);
+            let _ = std::fs::remove_file(&score_file);
+            None
+        };
+        Self {
+            every,
+            next: first_step + every,
+            policy_file,
+            score_file,
+            best,
+            history: Vec::new(),
+        }
+    }
+
+    /// Whether a validation is due at `steps`.
+    pub fn due(&self, steps: u64) -> bool {
+        self.every > 0 && steps >= self.next
+    }
+
+    /// Whether the end-of-run validation at `steps` is still to do (selection is on and the last
+    /// validation was not at `steps`).
+    pub fn final_due(&self, steps: u64) -> bool {
+        self.every > 0 && self.history.last().map(S::steps) != Some(steps)
+    }
+
+    /// Records `score` of `policy`, saves both if it is the best so far, and schedules the next
+    /// validation. Returns whether `policy` became the best.
+    ///
+    /// # Errors
+    /// A [`CliError`] naming the file that could not be written.
+    pub fn offer(&mut self, policy: &Policy, score: S) -> Result<bool, CliError> {
+        while self.every > 0 && self.next <= score.steps() {
+            self.next += self.every;
+        }
+        self.history.push(score);
+        if self
+            .best
+            .is_some_and(|best| !score.at_least_as_good_as(&best))
+        {
+            return Ok(false);
+        }
+        policy
+            .save(&self.policy_file)
+            .map_err(|e| CliError(format!("{}: {e}", self.policy_file.display())))?;
+        write_json(&self.score_file, &score.to_json())?;
+        self.best = Some(score);
+        Ok(true)
+    }
+
+    /// The best score so far (a resumed run's saved one included).
+    pub fn best(&self) -> Option<S> {
+        self.best
+    }
+
+    /// Every score of this run (since a resume), in order.
+    pub fn history(&self) -> &[S] {
+        &self.history
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use av_ppo::{EnvSpec, PpoConfig, Trainer, heads::ActionBranches};
+    use rand::SeedableRng;
+
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    struct Rate {
+        steps: u64,
+        success: f64,
+    }
+
+    impl Score for Rate {
+        fn steps(&self) -> u64 {
+            self.steps
+        }
+        fn at_least_as_good_as(&self, best: &Self) -> bool {
+            self.success >= best.success
+        }
+        fn to_json(&self) -> serde_json::Value {
+            serde_json::json!({ "steps": self.steps, "success": self.success })
+        }
+        fn from_json(value: &serde_json::Value) -> Option<Self> {
+            Some(Self {
+                steps: value["steps"].as_u64()?,
+                success: value["success"].as_f64()?,
+            })
+        }
+    }
+
+    #[test]
+    fn keeps_the_best_schedules_validations_and_resumes_against_the_saved_best() {
+        let dir = std::env::temp_dir().join(format!("av-selection-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (policy_file, score_file) = (dir.join("best.json"), dir.join("best_score.json"));
+        std::fs::write(&policy_file, "left by an earlier run").unwrap();
+        let spec = EnvSpec {
+            obs_dim: 3,
+            branches: ActionBranches::new(vec![2]).unwrap(),
+            n_agents: 1,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let trainer = Trainer::new(PpoConfig::default(), spec, None, &mut rng).unwrap();
+        let policy = trainer.policy();
+
+        let mut selection =
+            BestPolicy::<Rate>::new(100, 0, policy_file.clone(), score_file.clone(), false);
+        assert!(!policy_file.exists(), "a fresh run forgets an earlier best");
+        assert!(!selection.due(99) && selection.due(100));
+        let rate = |steps, success| Rate { steps, success };
+        assert!(selection.offer(policy, rate(100, 0.5)).unwrap());
+        // Validated late (at 250): the next one is due at 300, not 200.
+        assert!(!selection.offer(policy, rate(250, 0.4)).unwrap());
+        assert!(!selection.due(299) && selection.due(300));
+        // A tie goes to the later policy.
+        assert!(selection.offer(policy, rate(300, 0.5)).unwrap());
+        assert_eq!(selection.best(), Some(rate(300, 0.5)));
+        assert_eq!(selection.history().len(), 3);
+        assert!(!selection.final_due(300) && selection.final_due(350));
+        assert!(policy_file.exists());
+
+        let resumed = BestPolicy::<Rate>::new(100, 300, policy_file, score_file, true);
+        assert_eq!(resumed.best(), Some(rate(300, 0.5)));
+        assert!(resumed.history().is_empty() && resumed.due(400) && !resumed.due(399));
+        let off = BestPolicy::<Rate>::new(0, 0, dir.join("a"), dir.join("b"), false);
+        assert!(!off.due(1_000_000) && !off.final_due(1_000_000));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
