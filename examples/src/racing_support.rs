@@ -689,8 +689,8 @@ impl Default for Following {
     }
 }
 
-/// Race-distance gap, m, within which a car counts as close behind another ([`Following`]): the
-/// grid's phase shift, two car lengths.
+/// Race-distance gap, m, within which a car counts as close behind another ([`Following`]): two
+/// car lengths, the default grid's phase shift.
 pub const CLOSE_GAP_M: f64 = 1.0;
 
 /// How [`deploy`] chooses actions and what it keeps.

@@ -149,6 +149,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let (policy_file, score_file) = (dir.join("best.json"), dir.join("best_score.json"));
         std::fs::write(&policy_file, "left by an earlier run").unwrap();
+        std::fs::write(&score_file, r#"{"steps": 900, "success": 1.0}"#).unwrap();
         let spec = EnvSpec {
             obs_dim: 3,
             branches: ActionBranches::new(vec![2]).unwrap(),
@@ -160,7 +161,11 @@ mod tests {
 
         let mut selection =
             BestPolicy::<Rate>::new(100, 0, policy_file.clone(), score_file.clone(), false);
-        assert!(!policy_file.exists(), "a fresh run forgets an earlier best");
+        assert!(
+            !policy_file.exists() && !score_file.exists(),
+            "a fresh run forgets an earlier best"
+        );
+        assert_eq!(selection.best(), None);
         assert!(!selection.due(99) && selection.due(100));
         let rate = |steps, success| Rate { steps, success };
         assert!(selection.offer(policy, rate(100, 0.5)).unwrap());

@@ -157,6 +157,8 @@ fn record_train_race_and_solo_end_to_end() {
     assert!(identity.get("shuffle_grid").is_none(), "{identity}");
     assert!(train["top_speed_range"].is_null(), "{train}");
     assert!(identity.get("top_speed_range").is_none(), "{identity}");
+    assert_eq!(train["restart_together"], false);
+    assert!(identity.get("restart_together").is_none(), "{identity}");
     assert_eq!(json_file(&run.join("train.json")), train);
     for car in 0..2 {
         let policy = Policy::load(run.join(format!("policy_car{car}.json"))).unwrap();
@@ -215,10 +217,11 @@ fn record_train_race_and_solo_end_to_end() {
     let following = &race["cars"][1]["following"];
     let closest = following["closest_gap_m"].as_f64().unwrap();
     assert!(closest > 0.0 && closest < 1.5, "{following}");
-    assert!(
-        following["close_behind_s"].as_f64().unwrap() >= 0.0,
-        "{following}"
-    );
+    // Time close behind is counted exactly when the gap was under 1 m (rounded to the mm).
+    if (closest - 1.0).abs() > 1e-3 {
+        let close = following["close_behind_s"].as_f64().unwrap();
+        assert_eq!(close > 0.0, closest < 1.0, "{following}");
+    }
     assert_eq!(race["actions"], "greedy");
     assert_eq!(race["policies"], "best validated");
     // Snapshots: three frames of the first overtake, or none and a message saying why.
@@ -296,13 +299,13 @@ fn record_train_race_and_solo_end_to_end() {
     ] {
         assert_eq!(rows[1][key], single["race"][key], "{key}");
     }
-    let wins: u64 = totals["wins"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w.as_u64().unwrap())
-        .sum();
-    assert!(wins <= 3);
+    for car in 0..2 {
+        let won = rows
+            .iter()
+            .filter(|r| r["winner"] == format!("car{car}"))
+            .count();
+        assert_eq!(totals["wins"][car], won as u64, "car {car}");
+    }
     fails_cleanly(
         &["race", "--races", "3", "--policies", s(&run)],
         "add `--sample`",
@@ -348,6 +351,7 @@ fn train_records_its_own_demonstrations() {
         "0.5",
         "--top-speed-range",
         "3.5,6",
+        "--restart-together",
         "--out",
         s(&dir),
     ]));
@@ -359,6 +363,8 @@ fn train_records_its_own_demonstrations() {
     assert_eq!(identity["overtake_reward"], 0.5);
     assert_eq!(train["top_speed_range"], serde_json::json!([3.5, 6.0]));
     assert_eq!(identity["top_speed_range"], serde_json::json!([3.5, 6.0]));
+    assert_eq!(train["restart_together"], true);
+    assert_eq!(identity["restart_together"], true);
     for car in 0..2 {
         let d = Demonstrations::load(dir.join(format!("demos/demos_car{car}.json"))).unwrap();
         // Five laps of about 11.5 s at 50 decisions per second.

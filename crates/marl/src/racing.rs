@@ -164,11 +164,15 @@ pub struct RacingConfig {
     /// ([`DriveParams::top_speed`](av_actuators::DriveParams), 22.88 m/s on the F1TENTH), so
     /// that the motor's back-EMF holds its wheels, and the car, to about the limit: a car with a
     /// slower motor. Cars of different pace in training give the one behind a slower car to
-    /// pass. `None` (the default, and the paper): no governor.
+    /// pass. [`RacingEnv::place_car`] draws a new limit too. It needs the drive's back-EMF speed
+    /// limit ([`SpeedLimit::BackEmf`](av_actuators::SpeedLimit), the presets') and `high` at most
+    /// the drive's top speed; building the environment checks both. `None` (the default, and the
+    /// paper): no governor.
     pub top_speed_range: Option<[f64; 2]>,
     /// Extension: a collision restarts every car. The cars that collided terminate, the others
-    /// are truncated, and all line up on the grid again: a standing start, the part of a race
-    /// where the cars are closest. Off (the default): only the cars that collided restart.
+    /// are truncated (or terminate, if a one-lap episode ends in that step), and all line up on
+    /// the grid again: a standing start, the part of a race where the cars are closest. Off (the
+    /// default): only the cars that collided restart.
     pub restart_together: bool,
 }
 
@@ -679,6 +683,23 @@ impl RacingEnv {
             Isometry3::translation(0.2733, 0.0, 0.096),
         )?)?;
         let motor_top_speed = car.drive.top_speed;
+        if let Some([_, high]) = config.top_speed_range {
+            let reason = if car.drive.speed_limit != av_actuators::SpeedLimit::BackEmf {
+                Some("needs the drive's back-EMF speed limit, which holds the capped wheels".into())
+            } else if high > motor_top_speed {
+                Some(format!(
+                    "high {high} m/s is above the drive's top speed, {motor_top_speed} m/s"
+                ))
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                return Err(RacingError::Config {
+                    field: "top_speed_range",
+                    reason,
+                });
+            }
+        }
         let template = Car::new(car).map_err(RacingError::Car)?;
         let lidar_clock = UpdateClock::new(config.lidar_rate_hz)?;
         let slots = track.start_poses(&config.start_grid(), n);
@@ -1158,7 +1179,8 @@ impl RacingEnv {
                     metrics,
                 });
                 self.write_observation(i, &mut out.final_observations[i * d..(i + 1) * d]);
-                self.respawn[i] = collided || truncated;
+                // A car that finished a one-lap episode as another collided goes back too.
+                self.respawn[i] = collided || truncated || red_flag;
                 if !self.respawn[i] {
                     // One-lap episode over: continue in place with a fresh episode.
                     let car = &mut self.cars[i];

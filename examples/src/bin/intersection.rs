@@ -232,6 +232,16 @@ fn train(args: &Args) -> Result<(), CliError> {
         save_run(&out, &run)?;
         (trainer, rng)
     };
+    // Right after the run's identity is saved: a fresh run forgets an earlier run's best policy
+    // before anything else can fail, and a resumed one competes with the one saved before the
+    // interruption.
+    let mut selection = BestPolicy::<Validation>::new(
+        select_every,
+        trainer.steps(),
+        out.join("best_policy.json"),
+        out.join("best_policy_score.json"),
+        resume,
+    );
     let steps = if resume {
         trainer.config().max_steps
     } else {
@@ -246,15 +256,6 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut progress = Progress::starting_at(first_step, steps);
     let mut window = EpisodeWindow::default();
     let mut last = EpisodeWindow::default();
-    // A resumed run competes with the best policy saved before the interruption; a fresh one
-    // forgets an earlier run's.
-    let mut selection = BestPolicy::<Validation>::new(
-        select_every,
-        first_step,
-        out.join("best_policy.json"),
-        out.join("best_policy_score.json"),
-        resume,
-    );
     let validation_env = IntersectionEnvConfig {
         dense_shaping: false,
         ..env.clone()
@@ -619,9 +620,9 @@ fn snapshots(
 }
 
 /// One validation of a policy for best-policy selection (`--select-every`): greedy validation
-/// episodes of the current policy every `every` steps and at the end of training; the policy
-/// whose worst car does best (then the best mean) is kept as `best_policy.json`, its score as
-/// `best_policy_score.json`.
+/// episodes of the current policy every `--select-every` steps and at the end of training; the
+/// policy whose worst car does best (then the best mean) is kept as `best_policy.json`, its score
+/// as `best_policy_score.json`.
 #[derive(Debug, Clone, Copy)]
 struct Validation {
     steps: u64,

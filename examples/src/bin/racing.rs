@@ -29,7 +29,7 @@
 //! `behavioral_cloning.steps` is kept). Four extensions were measured and are off by default:
 //! `--shuffle-grid` draws the grid order at random at every standing start, so that each car
 //! trains from pole and from behind (`RacingConfig::shuffle_grid`), `--overtake-reward R` pays
-//! R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`), and `--top-speed-range LOW,HIGH`
+//! R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`), `--top-speed-range LOW,HIGH`
 //! gives each car a top-speed governor (m/s) drawn at every restart of training
 //! (`RacingConfig::top_speed_range`; validation and `race` run without it), and
 //! `--restart-together` sends both cars back to the grid whenever one collides
@@ -96,8 +96,9 @@ const USAGE: &str = "usage:
   racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
-                      [--overtake-reward R] [--shuffle-grid] [--resume]
-  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--snapshots] [--final] [--pole C]";
+                      [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together] [--resume]
+  racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
+                      [--snapshots] [--final] [--pole C]";
 
 /// Cars in the race (one policy each).
 const CARS: usize = 2;
@@ -524,6 +525,20 @@ fn train(args: &Args) -> Result<(), CliError> {
         save_run(&out, &run)?;
         Some(dir)
     };
+    // Right after the run's identity is saved: a fresh run forgets an earlier run's best
+    // policies before anything else can fail, and a resumed one competes with those saved
+    // before the interruption.
+    let mut selection: Vec<BestPolicy<Validation>> = (0..CARS)
+        .map(|car| {
+            BestPolicy::new(
+                select_every,
+                trainers[car].steps(),
+                best_policy_path(&out, car),
+                best_policy_score_path(&out, car),
+                resume,
+            )
+        })
+        .collect();
     let steps = if resume {
         trainers[0].config().max_steps
     } else {
@@ -543,19 +558,6 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut progress = Progress::starting_at(first_step, steps);
     let mut windows = vec![EpisodeWindow::default(); CARS];
     let mut last = vec![EpisodeWindow::default(); CARS];
-    // A resumed run competes with the best policies saved before the interruption; a fresh one
-    // forgets an earlier run's.
-    let mut selection: Vec<BestPolicy<Validation>> = (0..CARS)
-        .map(|car| {
-            BestPolicy::new(
-                select_every,
-                first_step,
-                best_policy_path(&out, car),
-                best_policy_score_path(&out, car),
-                resume,
-            )
-        })
-        .collect();
     while trainers[0].steps() < steps {
         for (car, trainer) in trainers.iter_mut().enumerate() {
             act(trainer, runner.policy_mut(car), &mut rngs[car])?;
@@ -681,9 +683,10 @@ const DEFAULT_SELECT_EVERY: u64 = 100_000;
 /// Laps of each validation session (see [`validate_alone`]).
 const VALIDATION_LAPS: usize = 10;
 
-/// Best-policy selection in `train`: every `--select-every` steps per car and at the end, each
-/// car's policy is validated alone ([`validate_alone`]); the best so far is kept as
-/// `best_policy_car{i}.json` with its score in `best_policy_score_car{i}.json`.
+/// Validates each car's current policy alone ([`validate_alone`]) and offers it to that car's
+/// selection, which keeps the best so far as `best_policy_car{i}.json` with its score in
+/// `best_policy_score_car{i}.json` (`train` does this every `--select-every` steps per car and at
+/// the end).
 fn validate_cars(
     selection: &mut [BestPolicy<Validation>],
     trainers: &[Trainer],
@@ -748,6 +751,12 @@ fn race(args: &Args) -> Result<(), CliError> {
                 .into(),
         ));
     }
+    let last_seed = seed.checked_add(races as u64 - 1).ok_or_else(|| {
+        CliError(format!(
+            "`--seed {seed}` with `--races {races}`: the last race's seed would pass {}",
+            u64::MAX
+        ))
+    })?;
     if races > 1 && !options.sample {
         return Err(CliError(
             "`--races N` runs N sampled races: add `--sample` (a greedy race is deterministic, so \
@@ -864,7 +873,7 @@ fn race(args: &Args) -> Result<(), CliError> {
             let (c, l) = result.collisions_and_laps();
             let per_lap = c as f64 / l.max(1) as f64;
             let passes = result.overtake_log.len();
-            let meets = meets_race_target(per_lap, passes);
+            let meets = meets_race_target(c, l, passes);
             (collisions, laps_driven, overtakes) =
                 (collisions + c, laps_driven + l, overtakes + passes);
             meeting += usize::from(meets);
@@ -888,7 +897,7 @@ fn race(args: &Args) -> Result<(), CliError> {
             "actions": "sampled",
             "laps": laps,
             "pole": format!("car{pole}"),
-            "seeds": [seed, seed + races as u64 - 1],
+            "seeds": [seed, last_seed],
             "series": {
                 "races": races,
                 "laps_driven": laps_driven,
@@ -897,7 +906,7 @@ fn race(args: &Args) -> Result<(), CliError> {
                 "overtakes": overtakes,
                 "races_with_an_overtake": rows.iter().filter(|r| r["overtakes"] != 0).count(),
                 "races_meeting_target": meeting,
-                "meets_target": meets_race_target(per_lap, overtakes),
+                "meets_target": meets_race_target(collisions, laps_driven, overtakes),
                 "wins": wins,
             },
             "races": rows,
@@ -928,10 +937,10 @@ fn race(args: &Args) -> Result<(), CliError> {
     write_json(&out.join(file), &summary)
 }
 
-/// Whether a race, or a series of them, meets the study's head-to-head target: collisions in at
-/// most 5 % of the laps driven, and at least one overtake.
-fn meets_race_target(collisions_per_lap: f64, overtakes: usize) -> bool {
-    collisions_per_lap <= 0.05 && overtakes >= 1
+/// Whether a race, or a series of them, meets the study's head-to-head target: laps driven,
+/// collisions in at most 5 % of them, and at least one overtake.
+fn meets_race_target(collisions: usize, laps_driven: usize, overtakes: usize) -> bool {
+    laps_driven > 0 && 20 * collisions <= laps_driven && overtakes >= 1
 }
 
 /// The head-to-head summary of `result`, raced in `env`.
@@ -977,10 +986,7 @@ fn race_json(
             "time_s": ms(result.time_s),
             "collisions": collisions,
             "collisions_per_lap": collisions as f64 / laps_driven.max(1) as f64,
-            "meets_target": meets_race_target(
-                collisions as f64 / laps_driven.max(1) as f64,
-                result.overtake_log.len(),
-            ),
+            "meets_target": meets_race_target(collisions, laps_driven, result.overtake_log.len()),
         },
         "baseline": baseline,
     }))

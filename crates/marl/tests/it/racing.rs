@@ -342,6 +342,26 @@ fn the_top_speed_governor_holds_each_car_to_the_limit_it_drew() {
         limits.iter().any(|&l| (l - limits[0]).abs() > 0.05),
         "the limit is drawn, not fixed: {limits:?}"
     );
+    // A governor the drive cannot enforce is refused when the environment is built.
+    let governed = RacingConfig {
+        top_speed_range: Some(range),
+        ..RacingConfig::default()
+    };
+    let mut cut_off = av_marl::CarConfig::f1tenth();
+    cut_off.drive.speed_limit = av_actuators::SpeedLimit::CutOff;
+    let mut slow_motor = av_marl::CarConfig::f1tenth();
+    slow_motor.drive.top_speed = 2.9;
+    for car in [cut_off, slow_motor] {
+        let track = rectangle_track();
+        let walls = Arc::new(av_marl::wall_grid(&track).unwrap());
+        assert!(matches!(
+            RacingEnv::with_parts(governed.clone(), track, walls, car),
+            Err(av_marl::RacingError::Config {
+                field: "top_speed_range",
+                ..
+            })
+        ));
+    }
     for bad in [[0.0, 2.0], [3.0, 2.0], [1.0, f64::INFINITY]] {
         let config = RacingConfig {
             top_speed_range: Some(bad),
@@ -971,6 +991,32 @@ fn with_restart_together_a_collision_sends_every_car_back_to_the_grid() {
             assert_eq!(stats.metric("collision"), Some(0.0));
         }
     }
+}
+
+/// With one-lap episodes too: car 1 completes its lap (a termination, not a truncation) in the
+/// decision in which car 0 hits the wall, and goes back to the grid all the same.
+#[test]
+fn with_restart_together_a_car_finishing_its_lap_as_another_collides_restarts_too() {
+    let (mut env, mut b) = scene(RacingConfig {
+        restart_together: true,
+        one_lap_episodes: true,
+        ..RacingConfig::default()
+    });
+    env.place_car(1, Pose2::new(14.99, 1.0, 0.0), 2.0, counter_at(&env, 75.99));
+    env.place_car(
+        0,
+        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
+        2.0,
+        LapCounter::new(),
+    );
+    env.step_controls(&[[2.0 / 22.88, 0.0], [2.0 / 22.88, 0.0]], b.output())
+        .unwrap();
+    assert!(b.terminated[0] && b.terminated[1]);
+    assert_eq!(
+        b.infos[1].episode.as_ref().unwrap().metric("laps"),
+        Some(1.0)
+    );
+    assert!(in_slot(&env, 0, 0) && in_slot(&env, 1, 1));
 }
 
 #[test]
