@@ -729,12 +729,24 @@ pub struct RaceResult {
     pub final_leader: Option<usize>,
 }
 
+/// Whether a race, or a series of them, meets the study's head-to-head target: laps driven,
+/// collisions in at most 5 % of them, and at least one overtake.
+pub fn meets_race_target(collisions: usize, laps_driven: usize, overtakes: usize) -> bool {
+    laps_driven > 0 && 20 * collisions <= laps_driven && overtakes >= 1
+}
+
 impl RaceResult {
     /// Collisions of every car, and the laps they completed (what collisions per lap divide by).
     pub fn collisions_and_laps(&self) -> (usize, usize) {
         let collisions = self.cars.iter().map(LapRecord::collisions).sum();
         let laps = self.cars.iter().map(|c| c.lap_times.len()).sum();
         (collisions, laps)
+    }
+
+    /// Whether this race meets the study's head-to-head target ([`meets_race_target`]).
+    pub fn meets_target(&self) -> bool {
+        let (collisions, laps) = self.collisions_and_laps();
+        meets_race_target(collisions, laps, self.overtake_log.len())
     }
 
     /// The winner: the first car to complete every lap; if none did, the car ahead by race
@@ -924,6 +936,16 @@ mod tests {
             finish_time_s,
             ..LapRecord::default()
         }
+    }
+
+    #[test]
+    fn the_race_target_allows_one_collision_in_twenty_laps_and_needs_a_pass() {
+        assert!(meets_race_target(1, 20, 1));
+        assert!(meets_race_target(5, 100, 3));
+        assert!(!meets_race_target(2, 20, 1));
+        assert!(!meets_race_target(6, 100, 3));
+        assert!(!meets_race_target(0, 20, 0), "no overtake");
+        assert!(!meets_race_target(0, 0, 1), "no lap driven");
     }
 
     #[test]

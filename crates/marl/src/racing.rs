@@ -344,8 +344,6 @@ pub struct RaceCar {
     restarted: bool,
     /// The governor's limit this episode, m/s (infinite without one).
     top_speed: f64,
-    /// The throttle that holds the car to `top_speed` (infinite without a governor).
-    throttle_cap: f64,
 }
 
 /// Per-episode tallies.
@@ -723,7 +721,6 @@ impl RacingEnv {
                 step: StepEvents::default(),
                 restarted: false,
                 top_speed: f64::INFINITY,
-                throttle_cap: f64::INFINITY,
             })
             .collect();
         let beams = config.lidar_beams;
@@ -960,7 +957,6 @@ impl RacingEnv {
             Some([low, high]) => self.rng.random_range(low..=high),
             None => f64::INFINITY,
         };
-        car.throttle_cap = car.top_speed / self.motor_top_speed;
     }
 
     fn refresh_boxes(&mut self) {
@@ -1070,7 +1066,8 @@ impl RacingEnv {
                 }
                 let from = self.poses[i].position();
                 let [throttle, steer] = self.controls[i];
-                let throttle = throttle.min(self.cars[i].throttle_cap);
+                // The back-EMF holds wheels driven at `u` to `u · motor_top_speed`.
+                let throttle = throttle.min(self.cars[i].top_speed / self.motor_top_speed);
                 self.cars[i]
                     .car
                     .drive(throttle, steer, dt, 1, &mut self.rng);

@@ -71,8 +71,9 @@ use std::sync::Arc;
 use av_examples::racing_support::{
     CLOSE_GAP_M, DeployOptions, LapRecord, RaceResult, Validation, best_policy_path,
     best_policy_score_path, check_policy, demo_driver_config, demo_path, deploy,
-    discretised_driver_config, load_track, ms, ms_all, policy_path, pursuit_baseline,
-    record_demonstrations, solo_config, track_source, tuned_baseline, validate_alone,
+    discretised_driver_config, load_track, meets_race_target, ms, ms_all, policy_path,
+    pursuit_baseline, record_demonstrations, solo_config, track_source, tuned_baseline,
+    validate_alone,
 };
 use av_examples::selection::{BestPolicy, Score};
 use av_examples::tensorboard::EventWriter;
@@ -861,37 +862,28 @@ fn race(args: &Args) -> Result<(), CliError> {
             "baseline": baseline_json,
         })
     } else if races > 1 {
-        let mut rows = Vec::new();
-        let (mut collisions, mut laps_driven, mut overtakes) = (0, 0, 0);
-        let mut wins = vec![0usize; CARS];
-        let mut meeting = 0;
-        for k in 0..races as u64 {
-            let race_seed = seed + k;
+        let mut results = Vec::new();
+        for race_seed in seed..=last_seed {
             let mut env =
                 RacingEnv::with_track(long_race.clone(), track.clone()).map_err(CliError::new)?;
             let result = deploy(&mut env, &mut policies, laps, max_time, race_seed, options)?;
-            let (c, l) = result.collisions_and_laps();
-            let per_lap = c as f64 / l.max(1) as f64;
-            let passes = result.overtake_log.len();
-            let meets = meets_race_target(c, l, passes);
-            (collisions, laps_driven, overtakes) =
-                (collisions + c, laps_driven + l, overtakes + passes);
-            meeting += usize::from(meets);
-            if let Some(w) = result.winner() {
-                wins[w] += 1;
-            }
-            rows.push(json!({
-                "seed": race_seed,
-                "laps_driven": l,
-                "collisions": c,
-                "collisions_per_lap": per_lap,
-                "overtakes": passes,
-                "winner": result.winner().map(|w| format!("car{w}")),
-                "finished": result.finished,
-                "meets_target": meets,
-            }));
+            results.push((race_seed, result));
         }
-        let per_lap = collisions as f64 / laps_driven.max(1) as f64;
+        let (collisions, laps_driven) = results
+            .iter()
+            .map(|(_, r)| r.collisions_and_laps())
+            .fold((0, 0), |(c, l), (dc, dl)| (c + dc, l + dl));
+        let overtakes: usize = results.iter().map(|(_, r)| r.overtake_log.len()).sum();
+        let count =
+            |keep: &dyn Fn(&RaceResult) -> bool| results.iter().filter(|(_, r)| keep(r)).count();
+        let rows: Vec<serde_json::Value> = results
+            .iter()
+            .map(|(race_seed, result)| {
+                let mut row = race_outcome(result);
+                row["seed"] = json!(race_seed);
+                row
+            })
+            .collect();
         json!({
             "mode": "head-to-head series",
             "actions": "sampled",
@@ -902,12 +894,12 @@ fn race(args: &Args) -> Result<(), CliError> {
                 "races": races,
                 "laps_driven": laps_driven,
                 "collisions": collisions,
-                "collisions_per_lap": per_lap,
+                "collisions_per_lap": per_lap(collisions, laps_driven),
                 "overtakes": overtakes,
-                "races_with_an_overtake": rows.iter().filter(|r| r["overtakes"] != 0).count(),
-                "races_meeting_target": meeting,
+                "races_with_an_overtake": count(&|r| !r.overtake_log.is_empty()),
+                "races_meeting_target": count(&|r| r.meets_target()),
                 "meets_target": meets_race_target(collisions, laps_driven, overtakes),
-                "wins": wins,
+                "wins": (0..CARS).map(|car| count(&|r| r.winner() == Some(car))).collect::<Vec<_>>(),
             },
             "races": rows,
             "baseline": baseline_json,
@@ -937,10 +929,26 @@ fn race(args: &Args) -> Result<(), CliError> {
     write_json(&out.join(file), &summary)
 }
 
-/// Whether a race, or a series of them, meets the study's head-to-head target: laps driven,
-/// collisions in at most 5 % of them, and at least one overtake.
-fn meets_race_target(collisions: usize, laps_driven: usize, overtakes: usize) -> bool {
-    laps_driven > 0 && 20 * collisions <= laps_driven && overtakes >= 1
+/// Collisions per lap driven (per collision if no lap was driven).
+fn per_lap(collisions: usize, laps_driven: usize) -> f64 {
+    collisions as f64 / laps_driven.max(1) as f64
+}
+
+/// What one head-to-head race came to, as both the single race's `race` object and a series'
+/// rows give it.
+fn race_outcome(result: &RaceResult) -> serde_json::Value {
+    let (collisions, laps_driven) = result.collisions_and_laps();
+    json!({
+        "overtakes": result.overtake_log.len(),
+        "leader_changes": result.leader_changes,
+        "winner": result.winner().map(|w| format!("car{w}")),
+        "finished": result.finished,
+        "time_s": ms(result.time_s),
+        "laps_driven": laps_driven,
+        "collisions": collisions,
+        "collisions_per_lap": per_lap(collisions, laps_driven),
+        "meets_target": result.meets_target(),
+    })
 }
 
 /// The head-to-head summary of `result`, raced in `env`.
@@ -971,23 +979,14 @@ fn race_json(
             value
         })
         .collect();
-    let (collisions, laps_driven) = result.collisions_and_laps();
+    let mut outcome = race_outcome(result);
+    outcome["pole"] = json!(format!("car{}", env.config().pole));
     Ok(json!({
         "mode": "head-to-head",
         "laps": laps,
         "seed": seed,
         "cars": cars,
-        "race": {
-            "overtakes": result.overtake_log.len(),
-            "leader_changes": result.leader_changes,
-            "winner": result.winner().map(|w| format!("car{w}")),
-            "pole": format!("car{}", env.config().pole),
-            "finished": result.finished,
-            "time_s": ms(result.time_s),
-            "collisions": collisions,
-            "collisions_per_lap": collisions as f64 / laps_driven.max(1) as f64,
-            "meets_target": meets_race_target(collisions, laps_driven, result.overtake_log.len()),
-        },
+        "race": outcome,
         "baseline": baseline,
     }))
 }
