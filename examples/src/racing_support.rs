@@ -125,6 +125,9 @@ pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
     }
 }
 
+/// The friction the demonstration driver's speed profile assumes (see [`demo_driver_config`]).
+pub const DEMO_FRICTION: f64 = 0.33;
+
 /// The demonstration driver: pure pursuit of the centerline with steer noise σ 0.05, a line 0.1 m
 /// towards the outside in corners whose offset lags the curvature by 0.3 m (turns in late, apexes
 /// late), and a speed profile for friction 0.33 (the tire's peak is 1.0; the tuned baseline runs
@@ -146,7 +149,7 @@ pub fn demo_driver_config() -> PurePursuitConfig {
         throttle_noise: 0.0,
         corner_offset: 0.1,
         apex_delay: 0.3,
-        friction: 0.33,
+        friction: DEMO_FRICTION,
         speed_preview: 0.2,
         ..PurePursuitConfig::default()
     }
@@ -235,14 +238,19 @@ pub struct DemoSession {
     pub demos: Demonstrations,
     /// Lap times, s.
     pub lap_times: Vec<f64>,
-    /// Collisions (each restarts the car on its grid slot).
+    /// Collisions: each threw away the lap under way and restarted the car on its grid slot.
     pub collisions: usize,
+    /// Steps thrown away with the crashed laps.
+    pub discarded_steps: usize,
 }
 
-/// Records `laps` laps of car `car` of the race `race` alone on `track`, driven by the noisy,
-/// sub-optimal, discretised pure-pursuit driver of [`demo_driver_config`]. Each step's
+/// Records `laps` laps of car `car` of the race `race` alone on `track`, driven by `driver` (the
+/// noisy, sub-optimal, discretised pure-pursuit driver of [`demo_driver_config`], perhaps with a
+/// speed profile of its own). Each step's
 /// observation, action and reward is recorded; `done` marks each completed lap (the original's
-/// one-lap episodes), each collision and the last step.
+/// one-lap episodes) and the last step. A lap that ends in a collision is not kept: its steps are
+/// dropped, the car restarts on its grid slot and drives the lap again, so the recording holds
+/// `laps` clean laps.
 ///
 /// # Errors
 /// A [`CliError`] if the environment or driver cannot be built, or if the laps are not done within
@@ -253,6 +261,7 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
     car: usize,
     laps: usize,
     seed: u64,
+    driver: PurePursuitConfig,
     rng: &mut R,
 ) -> Result<DemoSession, CliError> {
     let max_time = 120.0 * laps.max(1) as f64;
@@ -261,8 +270,7 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
         ..solo_config(race, car)
     };
     let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
-    let mut driver =
-        PurePursuit::new(track.centerline(), demo_driver_config()).map_err(CliError::new)?;
+    let mut driver = PurePursuit::new(track.centerline(), driver).map_err(CliError::new)?;
     let branches = ActionBranches::new(vec![THROTTLE_LEVELS.len(), STEER_LEVELS.len()])
         .map_err(CliError::new)?;
     let d = env.spec().obs_dim();
@@ -271,6 +279,7 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
     env.reset(seed, &mut b.obs);
     let mut obs = vec![0.0f32; d];
     let mut collisions = 0;
+    let mut discarded_steps = 0;
     while env.cars()[0].lap_times().len() < laps {
         if env.time() > max_time {
             return Err(CliError(format!(
@@ -293,10 +302,14 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
             .map_err(CliError::new)?;
         let laps_now = env.cars()[0].lap_times().len();
         if b.terminated[0] {
+            // The lap under way is thrown away, as a demonstrator re-drives a botched lap: BC and
+            // GAIL would otherwise learn the approach to the wall as expert driving.
             collisions += 1;
+            discarded_steps += recorder.discard_episode();
             driver.reset();
+            continue;
         }
-        let done = b.terminated[0] || b.truncated[0] || laps_now > laps_before || laps_now >= laps;
+        let done = b.truncated[0] || laps_now > laps_before || laps_now >= laps;
         recorder
             .push(&obs, &action, b.rewards[0], done)
             .map_err(CliError::new)?;
@@ -305,6 +318,7 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
         demos: recorder.finish().map_err(CliError::new)?,
         lap_times: env.cars()[0].lap_times().to_vec(),
         collisions,
+        discarded_steps,
     })
 }
 

@@ -352,6 +352,10 @@ fn train_records_its_own_demonstrations() {
         "--top-speed-range",
         "3.5,6",
         "--restart-together",
+        "--seed",
+        "1",
+        "--demo-friction",
+        "0.33,0.35",
         "--out",
         s(&dir),
     ]));
@@ -365,11 +369,20 @@ fn train_records_its_own_demonstrations() {
     assert_eq!(identity["top_speed_range"], serde_json::json!([3.5, 6.0]));
     assert_eq!(train["restart_together"], true);
     assert_eq!(identity["restart_together"], true);
+    assert_eq!(identity["demo_friction"], serde_json::json!([0.33, 0.35]));
+    let recorded = json_file(&dir.join("demos/demos.json"));
+    // Seed 1's driver crashes once in car 0's session (noise on the steering): that lap is
+    // driven again and the crash is not in the recording.
+    assert_eq!(recorded["cars"][0]["collisions"], 1);
+    assert!(recorded["cars"][0]["discarded_steps"].as_u64().unwrap() > 0);
     for car in 0..2 {
+        assert_eq!(recorded["cars"][car]["friction"], [0.33, 0.35][car]);
         let d = Demonstrations::load(dir.join(format!("demos/demos_car{car}.json"))).unwrap();
         // Five laps of about 11.5 s at 50 decisions per second.
         assert!(d.len() > 5 * 450, "{}", d.len());
         assert_eq!(d.dones().iter().filter(|&&x| x).count(), 5);
+        // No step of a crash: the collision reward (−1 or worse) never shows.
+        assert!(d.rewards().iter().all(|&r| r > -0.5), "car {car}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -411,6 +424,18 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--overtake-reward", "-1", "--out", s(&out)],
         "`--overtake-reward` must be a non-negative number",
+    );
+    fails_cleanly(
+        &["record-demos", "--demo-friction", "0", "--out", s(&out)],
+        "`--demo-friction` takes one friction for every car or 2",
+    );
+    fails_cleanly(
+        &["train", "--demo-friction", "0.3,0.3,0.3", "--out", s(&out)],
+        "`--demo-friction` takes one friction for every car or 2",
+    );
+    fails_cleanly(
+        &["train", "--demos", s(&empty), "--demo-friction", "0.4"],
+        "does not apply to the recorded ones of `--demos`",
     );
     fails_cleanly(
         &["train", "--top-speed-range", "6", "--out", s(&out)],

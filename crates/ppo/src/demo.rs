@@ -306,6 +306,44 @@ impl DemoRecorder {
         Ok(())
     }
 
+    /// Steps recorded so far.
+    pub fn len(&self) -> usize {
+        self.dones.len()
+    }
+
+    /// Whether nothing has been recorded.
+    pub fn is_empty(&self) -> bool {
+        self.dones.is_empty()
+    }
+
+    /// Drops the steps of the episode under way (those after the last step pushed with `done`),
+    /// as a demonstrator throws away a botched attempt, and returns how many were dropped.
+    ///
+    /// ```
+    /// use av_ppo::demo::DemoRecorder;
+    /// use av_ppo::heads::ActionBranches;
+    ///
+    /// let mut recorder = DemoRecorder::new(1, ActionBranches::new(vec![2]).unwrap());
+    /// recorder.push(&[0.0], &[1], 1.0, true).unwrap(); // a clean episode
+    /// recorder.push(&[0.5], &[0], 0.0, false).unwrap(); // an attempt that goes wrong
+    /// recorder.push(&[0.9], &[0], -1.0, false).unwrap();
+    /// assert_eq!(recorder.discard_episode(), 2);
+    /// assert_eq!(recorder.len(), 1);
+    /// ```
+    pub fn discard_episode(&mut self) -> usize {
+        let keep = self
+            .dones
+            .iter()
+            .rposition(|&d| d)
+            .map_or(0, |last| last + 1);
+        let dropped = self.dones.len() - keep;
+        self.observations.truncate(keep * self.obs_dim);
+        self.actions.truncate(keep * self.branches.len());
+        self.rewards.truncate(keep);
+        self.dones.truncate(keep);
+        dropped
+    }
+
     /// Validates and returns the recording.
     ///
     /// # Errors
@@ -430,6 +468,36 @@ mod tests {
         r.push(&[0.1, 0.2], &[1, 2], 0.0, false).unwrap();
         r.push(&[0.3, 0.4], &[0, 1], 1.0, true).unwrap();
         r.finish().unwrap()
+    }
+
+    #[test]
+    fn discarding_drops_only_the_unfinished_episode() {
+        let mut r = DemoRecorder::new(2, ActionBranches::new(vec![2, 3]).unwrap());
+        assert_eq!(r.discard_episode(), 0, "nothing to drop");
+        r.push(&[0.7, 0.8], &[1, 0], 0.5, false).unwrap();
+        assert_eq!(
+            r.discard_episode(),
+            1,
+            "no episode ended yet: all of it goes"
+        );
+        assert!(r.is_empty());
+        r.push(&[0.1, 0.2], &[1, 2], 0.0, false).unwrap();
+        r.push(&[0.3, 0.4], &[0, 1], 1.0, true).unwrap();
+        assert_eq!(r.discard_episode(), 0, "a finished episode stays");
+        r.push(&[0.5, 0.6], &[1, 1], -1.0, false).unwrap();
+        r.push(&[0.9, 1.0], &[0, 0], -1.0, false).unwrap();
+        assert_eq!(r.discard_episode(), 2);
+        let d = r.finish().unwrap();
+        let kept = Demonstrations::new(
+            2,
+            ActionBranches::new(vec![2, 3]).unwrap(),
+            vec![0.1, 0.2, 0.3, 0.4],
+            vec![1, 2, 0, 1],
+            vec![0.0, 1.0],
+            vec![false, true],
+        )
+        .unwrap();
+        assert_eq!(d, kept);
     }
 
     #[test]

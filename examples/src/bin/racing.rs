@@ -2,11 +2,12 @@
 //! with PPO plus behavioural cloning, GAIL and curiosity from demonstration laps.
 //!
 //! ```text
-//! racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
+//! racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR] [--demo-friction F|F0,F1]
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
-//!                     [--demos DIR] [--envs M] [--threads T] [--collision-penalty P]
-//!                     [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
-//!                     [--overtake-reward R] [--shuffle-grid] [--resume]
+//!                     [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
+//!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
+//!                     [--select-every N] [--overtake-reward R] [--shuffle-grid]
+//!                     [--top-speed-range LOW,HIGH] [--restart-together] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //!                     [--sample] [--snapshots] [--final] [--pole C]
 //! ```
@@ -14,8 +15,11 @@
 //! `record-demos` drives each car alone (a single-car session in its own grid slot) for 5 laps with
 //! the scripted pure-pursuit driver, with steer noise, a deliberately sub-optimal line and a
 //! cautious speed profile, in the racing action space (bang-bang throttle on the speed), and saves
-//! `demos_car0.json`, `demos_car1.json` in av-ppo's demonstration format. The original recorded 5
-//! laps of **manual** driving per car; the noisy scripted driver stands in for the human here.
+//! `demos_car0.json`, `demos_car1.json` in av-ppo's demonstration format. A lap that ends in a
+//! collision is thrown away and driven again, so the recording holds 5 clean laps per car.
+//! `--demo-friction` sets the friction of the driver's speed profile (0.33 by default; one value
+//! for both cars, or one per car, so that the two drivers differ in pace). The original recorded
+//! 5 laps of **manual** driving per car; the noisy scripted driver stands in for the human here.
 //!
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
@@ -35,7 +39,7 @@
 //! `--restart-together` sends both cars back to the grid whenever one collides
 //! (`RacingConfig::restart_together`; `race` keeps its own rule: only the car that collided
 //! restarts). Without `--demos` it records the
-//! demonstrations first (into `OUT/demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
+//! demonstrations first (into `OUT/demos`, with `--demo-friction` as `record-demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
 //! `training.png` (the charts of the paper's Fig. 5 for both cars), `run.json` (the run's identity:
@@ -69,7 +73,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use av_examples::racing_support::{
-    CLOSE_GAP_M, DeployOptions, LapRecord, RaceResult, Validation, best_policy_path,
+    CLOSE_GAP_M, DEMO_FRICTION, DeployOptions, LapRecord, RaceResult, Validation, best_policy_path,
     best_policy_score_path, check_policy, demo_driver_config, demo_path, deploy,
     discretised_driver_config, load_track, meets_race_target, ms, ms_all, policy_path,
     pursuit_baseline, record_demonstrations, solo_config, track_source, tuned_baseline,
@@ -94,8 +98,9 @@ use serde::Deserialize;
 use serde_json::json;
 
 const USAGE: &str = "usage:
-  racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR]
-  racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE] [--demos DIR] [--envs M] [--threads T]
+  racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR] [--demo-friction F|F0,F1]
+  racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
+                      [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
                       [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
@@ -197,21 +202,35 @@ fn print_json(value: &serde_json::Value) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Records `laps` demonstration laps of every car into `dir`; returns the JSON summary.
+/// Records `laps` demonstration laps of every car into `dir`, car `i`'s driver with a speed
+/// profile for `frictions[i]`; returns the JSON summary.
 fn record_into(
     dir: &Path,
     track: &Arc<Track>,
     race: &RacingConfig,
     laps: usize,
     seed: u64,
+    frictions: &[f64],
 ) -> Result<(Vec<Demonstrations>, serde_json::Value), CliError> {
     std::fs::create_dir_all(dir)
         .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+    if frictions.len() != race.cars {
+        return Err(CliError(format!(
+            "{} demonstration frictions for {} cars",
+            frictions.len(),
+            race.cars
+        )));
+    }
     let mut all = Vec::new();
     let mut cars = Vec::new();
-    for car in 0..race.cars {
+    for (car, &friction) in frictions.iter().enumerate() {
         let mut rng = ChaCha8Rng::seed_from_u64(av_marl::copy_seed(seed, car));
-        let session = record_demonstrations(track, race, car, laps, seed + car as u64, &mut rng)?;
+        let driver = PurePursuitConfig {
+            friction,
+            ..demo_driver_config()
+        };
+        let session =
+            record_demonstrations(track, race, car, laps, seed + car as u64, driver, &mut rng)?;
         let path = demo_path(dir, car);
         session
             .demos
@@ -224,6 +243,8 @@ fn record_into(
             "laps": session.lap_times.len(),
             "lap_times_s": ms_all(&session.lap_times),
             "collisions": session.collisions,
+            "discarded_steps": session.discarded_steps,
+            "friction": driver.friction,
         }));
         all.push(session.demos);
     }
@@ -231,12 +252,11 @@ fn record_into(
     let summary = json!({
         "driver": format!(
             "pure pursuit of the centerline with steer noise {}, corner offset {} m, apex delay {} m, \
-             friction {}, bang-bang throttle {{0.1, 0.5}} on the speed with a {} s preview (stands \
-             in for the original's manual driving)",
+             a speed profile for each car's friction, bang-bang throttle {{0.1, 0.5}} on the speed \
+             with a {} s preview (stands in for the original's manual driving)",
             driver.steer_noise,
             driver.corner_offset,
             driver.apex_delay,
-            driver.friction,
             driver.speed_preview
         ),
         "seed": seed,
@@ -245,8 +265,34 @@ fn record_into(
     Ok((all, summary))
 }
 
+/// The friction of each car's demonstration driver: `--demo-friction F` for every car, or
+/// `F0,F1` one per car; [`DEMO_FRICTION`] by default.
+fn demo_frictions(args: &Args) -> Result<Vec<f64>, CliError> {
+    let Some(text) = args.value("--demo-friction")? else {
+        return Ok(vec![DEMO_FRICTION; CARS]);
+    };
+    let bad = || {
+        CliError(format!(
+            "`--demo-friction` takes one friction for every car or {CARS} comma-separated, each \
+             in (0, 1] (the tire's peak is 1.0), got `{text}`"
+        ))
+    };
+    let values = text
+        .split(',')
+        .map(|v| v.trim().parse::<f64>().map_err(|_| bad()))
+        .collect::<Result<Vec<_>, _>>()?;
+    if values.iter().any(|&f| !(f > 0.0 && f <= 1.0)) {
+        return Err(bad());
+    }
+    match values.len() {
+        1 => Ok(vec![values[0]; CARS]),
+        n if n == CARS => Ok(values),
+        _ => Err(bad()),
+    }
+}
+
 fn record_demos(args: &Args) -> Result<(), CliError> {
-    args.only(&["--track", "--laps", "--seed", "--out"])?;
+    args.only(&["--track", "--laps", "--seed", "--out", "--demo-friction"])?;
     let (source, track) = track(args)?;
     let laps: usize = args.parsed("--laps", 5)?;
     if laps == 0 {
@@ -255,7 +301,8 @@ fn record_demos(args: &Args) -> Result<(), CliError> {
     let seed: u64 = args.parsed("--seed", 0)?;
     let out = out_dir(args, "runs/racing/demos")?;
     let race = race_config(&source);
-    let (_, mut summary) = record_into(&out, &track, &race, laps, seed)?;
+    let frictions = demo_frictions(args)?;
+    let (_, mut summary) = record_into(&out, &track, &race, laps, seed, &frictions)?;
     summary["track"] = track_label(&source, &track);
     write_json(&out.join("demos.json"), &summary)?;
     print_json(&summary)
@@ -343,8 +390,16 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--shuffle-grid",
         "--top-speed-range",
         "--restart-together",
+        "--demo-friction",
     ])?;
     let resume = args.has("--resume");
+    if args.has("--demos") && args.has("--demo-friction") {
+        return Err(CliError(
+            "`--demo-friction` sets the driver of the demonstrations `train` records: it does not \
+             apply to the recorded ones of `--demos`"
+                .into(),
+        ));
+    }
     if resume
         && [
             "--steps",
@@ -357,6 +412,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             "--shuffle-grid",
             "--top-speed-range",
             "--restart-together",
+            "--demo-friction",
         ]
         .iter()
         .any(|f| args.has(f))
@@ -364,8 +420,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         return Err(CliError(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
-             `--bc-steps`, `--overtake-reward`, `--shuffle-grid`, `--top-speed-range` and \
-             `--restart-together`"
+             `--bc-steps`, `--overtake-reward`, `--shuffle-grid`, `--top-speed-range`, \
+             `--restart-together` and `--demo-friction`"
                 .into(),
         ));
     }
@@ -434,6 +490,12 @@ fn train(args: &Args) -> Result<(), CliError> {
             })
             .transpose()?,
     };
+    // (A run without the key recorded its demonstrations at the default friction, or loaded them.)
+    let frictions = match &saved {
+        Some(run) => serde_json::from_value(run["demo_friction"].clone())
+            .unwrap_or_else(|_| vec![DEMO_FRICTION; CARS]),
+        None => demo_frictions(args)?,
+    };
     race.speed_observation = match &saved {
         Some(run) => run_speed_observation(run),
         None => match args.value("--speed-observation")? {
@@ -467,6 +529,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     if race.restart_together {
         run["restart_together"] = json!(true);
+    }
+    if frictions.iter().any(|&f| f != DEMO_FRICTION) {
+        run["demo_friction"] = json!(frictions);
     }
     if race.speed_observation == SpeedObservation::True {
         run["speed_observation"] = json!(race.speed_observation);
@@ -510,7 +575,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             None => {
                 let dir = out.join("demos");
                 av_examples::outln!("recording demonstrations into {}", dir.display());
-                let (demos, summary) = record_into(&dir, &track, &race, 5, seed)?;
+                let (demos, summary) = record_into(&dir, &track, &race, 5, seed, &frictions)?;
                 write_json(&dir.join("demos.json"), &summary)?;
                 (demos, dir)
             }
