@@ -133,9 +133,10 @@ pub const DEMO_FRICTION: f64 = 0.33;
 /// late), and a speed profile for friction 0.33 (the tire's peak is 1.0; the tuned baseline runs
 /// 0.45) held with the bang-bang throttle of
 /// [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) and a 0.2 s speed preview, as
-/// a human pressing and releasing the throttle key would. It laps Porto in 11.2–11.4 s without a
-/// collision: slower than the baseline (10.98 s), the discretised driver of
-/// [`discretised_driver_config`] (10.74 s) and the tuned baseline (9.6 s).
+/// a human pressing and releasing the throttle key would. It laps Porto in 11.1–11.5 s, slower
+/// than the baseline (10.98 s), the discretised driver of [`discretised_driver_config`]
+/// (10.74 s) and the tuned baseline (9.6 s); its steer noise puts it into a wall about once in 7
+/// laps, and [`record_demonstrations`] drives such a lap again.
 ///
 /// The demonstrations set the policies' pace: behavioural cloning starts them there and PPO
 /// improves on it only a little within 1M steps. Earlier versions were slower and held the
@@ -240,7 +241,7 @@ pub struct DemoSession {
     pub lap_times: Vec<f64>,
     /// Collisions: each threw away the lap under way and restarted the car on its grid slot.
     pub collisions: usize,
-    /// Steps thrown away with the crashed laps.
+    /// Steps thrown away with the crashed laps, the crash steps included.
     pub discarded_steps: usize,
 }
 
@@ -280,12 +281,15 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
     let mut obs = vec![0.0f32; d];
     let mut collisions = 0;
     let mut discarded_steps = 0;
-    while env.cars()[0].lap_times().len() < laps {
+    // The laps kept, counted here: the environment also counts a lap that is completed in the
+    // decision that ends in a crash, and that lap is thrown away.
+    let mut lap_times = Vec::with_capacity(laps);
+    while lap_times.len() < laps {
         if env.time() > max_time {
             return Err(CliError(format!(
-                "car {car}: the demonstration driver did not finish {laps} laps in {max_time:.0} s \
-                 ({} done, {collisions} collisions)",
-                env.cars()[0].lap_times().len()
+                "car {car}: the demonstration driver did not finish {laps} clean laps in \
+                 {max_time:.0} s ({} done, {collisions} collisions)",
+                lap_times.len()
             )));
         }
         obs.copy_from_slice(&b.obs[..d]);
@@ -300,23 +304,28 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
         let laps_before = env.cars()[0].lap_times().len();
         env.step(Actions::discrete(&action), b.out())
             .map_err(CliError::new)?;
-        let laps_now = env.cars()[0].lap_times().len();
         if b.terminated[0] {
-            // The lap under way is thrown away, as a demonstrator re-drives a botched lap: BC and
-            // GAIL would otherwise learn the approach to the wall as expert driving.
+            // The lap under way is thrown away with the crash step, as a demonstrator re-drives a
+            // botched lap: BC and GAIL would otherwise learn the approach to the wall as expert
+            // driving.
             collisions += 1;
-            discarded_steps += recorder.discard_episode();
+            discarded_steps += recorder.discard_episode() + 1;
             driver.reset();
             continue;
         }
-        let done = b.truncated[0] || laps_now > laps_before || laps_now >= laps;
+        let times = env.cars()[0].lap_times();
+        let lap_done = times.len() > laps_before;
+        if lap_done {
+            lap_times.push(times[times.len() - 1]);
+        }
+        let done = b.truncated[0] || lap_done;
         recorder
             .push(&obs, &action, b.rewards[0], done)
             .map_err(CliError::new)?;
     }
     Ok(DemoSession {
         demos: recorder.finish().map_err(CliError::new)?,
-        lap_times: env.cars()[0].lap_times().to_vec(),
+        lap_times,
         collisions,
         discarded_steps,
     })

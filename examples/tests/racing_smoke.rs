@@ -370,9 +370,11 @@ fn train_records_its_own_demonstrations() {
     assert_eq!(train["restart_together"], true);
     assert_eq!(identity["restart_together"], true);
     assert_eq!(identity["demo_friction"], serde_json::json!([0.33, 0.35]));
+    assert_eq!(train["demo_friction"], serde_json::json!([0.33, 0.35]));
     let recorded = json_file(&dir.join("demos/demos.json"));
-    // Seed 1's driver crashes once in car 0's session (noise on the steering): that lap is
-    // driven again and the crash is not in the recording.
+    // A golden value: seed 1's driver crashes once in car 0's session (noise on the steering),
+    // measured with this driver and vehicle model. That lap is driven again and the crash is not
+    // in the recording.
     assert_eq!(recorded["cars"][0]["collisions"], 1);
     assert!(recorded["cars"][0]["discarded_steps"].as_u64().unwrap() > 0);
     for car in 0..2 {
@@ -384,6 +386,29 @@ fn train_records_its_own_demonstrations() {
         // No step of a crash: the collision reward (−1 or worse) never shows.
         assert!(d.rewards().iter().all(|&r| r > -0.5), "car {car}");
     }
+    // The run resumes with the friction its identity recorded (a no-op: it is finished), and
+    // refuses a new one.
+    let resumed = ok(&racing(&[
+        "train",
+        "--resume",
+        "--envs",
+        "1",
+        "--out",
+        s(&dir),
+    ]));
+    assert_eq!(resumed["resumed_at"], 1024);
+    assert_eq!(resumed["demo_friction"], serde_json::Value::Null);
+    fails_cleanly(
+        &[
+            "train",
+            "--resume",
+            "--demo-friction",
+            "0.4",
+            "--out",
+            s(&dir),
+        ],
+        "and `--demo-friction`",
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -30,7 +30,7 @@
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
 //! `DEFAULT_SPEED_OBSERVATION`), behavioural cloning fades out linearly over the run
 //! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
-//! `behavioral_cloning.steps` is kept). Four extensions were measured and are off by default:
+//! `behavioral_cloning.steps` is kept). Five extensions were measured and are off by default:
 //! `--shuffle-grid` draws the grid order at random at every standing start, so that each car
 //! trains from pole and from behind (`RacingConfig::shuffle_grid`), `--overtake-reward R` pays
 //! R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`), `--top-speed-range LOW,HIGH`
@@ -38,7 +38,8 @@
 //! (`RacingConfig::top_speed_range`; validation and `race` run without it), and
 //! `--restart-together` sends both cars back to the grid whenever one collides
 //! (`RacingConfig::restart_together`; `race` keeps its own rule: only the car that collided
-//! restarts). Without `--demos` it records the
+//! restarts), and `--demo-friction F0,F1` gives the cars' demonstrators different paces. Without
+//! `--demos` it records the
 //! demonstrations first (into `OUT/demos`, with `--demo-friction` as `record-demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
 //! TensorBoard event files in `car0/` and `car1/` (`tensorboard --logdir OUT`), `policy_car0.json`,
 //! `policy_car1.json`, `checkpoint_car0.ckpt`, `checkpoint_car1.ckpt` (the whole training state),
@@ -50,8 +51,8 @@
 //! one with
 //! the fewest collisions and missing laps, then the fastest best lap, is kept as `best_policy_car0.json` /
 //! `best_policy_car1.json`. The default budget is 1M agent-steps per car, the original's
-//! `max_steps` (4 minutes on the idle 2-core machine of the first measurements, 12–13 minutes on
-//! the slower one of the latest; examples/README.md). Ctrl-C saves the checkpoints and
+//! `max_steps` (4 minutes on the idle 2-core machine of the first measurements, 5–10 minutes on
+//! the slower VMs of later sessions; examples/README.md). Ctrl-C saves the checkpoints and
 //! exits cleanly; `--resume` continues from them with the run's own settings.
 //!
 //! `race` loads both policies (the best validated ones when the run kept them, the final ones with
@@ -212,8 +213,6 @@ fn record_into(
     seed: u64,
     frictions: &[f64],
 ) -> Result<(Vec<Demonstrations>, serde_json::Value), CliError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
     if frictions.len() != race.cars {
         return Err(CliError(format!(
             "{} demonstration frictions for {} cars",
@@ -221,6 +220,8 @@ fn record_into(
             race.cars
         )));
     }
+    std::fs::create_dir_all(dir)
+        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
     let mut all = Vec::new();
     let mut cars = Vec::new();
     for (car, &friction) in frictions.iter().enumerate() {
@@ -728,6 +729,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         "restart_together": race.restart_together,
         "speed_observation": race.speed_observation,
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
+        // Both null on a resumed run, as the demonstrations were made before it.
+        "demo_friction": (demos_dir.is_some() && !args.has("--demos")).then_some(&frictions),
         "demonstrations": demos_dir.map(|d| d.display().to_string()),
         "best_policies": selection.iter().map(|s| s.best().map(|v| v.to_json())).collect::<Vec<_>>(),
         "validations": selection.iter().map(|s| s.history().iter().map(Score::to_json).collect::<Vec<_>>()).collect::<Vec<_>>(),
