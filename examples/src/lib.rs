@@ -97,6 +97,22 @@ impl Args {
     }
 }
 
+/// A comma-separated list of numbers such as `0,0.5,1` (spaces around the items allowed), the
+/// form of every option that takes several; `None` if an item is not a number (each option then
+/// says what it takes).
+///
+/// ```
+/// use av_examples::parse_numbers;
+///
+/// assert_eq!(parse_numbers("0, 0.5,1"), Some(vec![0.0, 0.5, 1.0]));
+/// assert_eq!(parse_numbers("0.33,fast"), None);
+/// ```
+pub fn parse_numbers(text: &str) -> Option<Vec<f64>> {
+    text.split(',')
+        .map(|item| item.trim().parse().ok())
+        .collect()
+}
+
 /// Episode outcomes gathered between two reports.
 #[derive(Debug, Clone, Default)]
 pub struct EpisodeWindow {

@@ -36,7 +36,8 @@ use av_examples::selection::{BestPolicy, Score};
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, GifWriter, Progress, act, check_run, interrupt,
-    load_config, out_dir, plot, policy_spec, record, save_frame, save_run, write_json,
+    load_config, out_dir, parse_numbers, plot, policy_spec, record, save_frame, save_run,
+    write_json,
 };
 use av_marl::{
     Actions, IntersectionEnv, IntersectionEnvConfig, IntersectionMode, ParallelEnv, StepBuffers,
@@ -95,10 +96,7 @@ fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
         None => defaults.throttle.clone(),
         Some("fixed") => ThrottleMode::Fixed(0.8),
         Some("two-branch") => ThrottleMode::two_branch(),
-        Some(levels) => levels
-            .split(',')
-            .map(|level| level.trim().parse::<f64>().ok())
-            .collect::<Option<Vec<f64>>>()
+        Some(levels) => parse_numbers(levels)
             .map(ThrottleMode::Choice)
             .ok_or_else(|| {
                 CliError(format!(

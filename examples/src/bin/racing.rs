@@ -84,7 +84,7 @@ use av_examples::selection::{BestPolicy, Score};
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
-    out_dir, plot, policy_spec, record, save_frame, save_run, write_json,
+    out_dir, parse_numbers, plot, policy_spec, record, save_frame, save_run, write_json,
 };
 use av_marl::{
     CarConfig, PurePursuitConfig, RacingConfig, RacingEnv, SpeedObservation, TrackSource,
@@ -278,10 +278,7 @@ fn demo_frictions(args: &Args) -> Result<Vec<f64>, CliError> {
              in (0, 1] (the tire's peak is 1.0), got `{text}`"
         ))
     };
-    let values = text
-        .split(',')
-        .map(|v| v.trim().parse::<f64>().map_err(|_| bad()))
-        .collect::<Result<Vec<_>, _>>()?;
+    let values = parse_numbers(text).ok_or_else(bad)?;
     if values.iter().any(|&f| !(f > 0.0 && f <= 1.0)) {
         return Err(bad());
     }
@@ -479,10 +476,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         None => args
             .value("--top-speed-range")?
             .map(|text| {
-                text.split_once(',')
-                    .and_then(|(low, high)| {
-                        Some([low.trim().parse().ok()?, high.trim().parse().ok()?])
-                    })
+                parse_numbers(text)
+                    .and_then(|range| <[f64; 2]>::try_from(range).ok())
                     .ok_or_else(|| {
                         CliError(format!(
                             "`--top-speed-range` takes LOW,HIGH in m/s, got `{text}`"
