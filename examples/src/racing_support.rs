@@ -253,20 +253,29 @@ pub struct Traffic {
 pub const TRAFFIC_PERIOD_S: f64 = 10.0;
 
 impl Traffic {
-    /// Traffic for `copies` copies of a race on `track`, its driver's speed profile assuming
-    /// `friction` (the demonstrations' is [`DEMO_FRICTION`]; lower is slower), its noise from
-    /// `seed`.
+    /// Traffic for `copies` copies of a race on `track`, its drivers' speed profiles assuming
+    /// frictions from `low` in the first copy to `high` in the last, evenly spread (the
+    /// demonstrations' is [`DEMO_FRICTION`]; lower is slower), their noise from `seed`.
     ///
     /// # Errors
-    /// A [`CliError`] if the driver cannot be built (a friction that is not positive, say).
-    pub fn new(track: &Track, copies: usize, friction: f64, seed: u64) -> Result<Self, CliError> {
-        let config = PurePursuitConfig {
-            friction,
-            ..demo_driver_config()
-        };
-        let driver = PurePursuit::new(track.centerline(), config).map_err(CliError::new)?;
+    /// A [`CliError`] if a driver cannot be built (a friction that is not positive, say).
+    pub fn new(
+        track: &Track,
+        copies: usize,
+        [low, high]: [f64; 2],
+        seed: u64,
+    ) -> Result<Self, CliError> {
+        let drivers = (0..copies)
+            .map(|copy| {
+                let config = PurePursuitConfig {
+                    friction: low + (high - low) * copy as f64 / (copies.max(2) - 1) as f64,
+                    ..demo_driver_config()
+                };
+                PurePursuit::new(track.centerline(), config).map_err(CliError::new)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
-            drivers: vec![driver; copies],
+            drivers,
             next_restart: vec![0.0; copies],
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
             actions: Vec::new(),

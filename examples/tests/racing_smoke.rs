@@ -424,7 +424,7 @@ fn train_records_its_own_demonstrations() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Training with scripted traffic in its copies, start practice in one of them and a finer LIDAR:
+/// Training with scripted traffic of two paces in its copies, start practice in one of them and a finer LIDAR:
 /// `race` reads the LIDAR back from the run (the policies' inputs would not fit otherwise) and
 /// races two cars, without the traffic.
 #[test]
@@ -441,7 +441,7 @@ fn train_with_traffic_and_more_beams_then_race() {
         "--respawn-ahead",
         "1.5,4",
         "--traffic",
-        "0.2",
+        "0.2,0.3",
         "--lidar-beams",
         "9",
         "--start-practice",
@@ -449,11 +449,11 @@ fn train_with_traffic_and_more_beams_then_race() {
         "--out",
         s(&dir),
     ]));
-    assert_eq!(train["traffic_friction"], 0.2);
+    assert_eq!(train["traffic_friction"], serde_json::json!([0.2, 0.3]));
     assert_eq!(train["start_practice"], 1);
     assert_eq!(train["lidar_beams"], 9);
     let identity = json_file(&dir.join("run.json"));
-    assert_eq!(identity["traffic_friction"], 0.2);
+    assert_eq!(identity["traffic_friction"], serde_json::json!([0.2, 0.3]));
     assert_eq!(identity["lidar_beams"], 9);
     assert_eq!(identity["start_practice"], 1);
     let policy = Policy::load(dir.join("policy_car0.json")).unwrap();
@@ -533,6 +533,10 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--traffic", "0.2", "--out", s(&out)],
         "give both",
+    );
+    fails_cleanly(
+        &["train", "--traffic", "0.3,0.2", "--out", s(&out)],
+        "with LOW <= HIGH, got `0.3,0.2`",
     );
     fails_cleanly(
         &["train", "--lidar-beams", "0", "--out", s(&out)],

@@ -8,7 +8,7 @@
 //!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
 //!                     [--select-every N] [--overtake-reward R] [--shuffle-grid]
 //!                     [--top-speed-range LOW,HIGH] [--restart-together] [--respawn-ahead LOW,HIGH]
-//!                     [--traffic F] [--start-practice K] [--lidar-beams N] [--resume]
+//!                     [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //!                     [--sample] [--snapshots] [--final] [--pole C]
 //! ```
@@ -47,7 +47,9 @@
 //!   all round the track (`RacingConfig::respawn_ahead`; `race` keeps the grid);
 //! - `--traffic F` (with `--respawn-ahead`) adds to every training copy a third car that no
 //!   policy drives: the demonstration driver with its speed profile for friction F (slower below
-//!   0.33), put back ahead of a learner every 10 s (`racing_support::Traffic`);
+//!   0.33), put back ahead of a learner every 10 s (`racing_support::Traffic`); `--traffic
+//!   LOW,HIGH` spreads the frictions evenly over the copies, from LOW in the first to HIGH in the
+//!   last, so that the learners meet cars of several paces;
 //! - `--start-practice K` makes K of the M copies practise standing starts: every car goes back
 //!   to a grid drawn again on every collision and every 15 s (no restarts ahead in those copies);
 //! - `--lidar-beams N` gives the policies N LIDAR beams over the same 270° instead of the paper's
@@ -119,7 +121,7 @@ const USAGE: &str = "usage:
                       [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
                       [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together]
-                      [--respawn-ahead LOW,HIGH] [--traffic F] [--start-practice K] [--lidar-beams N] [--resume]
+                      [--respawn-ahead LOW,HIGH] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
                       [--snapshots] [--final] [--pole C]";
 
@@ -398,6 +400,38 @@ fn checkpoint_path(dir: &Path, car: usize) -> PathBuf {
 }
 
 /// The value of an option that takes `LOW,HIGH` in `unit`, if given.
+/// `--traffic F` or `--traffic LOW,HIGH`: the traffic drivers' frictions, `[F, F]` for one pace.
+fn traffic_frictions(args: &Args) -> Result<Option<[f64; 2]>, CliError> {
+    let Some(text) = args.value("--traffic")? else {
+        return Ok(None);
+    };
+    let bad = || {
+        CliError(format!(
+            "`--traffic` takes the traffic driver's friction F, or LOW,HIGH for paces spread over \
+             the copies, each in (0, 1] (the tire's peak is 1.0; the demonstrations' is \
+             {DEMO_FRICTION}) with LOW <= HIGH, got `{text}`"
+        ))
+    };
+    let frictions = match parse_numbers(text).ok_or_else(bad)?[..] {
+        [f] => [f, f],
+        [low, high] if low <= high => [low, high],
+        _ => return Err(bad()),
+    };
+    if frictions.iter().any(|&f| !(f > 0.0 && f <= 1.0)) {
+        return Err(bad());
+    }
+    Ok(Some(frictions))
+}
+
+/// The traffic frictions a run was trained with: a number, or `[LOW, HIGH]`.
+fn run_traffic_frictions(run: &serde_json::Value) -> Option<[f64; 2]> {
+    let value = &run["traffic_friction"];
+    value
+        .as_f64()
+        .map(|f| [f, f])
+        .or_else(|| serde_json::from_value(value.clone()).ok())
+}
+
 fn range_option(args: &Args, flag: &str, unit: &str) -> Result<Option<[f64; 2]>, CliError> {
     args.value(flag)?
         .map(|text| {
@@ -548,12 +582,9 @@ fn train(args: &Args) -> Result<(), CliError> {
             race.lidar_beams
         )));
     }
-    let traffic_friction: Option<f64> = match &saved {
-        Some(run) => run["traffic_friction"].as_f64(),
-        None => args
-            .value("--traffic")?
-            .map(|_| args.parsed("--traffic", 0.0))
-            .transpose()?,
+    let traffic_friction = match &saved {
+        Some(run) => run_traffic_frictions(run),
+        None => traffic_frictions(args)?,
     };
     if traffic_friction.is_some() && race.respawn_ahead.is_none() {
         return Err(CliError(
@@ -605,8 +636,13 @@ fn train(args: &Args) -> Result<(), CliError> {
     if let Some(range) = race.respawn_ahead {
         run["respawn_ahead"] = json!(range);
     }
-    if let Some(friction) = traffic_friction {
-        run["traffic_friction"] = json!(friction);
+    if let Some([low, high]) = traffic_friction {
+        // One pace is written as a number, as before ranges were taken.
+        run["traffic_friction"] = if low == high {
+            json!(low)
+        } else {
+            json!([low, high])
+        };
     }
     if start_practice > 0 {
         run["start_practice"] = json!(start_practice);
@@ -631,7 +667,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         ..race.clone()
     };
     let mut traffic = traffic_friction
-        .map(|friction| Traffic::new(&track, copies.max(1), friction, seed ^ 0x7aff1c))
+        .map(|frictions| Traffic::new(&track, copies.max(1), frictions, seed ^ 0x7aff1c))
         .transpose()?;
     // Start practice: every episode of these copies is a standing start from a grid drawn again.
     // Without restarts ahead: its time limit would then not bring all the cars back together
@@ -842,7 +878,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "top_speed_range": race.top_speed_range,
         "restart_together": race.restart_together,
         "respawn_ahead": race.respawn_ahead,
-        "traffic_friction": traffic_friction,
+        "traffic_friction": &run["traffic_friction"],
         "lidar_beams": race.lidar_beams,
         "start_practice": start_practice,
         "speed_observation": race.speed_observation,
