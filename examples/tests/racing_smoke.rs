@@ -161,12 +161,18 @@ fn record_train_race_and_solo_end_to_end() {
     assert!(identity.get("restart_together").is_none(), "{identity}");
     assert!(train["respawn_ahead"].is_null(), "{train}");
     assert!(identity.get("respawn_ahead").is_none(), "{identity}");
-    for key in ["traffic_friction", "lidar_beams", "start_practice"] {
+    for key in [
+        "traffic_friction",
+        "lidar_beams",
+        "start_practice",
+        "opponent_observation",
+    ] {
         assert!(identity.get(key).is_none(), "{key}: {identity}");
     }
     assert!(train["traffic_friction"].is_null(), "{train}");
     assert_eq!(train["lidar_beams"], 27);
     assert_eq!(train["start_practice"], 0);
+    assert_eq!(train["opponent_observation"], false);
     assert_eq!(json_file(&run.join("train.json")), train);
     for car in 0..2 {
         let policy = Policy::load(run.join(format!("policy_car{car}.json"))).unwrap();
@@ -424,9 +430,9 @@ fn train_records_its_own_demonstrations() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Training with scripted traffic of two paces in its copies, start practice in one of them and a finer LIDAR:
-/// `race` reads the LIDAR back from the run (the policies' inputs would not fit otherwise) and
-/// races two cars, without the traffic.
+/// Training with scripted traffic of two paces in its copies, start practice in one of them, a
+/// finer LIDAR and the opponent observation: `race` reads the LIDAR and the observation back from
+/// the run (the policies' inputs would not fit otherwise) and races two cars, without the traffic.
 #[test]
 fn train_with_traffic_and_more_beams_then_race() {
     let dir = temp_dir("traffic");
@@ -446,6 +452,7 @@ fn train_with_traffic_and_more_beams_then_race() {
         "9",
         "--start-practice",
         "1",
+        "--opponent-observation",
         "--out",
         s(&dir),
     ]));
@@ -456,9 +463,12 @@ fn train_with_traffic_and_more_beams_then_race() {
     assert_eq!(identity["traffic_friction"], serde_json::json!([0.2, 0.3]));
     assert_eq!(identity["lidar_beams"], 9);
     assert_eq!(identity["start_practice"], 1);
+    assert_eq!(identity["opponent_observation"], true);
+    assert_eq!(train["opponent_observation"], true);
     let policy = Policy::load(dir.join("policy_car0.json")).unwrap();
-    assert_eq!(policy.obs_dim(), 10);
-    // With the paper's 27 beams the 10-input policies would be refused.
+    assert_eq!(policy.obs_dim(), 1 + 9 + 4);
+    // With the paper's 27 beams, or without the opponent's four inputs, the policies would be
+    // refused.
     let race = race_in(&dir, "1", &[]);
     assert!(race["race"]["laps_driven"].as_u64().is_some(), "{race}");
     let _ = std::fs::remove_dir_all(&dir);
@@ -525,6 +535,10 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--demos", s(&empty), "--lidar-beams", "81"],
         "needs demonstrations seen through as many beams",
+    );
+    fails_cleanly(
+        &["train", "--demos", s(&empty), "--opponent-observation"],
+        "needs demonstrations with the observation",
     );
     fails_cleanly(
         &["train", "--start-practice", "9", "--out", s(&out)],

@@ -186,6 +186,14 @@ pub struct RacingConfig {
     /// same step they line up on the grid. `high` must be below half a lap (building the
     /// environment checks). `None` (the default, and the paper): the grid.
     pub respawn_ahead: Option<[f64; 2]>,
+    /// Extension: four more observations, after the LIDAR's, of the nearest other car whose rear
+    /// axle is within `lidar_range` of this car's: 1 (0 if there is none, and then the other three
+    /// are 0 too); its position in this car's frame, m (x forward, y left); and its forward
+    /// velocity along this car's x minus this car's forward speed, m/s (negative: closing in).
+    /// What a tracker on the car would report, without occlusion or noise: the paper's 27 beams
+    /// are 10.4° apart, so beyond about 1.5 m a car's 0.27 m width can fall between two of them.
+    /// A blind car ([`RacingEnv::set_blind`]) reads four zeros. Off (the default, and the paper).
+    pub opponent_observation: bool,
 }
 
 impl Default for RacingConfig {
@@ -212,6 +220,7 @@ impl Default for RacingConfig {
             top_speed_range: None,
             restart_together: false,
             respawn_ahead: None,
+            opponent_observation: false,
         }
     }
 }
@@ -542,6 +551,11 @@ impl RayCast2d for LidarView<'_> {
 /// it fires at t = 0, 0.03, 0.05, 0.08, 0.10, …) and the observation holds its last scan between
 /// scans; a car that restarts scans at once.
 ///
+/// With [`RacingConfig::opponent_observation`] four more inputs follow the ranges (R^{5 + beams}):
+/// whether another car is within the LIDAR's range (1 or 0), the nearest one's position in the
+/// car's frame (x forward, y left, m) and its forward velocity along the car's x minus the car's
+/// own true forward speed (m/s), computed when the observation is written.
+///
 /// # Action
 ///
 /// `MultiDiscrete([3, 3])`: throttle index into [`THROTTLE_LEVELS`] = {0.1, 0.5, 1.0} and steer
@@ -764,6 +778,11 @@ impl RacingEnv {
         low[0] = f32::NEG_INFINITY;
         let mut high = vec![config.lidar_range as f32; 1 + beams];
         high[0] = f32::INFINITY;
+        if config.opponent_observation {
+            let range = config.lidar_range as f32;
+            low.extend([0.0, -range, -range, f32::NEG_INFINITY]);
+            high.extend([1.0, range, range, f32::INFINITY]);
+        }
         let spec = EnvSpec {
             agents: (0..n).map(|i| format!("car_{i}")).collect(),
             policies: (0..n).collect(),
@@ -931,6 +950,43 @@ impl RacingEnv {
         for (o, &r) in row[1..].iter_mut().zip(&car.ranges) {
             *o = r.min(range) as f32;
         }
+        if self.config.opponent_observation {
+            let beams = car.ranges.len();
+            row[1 + beams..5 + beams].copy_from_slice(&self.nearest_car(i));
+        }
+    }
+
+    /// [`RacingConfig::opponent_observation`] for car `i`: `[seen, x, y, relative speed]`.
+    fn nearest_car(&self, i: usize) -> [f32; 4] {
+        if self.blind[i] {
+            return [0.0; 4];
+        }
+        let me = self.cars[i].car.pose();
+        let (sin, cos) = me.yaw.sin_cos();
+        let my_speed = self.cars[i].car.vehicle().forward_speed();
+        let range = self.config.lidar_range;
+        let mut nearest: Option<(f64, [f32; 4])> = None;
+        for (j, other) in self.cars.iter().enumerate() {
+            if j == i {
+                continue;
+            }
+            let pose = other.car.pose();
+            let (dx, dy) = (pose.x - me.x, pose.y - me.y);
+            let distance = dx.hypot(dy);
+            if distance > range || nearest.is_some_and(|(d, _)| d <= distance) {
+                continue;
+            }
+            let relative_speed =
+                other.car.vehicle().forward_speed() * (pose.yaw - me.yaw).cos() - my_speed;
+            let seen = [
+                1.0,
+                (cos * dx + sin * dy) as f32,
+                (cos * dy - sin * dx) as f32,
+                relative_speed as f32,
+            ];
+            nearest = Some((distance, seen));
+        }
+        nearest.map_or([0.0; 4], |(_, seen)| seen)
     }
 
     /// Steps with continuous controls, one `[throttle, steer]` per car (normalised, clamped to

@@ -8,7 +8,8 @@
 //!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
 //!                     [--select-every N] [--overtake-reward R] [--shuffle-grid]
 //!                     [--top-speed-range LOW,HIGH] [--restart-together] [--respawn-ahead LOW,HIGH]
-//!                     [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N] [--resume]
+//!                     [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
+//!                     [--opponent-observation] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //!                     [--sample] [--snapshots] [--final] [--pole C]
 //! ```
@@ -31,7 +32,7 @@
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
 //! `DEFAULT_SPEED_OBSERVATION`), behavioural cloning fades out linearly over the run
 //! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
-//! `behavioral_cloning.steps` is kept). Nine extensions were measured and are off by default
+//! `behavioral_cloning.steps` is kept). Ten extensions were measured and are off by default
 //! (examples/README.md has what each did):
 //! - `--shuffle-grid` draws the grid order at random at every standing start, so that each car
 //!   trains from pole and from behind (`RacingConfig::shuffle_grid`);
@@ -54,7 +55,10 @@
 //!   to a grid drawn again on every collision and every 15 s (no restarts ahead in those copies);
 //! - `--lidar-beams N` gives the policies N LIDAR beams over the same 270° instead of the paper's
 //!   27 (10.4° apart: from 1.5 m away a car's 0.27 m width fits between two of them); `race`
-//!   reads the count back from the run.
+//!   reads the count back from the run;
+//! - `--opponent-observation` gives the policies four more inputs: whether another car is within
+//!   the LIDAR's range, where the nearest is in the car's frame and how fast it moves relative to
+//!   the car (`RacingConfig::opponent_observation`, a tracker's output); `race` reads it back.
 //!
 //! Without `--demos` it records the demonstrations first (into `OUT/demos`, with `--demo-friction`
 //! as `record-demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
@@ -121,7 +125,8 @@ const USAGE: &str = "usage:
                       [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
                       [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together]
-                      [--respawn-ahead LOW,HIGH] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N] [--resume]
+                      [--respawn-ahead LOW,HIGH] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
+                      [--opponent-observation] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
                       [--snapshots] [--final] [--pole C]";
 
@@ -202,6 +207,12 @@ fn run_lidar_beams(run: &serde_json::Value) -> usize {
     run["lidar_beams"]
         .as_u64()
         .map_or(RacingConfig::default().lidar_beams, |n| n as usize)
+}
+
+/// Whether a run's policies observe the nearest other car (`opponent_observation` in its
+/// `run.json`; not if absent).
+fn run_opponent_observation(run: &serde_json::Value) -> bool {
+    run["opponent_observation"].as_bool().unwrap_or(false)
 }
 
 /// A non-negative reward setting of `train`: the saved run's `key` (`missing` if the run has
@@ -465,6 +476,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--traffic",
         "--lidar-beams",
         "--start-practice",
+        "--opponent-observation",
         "--demo-friction",
     ])?;
     let resume = args.has("--resume");
@@ -491,6 +503,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             "--traffic",
             "--lidar-beams",
             "--start-practice",
+            "--opponent-observation",
             "--demo-friction",
         ]
         .iter()
@@ -501,7 +514,7 @@ fn train(args: &Args) -> Result<(), CliError> {
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
              `--bc-steps`, `--overtake-reward`, `--shuffle-grid`, `--top-speed-range`, \
              `--restart-together`, `--respawn-ahead`, `--traffic`, `--lidar-beams`, \
-             `--start-practice` and `--demo-friction`"
+             `--start-practice`, `--opponent-observation` and `--demo-friction`"
                 .into(),
         ));
     }
@@ -565,6 +578,10 @@ fn train(args: &Args) -> Result<(), CliError> {
         Some(run) => run_lidar_beams(run),
         None => args.parsed("--lidar-beams", race.lidar_beams)?,
     };
+    race.opponent_observation = match &saved {
+        Some(run) => run_opponent_observation(run),
+        None => args.has("--opponent-observation"),
+    };
     let start_practice: usize = match &saved {
         Some(run) => run["start_practice"].as_u64().unwrap_or(0) as usize,
         None => args.parsed("--start-practice", 0)?,
@@ -581,6 +598,13 @@ fn train(args: &Args) -> Result<(), CliError> {
              and `train` records its own",
             race.lidar_beams
         )));
+    }
+    if args.has("--demos") && race.opponent_observation {
+        return Err(CliError(
+            "`--opponent-observation` needs demonstrations with the observation: drop `--demos` \
+             and `train` records its own"
+                .into(),
+        ));
     }
     let traffic_friction = match &saved {
         Some(run) => run_traffic_frictions(run),
@@ -649,6 +673,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     if race.lidar_beams != RacingConfig::default().lidar_beams {
         run["lidar_beams"] = json!(race.lidar_beams);
+    }
+    if race.opponent_observation {
+        run["opponent_observation"] = json!(true);
     }
     if frictions.iter().any(|&f| f != DEMO_FRICTION) {
         run["demo_friction"] = json!(frictions);
@@ -880,6 +907,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "respawn_ahead": race.respawn_ahead,
         "traffic_friction": &run["traffic_friction"],
         "lidar_beams": race.lidar_beams,
+        "opponent_observation": race.opponent_observation,
         "start_practice": start_practice,
         "speed_observation": race.speed_observation,
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
@@ -995,6 +1023,7 @@ fn race(args: &Args) -> Result<(), CliError> {
         .map_or(SpeedObservation::Encoder, run_speed_observation);
     // And the LIDAR.
     race.lidar_beams = saved.as_ref().map_or(race.lidar_beams, run_lidar_beams);
+    race.opponent_observation = saved.as_ref().is_some_and(run_opponent_observation);
     // A generous cap: a lap of 60 s is slower than a policy that merely creeps round.
     let max_time = 60.0 * laps as f64;
     let long_race = RacingConfig {

@@ -1240,3 +1240,58 @@ fn with_respawn_ahead_no_car_restarts_ahead_of_a_blind_one() {
         assert_eq!(env.position(0), if blind { 2 } else { 1 });
     }
 }
+
+#[test]
+fn the_opponent_observation_reports_the_nearest_car_in_the_cars_frame() {
+    let config = RacingConfig {
+        cars: 3,
+        opponent_observation: true,
+        ..RacingConfig::default()
+    };
+    let mut env = RacingEnv::with_track(config, rectangle_track()).unwrap();
+    assert_eq!(env.spec().obs_dim(), 1 + 27 + 4);
+    let mut obs = vec![0.0; 3 * 32];
+    env.reset(5, &mut obs);
+    // Car 1 2 m ahead and 0.5 m to the left of car 0, turned 0.3 rad left, at 1 m/s; car 2
+    // farther ahead on the same straight.
+    env.place_car(0, Pose2::new(10.0, 0.7, 0.0), 2.5, LapCounter::new());
+    env.place_car(1, Pose2::new(12.0, 1.2, 0.3), 1.0, LapCounter::new());
+    env.place_car(2, Pose2::new(16.0, 1.0, 0.0), 0.0, LapCounter::new());
+    let mut row = vec![0.0f32; 32];
+    env.write_observation(0, &mut row);
+    let expected = [1.0, 2.0, 0.5, 0.3f64.cos() - 2.5];
+    for (k, (&got, want)) in row[28..].iter().zip(expected).enumerate() {
+        assert!(
+            (f64::from(got) - want).abs() < 1e-5,
+            "input {k}: {got} vs {want}"
+        );
+    }
+    // Car 1 sees car 0 behind and to its right, in its own turned frame, closing in on it.
+    env.write_observation(1, &mut row);
+    let (sin, cos) = 0.3f64.sin_cos();
+    let expected = [
+        1.0,
+        cos * -2.0 + sin * -0.5,
+        cos * -0.5 - sin * -2.0,
+        2.5 * cos - 1.0,
+    ];
+    for (k, (&got, want)) in row[28..].iter().zip(expected).enumerate() {
+        assert!(
+            (f64::from(got) - want).abs() < 1e-5,
+            "input {k}: {got} vs {want}"
+        );
+    }
+    // A blind car reads zeros, with car 1 4 m behind it.
+    env.write_observation(2, &mut row);
+    assert_eq!(row[28], 1.0);
+    env.set_blind(2, true);
+    env.write_observation(2, &mut row);
+    assert_eq!(row[28..], [0.0; 4]);
+    // Nobody within the LIDAR's 10 m: four zeros.
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (right, top) = (Pose2::new(29.0, 6.0, FRAC_PI_2), Pose2::new(3.0, 11.0, PI));
+    env.place_car(0, right, 0.0, LapCounter::new());
+    env.place_car(1, top, 0.0, LapCounter::new());
+    env.write_observation(0, &mut row);
+    assert_eq!(row[28..], [0.0; 4]);
+}
