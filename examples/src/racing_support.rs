@@ -777,14 +777,22 @@ pub fn check_policy(policy: &Policy, env: &RacingEnv, path: &Path) -> Result<(),
 }
 
 /// One car passing another by race distance (see [`deploy`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Overtake {
     /// Decision after which the order changed (0 = the first step).
     pub step: usize,
+    /// Simulated time of that decision's end, s.
+    pub time_s: f64,
     /// The car that moved ahead.
     pub car: usize,
     /// The car it passed.
     pub passed: usize,
+    /// How long, s, the car then stayed ahead of the one it passed: until that car got back
+    /// ahead, either of them restarted or finished, or the deployment ended (0: it fell back at
+    /// the next decision).
+    pub held_s: f64,
+    /// The largest race-distance lead, m, over the passed car while it stayed ahead.
+    pub max_lead_m: f64,
 }
 
 /// How closely a car followed the car directly ahead of it by race distance during a deployment
@@ -948,6 +956,8 @@ pub fn deploy(
         .map(|k| k / n != k % n && ahead(env, &earlier, k / n, k % n))
         .collect();
     let mut current_leader = leader(env, &earlier);
+    // Overtakes whose car is still ahead of the one it passed (indices into the log).
+    let mut holding: Vec<usize> = Vec::new();
     let poses = |env: &RacingEnv| -> Vec<Pose2> {
         env.cars()
             .iter()
@@ -1000,6 +1010,20 @@ pub fn deploy(
                 *base = lap_length * env.cars()[i].lap_times().len() as f64;
             }
         }
+        let running = |result: &RaceResult, i: usize| {
+            !b.terminated[i] && !b.truncated[i] && result.cars[i].finish_time_s.is_none()
+        };
+        holding.retain(|&k| {
+            let (i, j) = (result.overtake_log[k].car, result.overtake_log[k].passed);
+            let lead = distance(env, &earlier, i) - distance(env, &earlier, j);
+            let held = lead > 0.0 && running(&result, i) && running(&result, j);
+            if held {
+                let overtake = &mut result.overtake_log[k];
+                overtake.held_s += period;
+                overtake.max_lead_m = overtake.max_lead_m.max(lead);
+            }
+            held
+        });
         for i in 0..n {
             for j in 0..n {
                 if i == j {
@@ -1008,10 +1032,14 @@ pub fn deploy(
                 let now = ahead(env, &earlier, i, j);
                 if now && !order[i * n + j] && !restarted && result.cars[i].finish_time_s.is_none()
                 {
+                    holding.push(result.overtake_log.len());
                     result.overtake_log.push(Overtake {
                         step,
+                        time_s: env.time(),
                         car: i,
                         passed: j,
+                        held_s: 0.0,
+                        max_lead_m: distance(env, &earlier, i) - distance(env, &earlier, j),
                     });
                 }
                 order[i * n + j] = now;
@@ -1048,6 +1076,59 @@ pub fn deploy(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use av_ppo::nn::{Activation, Mlp, MlpData};
+
+    /// A policy that always picks `throttle` and `steer` (indices into the levels).
+    fn constant_policy(obs_dim: usize, throttle: usize, steer: usize) -> Policy {
+        let mut params = vec![0.0f32; obs_dim * 6];
+        let mut biases = [0.0f32; 6];
+        biases[throttle] = 10.0;
+        biases[3 + steer] = 10.0;
+        params.extend(biases);
+        let actor = Mlp::from_data(MlpData {
+            sizes: vec![obs_dim, 6],
+            hidden_activation: Activation::Identity,
+            output_activation: Activation::Identity,
+            params,
+        })
+        .unwrap();
+        Policy::new(
+            obs_dim,
+            ActionBranches::new(vec![3, 3]).unwrap(),
+            actor,
+            None,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn an_overtake_is_held_until_the_passed_car_restarts() {
+        // Car 0 on pole turns hard left into the wall again after every restart; car 1 drives
+        // straight on at full throttle and gets by it while it is on its way back to the wall.
+        let mut env = RacingEnv::new(RacingConfig::default()).unwrap();
+        let d = env.spec().obs_dim();
+        let mut policies = [constant_policy(d, 0, 2), constant_policy(d, 2, 1)];
+        let result = deploy(&mut env, &mut policies, 1, 8.0, 0, DeployOptions::default()).unwrap();
+        let pass = result.overtake_log[0];
+        assert_eq!((pass.car, pass.passed), (1, 0), "{:?}", result.overtake_log);
+        assert!(pass.max_lead_m > 0.0, "{pass:?}");
+        // Held until the decision before the next collision of either car, which restarts it.
+        let next_collision = result
+            .cars
+            .iter()
+            .flat_map(|car| &car.collision_log)
+            .map(|c| c.time_s)
+            .filter(|&t| t > pass.time_s)
+            .reduce(f64::min)
+            .unwrap();
+        assert!(pass.held_s > 0.0, "{pass:?}");
+        let period = env.config().decision_period;
+        let end = pass.time_s + pass.held_s + period;
+        assert!(
+            (end - next_collision).abs() < 1e-6,
+            "{pass:?}, next collision {next_collision}"
+        );
+    }
 
     fn car(laps: usize, finish_time_s: Option<f64>) -> LapRecord {
         LapRecord {

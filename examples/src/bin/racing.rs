@@ -1195,6 +1195,13 @@ fn race_outcome(result: &RaceResult) -> serde_json::Value {
     let (collisions, laps_driven) = result.collisions_and_laps();
     json!({
         "overtakes": result.overtake_log.len(),
+        "overtake_log": result.overtake_log.iter().map(|o| json!({
+            "time_s": ms(o.time_s),
+            "car": format!("car{}", o.car),
+            "passed": format!("car{}", o.passed),
+            "held_s": ms(o.held_s),
+            "max_lead_m": ms(o.max_lead_m),
+        })).collect::<Vec<_>>(),
         "leader_changes": result.leader_changes,
         "winner": result.winner().map(|w| format!("car{w}")),
         "finished": result.finished,
