@@ -255,7 +255,10 @@ pub const TRAFFIC_PERIOD_S: f64 = 10.0;
 impl Traffic {
     /// Traffic for `copies` copies of a race on `track`, its drivers' speed profiles assuming
     /// frictions from `low` in the first copy to `high` in the last, evenly spread (the
-    /// demonstrations' is [`DEMO_FRICTION`]; lower is slower), their noise from `seed`.
+    /// demonstrations' is [`DEMO_FRICTION`]; lower is slower; a single copy takes `low`), their
+    /// noise from `seed`. In copies without [`RacingConfig::respawn_ahead`] (`train`'s start
+    /// practice, its first copies) the car is never put back ahead of a learner: it starts from
+    /// the grid with the others.
     ///
     /// # Errors
     /// A [`CliError`] if a driver cannot be built (a friction that is not positive, say).
@@ -1112,11 +1115,10 @@ mod tests {
         let pass = result.overtake_log[0];
         assert_eq!((pass.car, pass.passed), (1, 0), "{:?}", result.overtake_log);
         assert!(pass.max_lead_m > 0.0, "{pass:?}");
-        // Held until the decision before the next collision of either car, which restarts it.
-        let next_collision = result
-            .cars
+        // Held until the decision before the passed car's next collision, which restarts it.
+        let next_collision = result.cars[pass.passed]
+            .collision_log
             .iter()
-            .flat_map(|car| &car.collision_log)
             .map(|c| c.time_s)
             .filter(|&t| t > pass.time_s)
             .reduce(f64::min)

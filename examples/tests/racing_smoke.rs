@@ -553,6 +553,20 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         "with LOW <= HIGH, got `0.3,0.2`",
     );
     fails_cleanly(
+        &[
+            "train",
+            "--traffic",
+            "0.2,0.3",
+            "--respawn-ahead",
+            "1.5,4",
+            "--envs",
+            "1",
+            "--out",
+            s(&out),
+        ],
+        "with one copy give one friction",
+    );
+    fails_cleanly(
         &["train", "--lidar-beams", "0", "--out", s(&out)],
         "lidar_beams: at least one beam",
     );

@@ -188,8 +188,9 @@ pub struct RacingConfig {
     pub respawn_ahead: Option<[f64; 2]>,
     /// Extension: four more observations, after the LIDAR's, of the nearest other car whose rear
     /// axle is within `lidar_range` of this car's: 1 (0 if there is none, and then the other three
-    /// are 0 too); its position in this car's frame, m (x forward, y left); and its forward
-    /// velocity along this car's x minus this car's forward speed, m/s (negative: closing in).
+    /// are 0 too); its rear axle's position in this car's frame, m (x forward, y left); and its
+    /// forward speed projected on this car's x minus this car's forward speed, m/s (negative for
+    /// a car ahead: this car gains on it).
     /// What a tracker on the car would report, without occlusion or noise: the paper's 27 beams
     /// are 10.4° apart, so beyond about 1.5 m a car's 0.27 m width can fall between two of them.
     /// A blind car ([`RacingEnv::set_blind`]) reads four zeros. Off (the default, and the paper).
@@ -552,9 +553,10 @@ impl RayCast2d for LidarView<'_> {
 /// scans; a car that restarts scans at once.
 ///
 /// With [`RacingConfig::opponent_observation`] four more inputs follow the ranges (R^{5 + beams}):
-/// whether another car is within the LIDAR's range (1 or 0), the nearest one's position in the
-/// car's frame (x forward, y left, m) and its forward velocity along the car's x minus the car's
-/// own true forward speed (m/s), computed when the observation is written.
+/// whether another car's rear axle is within the LIDAR's range of this car's (1 or 0), the
+/// nearest one's rear-axle position in the car's frame (x forward, y left, m) and its forward
+/// speed projected on the car's x minus the car's own true forward speed (m/s), computed when
+/// the observation is written.
 ///
 /// # Action
 ///

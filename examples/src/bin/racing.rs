@@ -410,7 +410,6 @@ fn checkpoint_path(dir: &Path, car: usize) -> PathBuf {
     dir.join(format!("checkpoint_car{car}.ckpt"))
 }
 
-/// The value of an option that takes `LOW,HIGH` in `unit`, if given.
 /// `--traffic F` or `--traffic LOW,HIGH`: the traffic drivers' frictions, `[F, F]` for one pace.
 fn traffic_frictions(args: &Args) -> Result<Option<[f64; 2]>, CliError> {
     let Some(text) = args.value("--traffic")? else {
@@ -434,7 +433,17 @@ fn traffic_frictions(args: &Args) -> Result<Option<[f64; 2]>, CliError> {
     Ok(Some(frictions))
 }
 
-/// The traffic frictions a run was trained with: a number, or `[LOW, HIGH]`.
+/// How `run.json` records the traffic frictions: one pace as a number, as before ranges were
+/// taken, so that earlier runs keep their identity; else `[LOW, HIGH]`.
+fn traffic_identity([low, high]: [f64; 2]) -> serde_json::Value {
+    if low == high {
+        json!(low)
+    } else {
+        json!([low, high])
+    }
+}
+
+/// The traffic frictions a run was trained with ([`traffic_identity`] read back).
 fn run_traffic_frictions(run: &serde_json::Value) -> Option<[f64; 2]> {
     let value = &run["traffic_friction"];
     value
@@ -443,6 +452,7 @@ fn run_traffic_frictions(run: &serde_json::Value) -> Option<[f64; 2]> {
         .or_else(|| serde_json::from_value(value.clone()).ok())
 }
 
+/// The value of an option that takes `LOW,HIGH` in `unit`, if given.
 fn range_option(args: &Args, flag: &str, unit: &str) -> Result<Option<[f64; 2]>, CliError> {
     args.value(flag)?
         .map(|text| {
@@ -617,6 +627,15 @@ fn train(args: &Args) -> Result<(), CliError> {
                 .into(),
         ));
     }
+    if let Some([low, high]) = traffic_friction
+        && low < high
+        && copies.max(1) == 1
+    {
+        return Err(CliError(format!(
+            "`--traffic {low},{high}` spreads the paces over the copies of `--envs`: with one copy \
+             give one friction"
+        )));
+    }
     // (A run without the key recorded its demonstrations at the default friction, or loaded them.)
     let frictions = match &saved {
         Some(run) => serde_json::from_value(run["demo_friction"].clone())
@@ -660,13 +679,8 @@ fn train(args: &Args) -> Result<(), CliError> {
     if let Some(range) = race.respawn_ahead {
         run["respawn_ahead"] = json!(range);
     }
-    if let Some([low, high]) = traffic_friction {
-        // One pace is written as a number, as before ranges were taken.
-        run["traffic_friction"] = if low == high {
-            json!(low)
-        } else {
-            json!([low, high])
-        };
+    if let Some(frictions) = traffic_friction {
+        run["traffic_friction"] = traffic_identity(frictions);
     }
     if start_practice > 0 {
         run["start_practice"] = json!(start_practice);
@@ -1338,4 +1352,19 @@ fn overtake_snapshots(
             "gaps_m": frames.iter().map(|&(k, _)| ms(d[k][a] - d[k][b])).collect::<Vec<_>>(),
         },
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_traffic_pace_keeps_the_identity_of_a_number_and_a_range_reads_back() {
+        assert_eq!(traffic_identity([0.2, 0.2]), json!(0.2));
+        for frictions in [[0.2, 0.2], [0.2, 0.3]] {
+            let run = json!({ "traffic_friction": traffic_identity(frictions) });
+            assert_eq!(run_traffic_frictions(&run), Some(frictions));
+        }
+        assert_eq!(run_traffic_frictions(&json!({})), None);
+    }
 }

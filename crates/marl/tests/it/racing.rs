@@ -1266,7 +1266,7 @@ fn the_opponent_observation_reports_the_nearest_car_in_the_cars_frame() {
             "input {k}: {got} vs {want}"
         );
     }
-    // Car 1 sees car 0 behind and to its right, in its own turned frame, closing in on it.
+    // Car 1 sees car 0 behind and just to its left, in its own turned frame, gaining on it.
     env.write_observation(1, &mut row);
     let (sin, cos) = 0.3f64.sin_cos();
     let expected = [
