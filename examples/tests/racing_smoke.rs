@@ -471,6 +471,26 @@ fn train_with_traffic_and_more_beams_then_race() {
     // refused.
     let race = race_in(&dir, "1", &[]);
     assert!(race["race"]["laps_driven"].as_u64().is_some(), "{race}");
+    // The run resumes (a no-op: it is finished) with every setting its identity recorded: the
+    // checkpoints hold 14-input policies for copies of three cars.
+    let resumed = ok(&racing(&[
+        "train",
+        "--resume",
+        "--envs",
+        "2",
+        "--out",
+        s(&dir),
+    ]));
+    assert_eq!(resumed["resumed_at"], 1024);
+    for key in [
+        "traffic_friction",
+        "lidar_beams",
+        "start_practice",
+        "opponent_observation",
+        "respawn_ahead",
+    ] {
+        assert_eq!(resumed[key], train[key], "{key}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
