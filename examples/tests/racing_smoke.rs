@@ -49,6 +49,18 @@ fn s(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 
+/// `train --resume` of the run in `run`, with `envs` copies; its JSON summary.
+fn resume_in(run: &Path, envs: &str) -> serde_json::Value {
+    ok(&racing(&[
+        "train",
+        "--resume",
+        "--envs",
+        envs,
+        "--out",
+        s(run),
+    ]))
+}
+
 /// `race` with the policies of `run`, `laps` laps and its output written into `run`, plus
 /// `flags`; its JSON summary.
 fn race_in(run: &Path, laps: &str, flags: &[&str]) -> serde_json::Value {
@@ -199,14 +211,7 @@ fn record_train_race_and_solo_end_to_end() {
         assert!(run.join(format!("checkpoint_car{car}.ckpt")).is_file());
     }
     // A finished run resumes as a no-op with the same copies, and refuses other settings.
-    let resumed = ok(&racing(&[
-        "train",
-        "--resume",
-        "--envs",
-        "2",
-        "--out",
-        s(&run),
-    ]));
+    let resumed = resume_in(&run, "2");
     assert_eq!(resumed["resumed_at"], 2048);
     fails_cleanly(&["train", "--resume", "--out", s(&run)], "cannot resume");
     fails_cleanly(
@@ -406,14 +411,7 @@ fn train_records_its_own_demonstrations() {
     }
     // The run resumes with the friction its identity recorded (a no-op: it is finished), and
     // refuses a new one.
-    let resumed = ok(&racing(&[
-        "train",
-        "--resume",
-        "--envs",
-        "1",
-        "--out",
-        s(&dir),
-    ]));
+    let resumed = resume_in(&dir, "1");
     assert_eq!(resumed["resumed_at"], 1024);
     assert_eq!(resumed["demo_friction"], serde_json::Value::Null);
     fails_cleanly(
@@ -473,14 +471,7 @@ fn train_with_traffic_and_more_beams_then_race() {
     assert!(race["race"]["laps_driven"].as_u64().is_some(), "{race}");
     // The run resumes (a no-op: it is finished) with every setting its identity recorded: the
     // checkpoints hold 14-input policies for copies of three cars.
-    let resumed = ok(&racing(&[
-        "train",
-        "--resume",
-        "--envs",
-        "2",
-        "--out",
-        s(&dir),
-    ]));
+    let resumed = resume_in(&dir, "2");
     assert_eq!(resumed["resumed_at"], 1024);
     for key in [
         "traffic_friction",
