@@ -543,14 +543,38 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         &["train", "--top-speed-range", "6,3", "--out", s(&out)],
         "top_speed_range: needs 0 < low <= high",
     );
-    fails_cleanly(
-        &["train", "--demos", s(&empty), "--lidar-beams", "81"],
-        "needs demonstrations seen through as many beams",
-    );
-    fails_cleanly(
-        &["train", "--demos", s(&empty), "--opponent-observation"],
-        "needs demonstrations with the observation",
-    );
+    // Demonstrations seen through the paper's 28 inputs do not fit policies with more.
+    let demos = dir.join("demos");
+    ok(&racing(&[
+        "record-demos",
+        "--laps",
+        "1",
+        "--out",
+        s(&demos),
+    ]));
+    for (flags, inputs) in [
+        (&["--lidar-beams", "81"][..], 1 + 81),
+        (&["--opponent-observation"][..], 1 + 27 + 4),
+    ] {
+        let mut args = vec![
+            "train",
+            "--demos",
+            s(&demos),
+            "--steps",
+            "1024",
+            "--out",
+            s(&out),
+        ];
+        args.extend_from_slice(flags);
+        fails_cleanly(
+            &args,
+            &format!(
+                "demonstrations have obs_dim 28 and branches [3, 3], the trainer {inputs} and \
+                 [3, 3] (`--lidar-beams` and `--opponent-observation` change the policies' \
+                 inputs: drop `--demos`"
+            ),
+        );
+    }
     fails_cleanly(
         &["train", "--start-practice", "9", "--out", s(&out)],
         "more copies than the 8 of `--envs`",

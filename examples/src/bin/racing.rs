@@ -111,8 +111,8 @@ use av_marl::{
     CarConfig, PurePursuitConfig, RacingConfig, RacingEnv, SpeedObservation, TrackSource,
     VecRunner, wall_grid,
 };
-use av_ppo::demo::Demonstrations;
-use av_ppo::{Policy, PpoConfig, Trainer, UpdateMetrics};
+use av_ppo::demo::{DemoError, Demonstrations};
+use av_ppo::{Policy, PpoConfig, PpoError, Trainer, UpdateMetrics};
 use av_scenario::{Canvas, Rgb, Track};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -195,24 +195,18 @@ fn saved_run(dir: &Path) -> Option<serde_json::Value> {
         .and_then(|t| serde_json::from_str(&t).ok())
 }
 
-/// The speed a run's policies observe (`speed_observation` in its `run.json`, in
-/// [`SpeedObservation`]'s serde names; the encoders' if absent).
-fn run_speed_observation(run: &serde_json::Value) -> SpeedObservation {
-    SpeedObservation::deserialize(&run["speed_observation"]).unwrap_or_default()
-}
-
-/// The LIDAR beams a run's policies observe (`lidar_beams` in its `run.json`; the paper's 27 if
-/// absent).
-fn run_lidar_beams(run: &serde_json::Value) -> usize {
-    run["lidar_beams"]
+/// Sets in `race` what a run's policies observe, from its `run.json`: the speed
+/// (`speed_observation`, in [`SpeedObservation`]'s serde names; the encoders' if absent), the
+/// LIDAR beams (`lidar_beams`; the paper's 27 if absent) and the nearest other car
+/// (`opponent_observation`; not if absent).
+fn observe_as_run(race: &mut RacingConfig, run: &serde_json::Value) {
+    let paper = RacingConfig::default();
+    race.speed_observation =
+        SpeedObservation::deserialize(&run["speed_observation"]).unwrap_or_default();
+    race.lidar_beams = run["lidar_beams"]
         .as_u64()
-        .map_or(RacingConfig::default().lidar_beams, |n| n as usize)
-}
-
-/// Whether a run's policies observe the nearest other car (`opponent_observation` in its
-/// `run.json`; not if absent).
-fn run_opponent_observation(run: &serde_json::Value) -> bool {
-    run["opponent_observation"].as_bool().unwrap_or(false)
+        .map_or(paper.lidar_beams, |n| n as usize);
+    race.opponent_observation = run["opponent_observation"].as_bool().unwrap_or(false);
 }
 
 /// A non-negative reward setting of `train`: the saved run's `key` (`missing` if the run has
@@ -307,6 +301,11 @@ fn record_into(
     Ok((all, summary))
 }
 
+/// Comma-separated frictions, each in (0, 1] (the tire's peak is 1.0); `None` if any is not.
+fn parse_frictions(text: &str) -> Option<Vec<f64>> {
+    parse_numbers(text).filter(|values| values.iter().all(|&f| f > 0.0 && f <= 1.0))
+}
+
 /// The friction of each car's demonstration driver: `--demo-friction F` for every car, or
 /// `F0,F1` one per car; [`DEMO_FRICTION`] by default.
 fn demo_frictions(args: &Args) -> Result<Vec<f64>, CliError> {
@@ -319,10 +318,7 @@ fn demo_frictions(args: &Args) -> Result<Vec<f64>, CliError> {
              in (0, 1] (the tire's peak is 1.0), got `{text}`"
         ))
     };
-    let values = parse_numbers(text).ok_or_else(bad)?;
-    if values.iter().any(|&f| !(f > 0.0 && f <= 1.0)) {
-        return Err(bad());
-    }
+    let values = parse_frictions(text).ok_or_else(bad)?;
     match values.len() {
         1 => Ok(vec![values[0]; CARS]),
         n if n == CARS => Ok(values),
@@ -422,15 +418,11 @@ fn traffic_frictions(args: &Args) -> Result<Option<[f64; 2]>, CliError> {
              {DEMO_FRICTION}) with LOW <= HIGH, got `{text}`"
         ))
     };
-    let frictions = match parse_numbers(text).ok_or_else(bad)?[..] {
-        [f] => [f, f],
-        [low, high] if low <= high => [low, high],
-        _ => return Err(bad()),
-    };
-    if frictions.iter().any(|&f| !(f > 0.0 && f <= 1.0)) {
-        return Err(bad());
+    match parse_frictions(text).ok_or_else(bad)?[..] {
+        [f] => Ok(Some([f, f])),
+        [low, high] if low <= high => Ok(Some([low, high])),
+        _ => Err(bad()),
     }
-    Ok(Some(frictions))
 }
 
 /// How `run.json` records the traffic frictions: one pace as a number, as before ranges were
@@ -584,14 +576,21 @@ fn train(args: &Args) -> Result<(), CliError> {
         Some(run) => serde_json::from_value(run["respawn_ahead"].clone()).unwrap_or(None),
         None => range_option(args, "--respawn-ahead", "m")?,
     };
-    race.lidar_beams = match &saved {
-        Some(run) => run_lidar_beams(run),
-        None => args.parsed("--lidar-beams", race.lidar_beams)?,
-    };
-    race.opponent_observation = match &saved {
-        Some(run) => run_opponent_observation(run),
-        None => args.has("--opponent-observation"),
-    };
+    match &saved {
+        Some(run) => observe_as_run(&mut race, run),
+        None => {
+            race.lidar_beams = args.parsed("--lidar-beams", race.lidar_beams)?;
+            race.opponent_observation = args.has("--opponent-observation");
+            race.speed_observation = match args.value("--speed-observation")? {
+                None => DEFAULT_SPEED_OBSERVATION,
+                Some(name) => SpeedObservation::deserialize(json!(name)).map_err(|_| {
+                    CliError(format!(
+                        "`--speed-observation` takes `true` or `encoder`, got `{name}`"
+                    ))
+                })?,
+            };
+        }
+    }
     let start_practice: usize = match &saved {
         Some(run) => run["start_practice"].as_u64().unwrap_or(0) as usize,
         None => args.parsed("--start-practice", 0)?,
@@ -601,20 +600,6 @@ fn train(args: &Args) -> Result<(), CliError> {
             "`--start-practice {start_practice}` asks for more copies than the {} of `--envs`",
             copies.max(1)
         )));
-    }
-    if args.has("--demos") && race.lidar_beams != RacingConfig::default().lidar_beams {
-        return Err(CliError(format!(
-            "`--lidar-beams {}` needs demonstrations seen through as many beams: drop `--demos` \
-             and `train` records its own",
-            race.lidar_beams
-        )));
-    }
-    if args.has("--demos") && race.opponent_observation {
-        return Err(CliError(
-            "`--opponent-observation` needs demonstrations with the observation: drop `--demos` \
-             and `train` records its own"
-                .into(),
-        ));
     }
     let traffic_friction = match &saved {
         Some(run) => run_traffic_frictions(run),
@@ -641,17 +626,6 @@ fn train(args: &Args) -> Result<(), CliError> {
         Some(run) => serde_json::from_value(run["demo_friction"].clone())
             .unwrap_or_else(|_| vec![DEMO_FRICTION; CARS]),
         None => demo_frictions(args)?,
-    };
-    race.speed_observation = match &saved {
-        Some(run) => run_speed_observation(run),
-        None => match args.value("--speed-observation")? {
-            None => DEFAULT_SPEED_OBSERVATION,
-            Some(name) => SpeedObservation::deserialize(json!(name)).map_err(|_| {
-                CliError(format!(
-                    "`--speed-observation` takes `true` or `encoder`, got `{name}`"
-                ))
-            })?,
-        },
     };
 
     let mut run = json!({
@@ -772,8 +746,17 @@ fn train(args: &Args) -> Result<(), CliError> {
         for (car, demos) in demos.into_iter().enumerate() {
             let mut rng = ChaCha8Rng::seed_from_u64(av_marl::copy_seed(seed ^ 0x5eed, car));
             let spec = policy_spec(&runner, car)?;
-            let trainer = Trainer::new(config.clone(), spec, Some(demos), &mut rng)
-                .map_err(|e| CliError(format!("car {car}: {e}")))?;
+            let trainer =
+                Trainer::new(config.clone(), spec, Some(demos), &mut rng).map_err(|e| {
+                    let hint = match e {
+                        PpoError::Demo(DemoError::Mismatch { .. }) => {
+                            " (`--lidar-beams` and `--opponent-observation` change the policies' \
+                         inputs: drop `--demos` and `train` records its own)"
+                        }
+                        _ => "",
+                    };
+                    CliError(format!("car {car}: {e}{hint}"))
+                })?;
             trainers.push(trainer);
             rngs.push(rng);
         }
@@ -1030,14 +1013,11 @@ fn race(args: &Args) -> Result<(), CliError> {
         ));
     }
     let mut race = race_config(&source);
-    // The policies observe the speed they were trained with.
+    // The policies observe what they were trained with.
     let saved = saved_run(&dir);
-    race.speed_observation = saved
-        .as_ref()
-        .map_or(SpeedObservation::Encoder, run_speed_observation);
-    // And the LIDAR.
-    race.lidar_beams = saved.as_ref().map_or(race.lidar_beams, run_lidar_beams);
-    race.opponent_observation = saved.as_ref().is_some_and(run_opponent_observation);
+    if let Some(run) = &saved {
+        observe_as_run(&mut race, run);
+    }
     // A generous cap: a lap of 60 s is slower than a policy that merely creeps round.
     let max_time = 60.0 * laps as f64;
     let long_race = RacingConfig {
