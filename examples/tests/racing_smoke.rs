@@ -429,8 +429,9 @@ fn train_records_its_own_demonstrations() {
 }
 
 /// Training with scripted traffic of two paces in its copies, start practice in one of them, a
-/// finer LIDAR and the opponent observation: `race` reads the LIDAR and the observation back from
-/// the run (the policies' inputs would not fit otherwise) and races two cars, without the traffic.
+/// finer LIDAR and the opponent observation, which GAIL does not see: `race` reads the LIDAR and
+/// the observation back from the run (the policies' inputs would not fit otherwise) and races two
+/// cars, without the traffic.
 #[test]
 fn train_with_traffic_and_more_beams_then_race() {
     let dir = temp_dir("traffic");
@@ -465,6 +466,9 @@ fn train_with_traffic_and_more_beams_then_race() {
     assert_eq!(train["opponent_observation"], true);
     let policy = Policy::load(dir.join("policy_car0.json")).unwrap();
     assert_eq!(policy.obs_dim(), 1 + 9 + 4);
+    // The demonstrations are driven alone: GAIL's discriminator must not see the opponent inputs.
+    let (trainer, _) = Trainer::load_checkpoint(dir.join("checkpoint_car1.ckpt")).unwrap();
+    assert_eq!(trainer.gail().unwrap().observed_inputs(), 1 + 9);
     // With the paper's 27 beams, or without the opponent's four inputs, the policies would be
     // refused.
     let race = race_in(&dir, "1", &[]);

@@ -24,6 +24,9 @@ pub const THROTTLE_LEVELS: [f64; 3] = [0.1, 0.5, 1.0];
 /// Normalised steer of each index of the action's second branch (positive = left).
 pub const STEER_LEVELS: [f64; 3] = [-1.0, 0.0, 1.0];
 
+/// How many inputs [`RacingConfig::opponent_observation`] adds at the end of the observation.
+pub const OPPONENT_INPUTS: usize = 4;
+
 /// Where the track comes from.
 #[derive(Debug, Clone, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -954,20 +957,20 @@ impl RacingEnv {
         }
         if self.config.opponent_observation {
             let beams = car.ranges.len();
-            row[1 + beams..5 + beams].copy_from_slice(&self.nearest_car(i));
+            row[1 + beams..1 + beams + OPPONENT_INPUTS].copy_from_slice(&self.nearest_car(i));
         }
     }
 
     /// [`RacingConfig::opponent_observation`] for car `i`: `[seen, x, y, relative speed]`.
-    fn nearest_car(&self, i: usize) -> [f32; 4] {
+    fn nearest_car(&self, i: usize) -> [f32; OPPONENT_INPUTS] {
         if self.blind[i] {
-            return [0.0; 4];
+            return [0.0; OPPONENT_INPUTS];
         }
         let me = self.cars[i].car.pose();
         let (sin, cos) = me.yaw.sin_cos();
         let my_speed = self.cars[i].car.vehicle().forward_speed();
         let range = self.config.lidar_range;
-        let mut nearest: Option<(f64, [f32; 4])> = None;
+        let mut nearest: Option<(f64, [f32; OPPONENT_INPUTS])> = None;
         for (j, other) in self.cars.iter().enumerate() {
             if j == i {
                 continue;

@@ -150,6 +150,12 @@ pub struct GailSettings {
     pub use_actions: bool,
     /// Weight of the gradient penalty `(‖∇ₓD‖ − 1)²` on interpolated samples, 10 as in ML-Agents.
     pub gradient_penalty_weight: f32,
+    /// How many leading observation values the discriminator sees; `None` (the default, as in
+    /// ML-Agents) for all of them. For inputs the demonstrations cannot show, such as another
+    /// car's position in demonstrations driven alone: seen by the discriminator they tell expert
+    /// from policy by themselves, and the GAIL reward then punishes every state in which they are
+    /// set, whatever the car does.
+    pub observed_inputs: Option<usize>,
 }
 
 impl Default for GailSettings {
@@ -162,6 +168,7 @@ impl Default for GailSettings {
             learning_rate: 3e-4,
             use_actions: false,
             gradient_penalty_weight: 10.0,
+            observed_inputs: None,
         }
     }
 }
@@ -369,6 +376,9 @@ impl PpoConfig {
                     "reward_signals.gail",
                     "encoding_size and learning_rate must be positive",
                 );
+            }
+            if g.observed_inputs == Some(0) {
+                return bad("reward_signals.gail.observed_inputs", "must be positive");
             }
         }
         if let Some(c) = &self.reward_signals.curiosity {

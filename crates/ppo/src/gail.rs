@@ -16,7 +16,8 @@
 
 use crate::config::GailSettings;
 use crate::heads::ActionBranches;
-use crate::nn::{Activation, Adam, Mlp, MlpError, Network};
+use crate::nn::{Activation, Adam, Mlp, Network};
+use crate::trainer::PpoError;
 use rand::Rng;
 
 /// Step of the directional finite difference in the gradient penalty (input units).
@@ -70,17 +71,23 @@ fn softplus(x: f32) -> f32 {
 }
 
 impl Gail {
-    /// A discriminator of `settings.num_layers × settings.encoding_size` Swish units.
+    /// A discriminator of `settings.num_layers × settings.encoding_size` Swish units, seeing the
+    /// first [`GailSettings::observed_inputs`] of `obs_dim` observation values (all by default).
     ///
     /// # Errors
-    /// [`MlpError`] if the sizes are unusable.
+    /// [`PpoError::GailInputs`] if `observed_inputs` is zero or more than `obs_dim`;
+    /// [`PpoError::Network`] if the sizes are otherwise unusable.
     pub fn new<R: Rng + ?Sized>(
         settings: GailSettings,
         obs_dim: usize,
         branches: ActionBranches,
         rng: &mut R,
-    ) -> Result<Self, MlpError> {
-        let input = obs_dim
+    ) -> Result<Self, PpoError> {
+        let observed = settings.observed_inputs.unwrap_or(obs_dim);
+        if observed == 0 || observed > obs_dim {
+            return Err(PpoError::GailInputs { observed, obs_dim });
+        }
+        let input = observed
             + if settings.use_actions {
                 branches.total()
             } else {
@@ -109,6 +116,11 @@ impl Gail {
         &self.settings
     }
 
+    /// How many leading observation values the discriminator sees.
+    pub fn observed_inputs(&self) -> usize {
+        self.settings.observed_inputs.unwrap_or(self.obs_dim)
+    }
+
     /// Width of a discriminator input row.
     pub fn input_dim(&self) -> usize {
         self.disc.input_dim()
@@ -119,7 +131,9 @@ impl Gail {
         &self.disc
     }
 
-    /// Builds discriminator inputs from `n` (normalised) observation rows and their actions into `out`.
+    /// Builds discriminator inputs from `n` (normalised) observation rows and their actions into
+    /// `out`: the first [`GailSettings::observed_inputs`] values of each row, then the one-hot
+    /// actions if [`GailSettings::use_actions`].
     ///
     /// # Panics
     /// If `actions` has fewer than `n × branches` entries or an action is out of range. This and
@@ -131,11 +145,12 @@ impl Gail {
         out.clear();
         out.resize(n * w, 0.0);
         let nb = self.branches.len();
+        let seen = self.observed_inputs();
         for i in 0..n {
             let row = &mut out[i * w..(i + 1) * w];
-            row[..d].copy_from_slice(&obs[i * d..(i + 1) * d]);
+            row[..seen].copy_from_slice(&obs[i * d..i * d + seen]);
             if self.settings.use_actions {
-                let mut start = d;
+                let mut start = seen;
                 for (b, &size) in self.branches.sizes().iter().enumerate() {
                     row[start + actions[i * nb + b]] = 1.0;
                     start += size;
@@ -384,5 +399,78 @@ mod tests {
             mean(&re) > 2.0 * mean(&rp),
             "expert-like data earns more reward"
         );
+    }
+
+    #[test]
+    fn the_discriminator_sees_only_the_observed_inputs() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let br = ActionBranches::new(vec![2]).unwrap();
+        let settings = GailSettings {
+            observed_inputs: Some(2),
+            use_actions: true,
+            ..GailSettings::default()
+        };
+        let g = Gail::new(settings.clone(), 3, br.clone(), &mut rng).unwrap();
+        assert_eq!((g.observed_inputs(), g.input_dim()), (2, 4));
+        let mut inputs = Vec::new();
+        g.build_inputs(&[0.5, -0.3, 9.0, 0.1, 0.2, -9.0], &[1, 0], &mut inputs);
+        assert_eq!(inputs, [0.5, -0.3, 0.0, 1.0, 0.1, 0.2, 1.0, 0.0]);
+        for bad in [0, 4] {
+            let settings = GailSettings {
+                observed_inputs: Some(bad),
+                ..settings.clone()
+            };
+            match Gail::new(settings, 3, br.clone(), &mut rng) {
+                Err(PpoError::GailInputs { observed, obs_dim }) => {
+                    assert_eq!((observed, obs_dim), (bad, 3))
+                }
+                other => panic!("{bad} observed inputs of 3 gave {other:?}"),
+            }
+        }
+    }
+
+    /// Accuracy of a discriminator trained on expert rows whose last value is 0 and policy rows
+    /// whose last value is 1, alike otherwise (the opponent flag of demonstrations driven alone).
+    fn accuracy_with_a_flag_only_the_policy_sets(observed_inputs: Option<usize>) -> f32 {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let settings = GailSettings {
+            encoding_size: 32,
+            learning_rate: 3e-3,
+            observed_inputs,
+            ..GailSettings::default()
+        };
+        let br = ActionBranches::new(vec![2]).unwrap();
+        let mut g = Gail::new(settings, 3, br, &mut rng).unwrap();
+        let sample = |g: &Gail, rng: &mut ChaCha8Rng, flag: f32| -> Vec<f32> {
+            let mut obs = Vec::with_capacity(64 * 3);
+            for _ in 0..64 {
+                obs.extend([
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    flag,
+                ]);
+            }
+            let mut inputs = Vec::new();
+            g.build_inputs(&obs, &[0; 64], &mut inputs);
+            inputs
+        };
+        for _ in 0..300 {
+            let (e, p) = (sample(&g, &mut rng, 0.0), sample(&g, &mut rng, 2.0));
+            g.update(&e, &p, &mut rng);
+        }
+        let (e, p) = (sample(&g, &mut rng, 0.0), sample(&g, &mut rng, 2.0));
+        let (mut de, mut dp) = (vec![0.0; 64], vec![0.0; 64]);
+        g.estimate(&e, &mut de);
+        g.estimate(&p, &mut dp);
+        (de.iter().filter(|&&d| d > 0.5).count() + dp.iter().filter(|&&d| d < 0.5).count()) as f32
+            / 128.0
+    }
+
+    #[test]
+    fn an_input_hidden_from_the_discriminator_cannot_give_the_policy_away() {
+        let seen = accuracy_with_a_flag_only_the_policy_sets(None);
+        assert!(seen > 0.9, "with the flag in view, accuracy {seen}");
+        let hidden = accuracy_with_a_flag_only_the_policy_sets(Some(2));
+        assert!(hidden < 0.7, "with the flag hidden, accuracy {hidden}");
     }
 }

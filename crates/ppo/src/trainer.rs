@@ -129,6 +129,17 @@ pub enum PpoError {
     /// The spec has zero agents or a zero observation width.
     #[error("the environment spec needs at least one agent and one observation value")]
     EmptySpec,
+    /// `reward_signals.gail.observed_inputs` is zero or more than the observation's width.
+    #[error(
+        "reward_signals.gail.observed_inputs is {observed}, but it must be between 1 and the \
+         observation's {obs_dim} values"
+    )]
+    GailInputs {
+        /// The configured count.
+        observed: usize,
+        /// The observation's width.
+        obs_dim: usize,
+    },
     /// An action given to the trainer is out of range.
     #[error("agent {agent}: action {action} out of range for branch {branch}")]
     InvalidAction {

@@ -108,8 +108,8 @@ use av_examples::{
     out_dir, parse_numbers, plot, policy_spec, record, save_frame, save_run, write_json,
 };
 use av_marl::{
-    CarConfig, PurePursuitConfig, RacingConfig, RacingEnv, SpeedObservation, TrackSource,
-    VecRunner, wall_grid,
+    CarConfig, OPPONENT_INPUTS, PurePursuitConfig, RacingConfig, RacingEnv, SpeedObservation,
+    TrackSource, VecRunner, wall_grid,
 };
 use av_ppo::demo::{DemoError, Demonstrations};
 use av_ppo::{Policy, PpoConfig, PpoError, Trainer, UpdateMetrics};
@@ -746,17 +746,27 @@ fn train(args: &Args) -> Result<(), CliError> {
         for (car, demos) in demos.into_iter().enumerate() {
             let mut rng = ChaCha8Rng::seed_from_u64(av_marl::copy_seed(seed ^ 0x5eed, car));
             let spec = policy_spec(&runner, car)?;
-            let trainer =
-                Trainer::new(config.clone(), spec, Some(demos), &mut rng).map_err(|e| {
-                    let hint = match e {
-                        PpoError::Demo(DemoError::Mismatch { .. }) => {
-                            " (`--lidar-beams` and `--opponent-observation` change the policies' \
+            let mut config = config.clone();
+            if let (true, Some(gail)) = (
+                race.opponent_observation,
+                config.reward_signals.gail.as_mut(),
+            ) {
+                // The demonstrations are driven alone, so their opponent inputs always read
+                // zero; in view, they would tell the discriminator every state near another
+                // car is the policy's.
+                gail.observed_inputs
+                    .get_or_insert(spec.obs_dim.saturating_sub(OPPONENT_INPUTS));
+            }
+            let trainer = Trainer::new(config, spec, Some(demos), &mut rng).map_err(|e| {
+                let hint = match e {
+                    PpoError::Demo(DemoError::Mismatch { .. }) => {
+                        " (`--lidar-beams` and `--opponent-observation` change the policies' \
                          inputs: drop `--demos` and `train` records its own)"
-                        }
-                        _ => "",
-                    };
-                    CliError(format!("car {car}: {e}{hint}"))
-                })?;
+                    }
+                    _ => "",
+                };
+                CliError(format!("car {car}: {e}{hint}"))
+            })?;
             trainers.push(trainer);
             rngs.push(rng);
         }
