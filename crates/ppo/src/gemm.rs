@@ -1,18 +1,20 @@
 //! Dense `f32` matrix products for [`crate::nn::Mlp`]: `C = A·B` or `C += A·B`, `C` row-major.
 //!
 //! Products with a row-major `A` (the forward pass `X·W` and the backward pass's `δ·Wᵀ`) run on
-//! the AVX-512F kernels of this module when the CPU has AVX-512F. The weight gradient `Xᵀ·δ` (a
-//! transposed `A`, `k` = the batch), and every product on other CPUs, run on matrixmultiply's
-//! `sgemm` through `ndarray`'s strided views.
+//! the kernels of this module when the CPU has AVX-512F, or else AVX2 and FMA. The weight
+//! gradient `Xᵀ·δ` (a transposed `A`, `k` = the batch), and every product on other CPUs, run on
+//! matrixmultiply's `sgemm` through `ndarray`'s strided views.
 //!
 //! **Why not `sgemm` everywhere.** The networks are small: batches of 1–128 rows through layers
 //! 28–512 wide. A general GEMM packs both operands on every call, and in a racing run that
 //! packing took a quarter of the time (BENCHMARKS.md); a one-row product (acting, one car per
 //! policy) was packed into a 16-row tile of which 15 rows were padding. The kernels here broadcast
 //! `A` from its rows and read `B`'s rows where they lie, packing `B` only when it is stored
-//! transposed (`Wᵀ`), once per call, by 16 × 16 register transposes. A tile is 8 rows × 32
-//! columns, or 1 row × 128 columns for a single row. Per-shape timings are in BENCHMARKS.md; for
-//! `Xᵀ·δ` `sgemm` measured faster, so it keeps that product.
+//! transposed (`Wᵀ`), once per call, by register transposes (16 × 16 or 8 × 8). A tile is 8 rows
+//! × 32 columns, or 1 row × 128 columns for a single row, with AVX-512F; 6 rows × 16 columns or
+//! 1 × 64 with AVX2. One walk over the tiles (`tiles::product`) serves both instruction sets.
+//! Per-shape timings are in BENCHMARKS.md; for `Xᵀ·δ` `sgemm` measured faster, so it keeps that
+//! product.
 //!
 //! **Arithmetic.** Every element of a product is a sequential fused multiply-add over `k`,
 //! starting from zero, in blocks of [`KC`] = 256; each block's sum is added to `C` with one
@@ -23,8 +25,8 @@
 //! differ in the last bits, as they always did.)
 //!
 //! **Safety.** This is the one module of the crate with `unsafe`: the intrinsics' loads and
-//! stores, behind a run-time check for AVX-512F and an assertion that every buffer holds its
-//! shape. Lanes past a tile's last column are masked off, so they are neither read nor written.
+//! stores, behind a run-time check for the instruction set and an assertion that every buffer
+//! holds its shape. Lanes past a tile's last column are masked off, so they are neither read nor written.
 
 use ndarray::linalg::general_mat_mul;
 use ndarray::{ArrayView2, ArrayViewMut2};
@@ -90,19 +92,27 @@ pub(crate) fn matmul(ops: Operands<'_>, c: &mut [f32], update: Update, scratch: 
     );
     // The weight gradient `Xᵀ·δ` (A transposed, k = the batch) measured faster on sgemm.
     #[cfg(target_arch = "x86_64")]
-    if ops.a_layout == Layout::RowMajor && std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F (checked just above), and `a`, `b` and `c` hold at least
-        // the values the shape needs (asserted above), which is all `avx512::product` reads and
-        // writes.
-        unsafe { avx512::product(ops, c, update, scratch) };
-        return;
+    if ops.a_layout == Layout::RowMajor {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above), and `a`, `b` and `c` hold at
+            // least the values the shape needs (asserted above), which is all
+            // `avx512::product` reads and writes.
+            unsafe { avx512::product(ops, c, update, scratch) };
+            return;
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above, with AVX2 and FMA for `avx2::product`.
+            unsafe { avx2::product(ops, c, update, scratch) };
+            return;
+        }
     }
     let _ = scratch;
     sgemm(ops, c, update);
 }
 
-/// The product on matrixmultiply's `sgemm`: every product on CPUs without AVX-512F, and `Xᵀ·δ`
-/// (a transposed `A`) on all.
+/// The product on matrixmultiply's `sgemm`: every product on CPUs without AVX-512F or AVX2 + FMA,
+/// and `Xᵀ·δ` (a transposed `A`) on all.
 fn sgemm(ops: Operands<'_>, c: &mut [f32], update: Update) {
     let Operands {
         a,
@@ -140,31 +150,77 @@ fn view(
 
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
-mod avx512 {
-    //! The AVX-512F kernels. A tile of `R ≤ 8` rows × `V` vectors of 16 columns keeps its sums in
-    //! `R·V` registers; each step of `kk` loads `V` vectors of `B`, broadcasts `R` values of `A`
-    //! and issues `R·V` fused multiply-adds. Columns past `n` are masked off in loads and stores.
+mod tiles {
+    //! What the AVX-512F and AVX2 kernels share: the walk over blocks of `k` and tiles of `C`,
+    //! and the tile's description. A tile of `R` rows × `V` vectors keeps its sums in `R·V`
+    //! registers; each step of `kk` loads `V` vectors of `B`, broadcasts `R` values of `A` and
+    //! issues `R·V` fused multiply-adds. Columns past `n` are masked off in loads and stores.
 
     use super::{KC, Layout, Operands, Update};
-    use std::arch::x86_64::*;
 
-    /// Lanes of a vector.
-    const LANES: usize = 16;
-    /// Rows of a tile.
-    const ROWS: usize = 8;
-    /// Vectors across a tile of several rows (32 columns: 16 sums for 8 rows).
-    const VECTORS: usize = 2;
-    /// Vectors across a single row's tile (128 columns: enough independent sums to hide the FMA
-    /// latency).
-    const ROW_VECTORS: usize = 8;
+    /// One instruction set's tile kernel and packing of a transposed `B`.
+    pub(super) trait Kernel {
+        /// Lanes of a vector.
+        const LANES: usize;
+        /// Rows of a tile.
+        const ROWS: usize;
+        /// Vectors across a tile of several rows.
+        const VECTORS: usize;
+        /// Vectors across a single row's tile: enough independent sums to hide the FMA latency.
+        const ROW_VECTORS: usize;
+
+        /// Packs rows `k0..k0 + kc` (`block`) of `B` from its transpose `b` (`n × k`, row-major;
+        /// `shape` is `(k, n)`) into
+        /// `scratch` as tiles `width` columns wide, each tile's rows contiguous and the last tile
+        /// zero-padded.
+        ///
+        /// # Safety
+        /// The instruction set is the CPU's, and `b` holds `n·k` values.
+        unsafe fn pack_transposed(
+            b: &[f32],
+            shape: (usize, usize),
+            block: (usize, usize),
+            width: usize,
+            scratch: &mut Vec<f32>,
+        );
+
+        /// Sums the tile of `rows` rows (1 × [`Kernel::ROW_VECTORS`] vectors when `single_row`,
+        /// else `rows` ≤ [`Kernel::ROWS`] × [`Kernel::VECTORS`]) and writes or adds it into C.
+        ///
+        /// # Safety
+        /// The instruction set is the CPU's, and the block lies inside A, B and C.
+        unsafe fn run(block: &Block, single_row: bool, rows: usize);
+    }
+
+    /// One tile of `C` and the slices of `A` and `B` it sums over.
+    pub(super) struct Block {
+        /// Element (first row, first kk) of A (row-major).
+        pub a: *const f32,
+        /// Step between rows of A.
+        pub a_row: usize,
+        /// Steps of kk.
+        pub kc: usize,
+        /// First column of the tile in row kk = 0 of B.
+        pub b: *const f32,
+        /// Step between rows of B.
+        pub b_step: usize,
+        /// Element (first row, first column) of the tile in C.
+        pub c: *mut f32,
+        /// Row length of C.
+        pub n: usize,
+        /// Columns of the tile inside C (the rest are masked off).
+        pub columns: usize,
+        /// Whether the tile replaces C or is added to it.
+        pub update: Update,
+    }
 
     /// See [`super::matmul`]; `A` must be row-major.
     ///
     /// # Safety
-    /// The CPU must have AVX-512F, and `ops.a`, `ops.b` and `c` must hold the values of their
-    /// shapes (`m·k`, `k·n`, `m·n`).
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn product(
+    /// `K`'s instruction set must be the CPU's, and `ops.a`, `ops.b` and `c` must hold the values
+    /// of their shapes (`m·k`, `k·n`, `m·n`).
+    #[inline(always)]
+    pub(super) unsafe fn product<K: Kernel>(
         ops: Operands<'_>,
         c: &mut [f32],
         update: Update,
@@ -186,7 +242,7 @@ mod avx512 {
             }
             return;
         }
-        let width = if m == 1 { ROW_VECTORS } else { VECTORS } * LANES;
+        let width = if m == 1 { K::ROW_VECTORS } else { K::VECTORS } * K::LANES;
         for k0 in (0..k).step_by(KC) {
             let kc = KC.min(k - k0);
             let update = if k0 == 0 { update } else { Update::Accumulate };
@@ -198,13 +254,14 @@ mod avx512 {
                     (unsafe { b.as_ptr().add(k0 * n) }, n, width)
                 }
                 Layout::Transposed => {
-                    // SAFETY: AVX-512F is this function's; `b` holds `Bᵀ`.
-                    unsafe { pack_transposed(b, (k, n), (k0, kc), width, scratch) };
+                    // SAFETY: the instruction set is the CPU's (the caller's promise); `b`
+                    // holds `Bᵀ`.
+                    unsafe { K::pack_transposed(b, (k, n), (k0, kc), width, scratch) };
                     (scratch.as_ptr(), width, kc * width)
                 }
             };
-            for i0 in (0..m).step_by(ROWS) {
-                let rows = ROWS.min(m - i0);
+            for i0 in (0..m).step_by(K::ROWS) {
+                let rows = K::ROWS.min(m - i0);
                 for (t, j0) in (0..n).step_by(width).enumerate() {
                     let block = Block {
                         // SAFETY: element (i0, k0) of A exists.
@@ -221,68 +278,109 @@ mod avx512 {
                         update,
                     };
                     // SAFETY: the block's rows, steps of k and columns lie inside A, B and C.
-                    unsafe {
-                        match (m, rows) {
-                            (1, _) => block.run::<1, ROW_VECTORS>(),
-                            (_, 8) => block.run::<8, VECTORS>(),
-                            (_, 7) => block.run::<7, VECTORS>(),
-                            (_, 6) => block.run::<6, VECTORS>(),
-                            (_, 5) => block.run::<5, VECTORS>(),
-                            (_, 4) => block.run::<4, VECTORS>(),
-                            (_, 3) => block.run::<3, VECTORS>(),
-                            (_, 2) => block.run::<2, VECTORS>(),
-                            _ => block.run::<1, VECTORS>(),
+                    unsafe { K::run(&block, m == 1, rows) };
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod avx512 {
+    //! The AVX-512F kernels: tiles of 8 rows × 32 columns or 1 row × 128, `Wᵀ` packed by 16 × 16
+    //! register transposes.
+
+    use super::tiles::{self, Block, Kernel};
+    use super::{Operands, Update};
+    use std::arch::x86_64::*;
+
+    /// Lanes of a vector.
+    const LANES: usize = 16;
+
+    /// The AVX-512F instruction set.
+    struct Avx512;
+
+    /// See [`super::matmul`]; `A` must be row-major.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F, and `ops.a`, `ops.b` and `c` must hold the values of their
+    /// shapes (`m·k`, `k·n`, `m·n`).
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn product(
+        ops: Operands<'_>,
+        c: &mut [f32],
+        update: Update,
+        scratch: &mut Vec<f32>,
+    ) {
+        // SAFETY: the caller's promises are `tiles::product`'s.
+        unsafe { tiles::product::<Avx512>(ops, c, update, scratch) }
+    }
+
+    impl Kernel for Avx512 {
+        const LANES: usize = LANES;
+        const ROWS: usize = 8;
+        const VECTORS: usize = 2;
+        const ROW_VECTORS: usize = 8;
+
+        /// 16 rows of `b` × 16 values of `kk` at a time are loaded as vectors (masked past `kc`;
+        /// rows past `n` are not loaded and stay zero), transposed in registers and stored as 16
+        /// tile rows. The 64 × 128 × 128 `δ·Wᵀ` took 31 µs this way against 42 µs with gathers
+        /// (BENCHMARKS.md).
+        #[inline(always)]
+        unsafe fn pack_transposed(
+            b: &[f32],
+            (k, n): (usize, usize),
+            (k0, kc): (usize, usize),
+            width: usize,
+            scratch: &mut Vec<f32>,
+        ) {
+            let tiles = n.div_ceil(width);
+            if scratch.len() < tiles * kc * width {
+                scratch.resize(tiles * kc * width, 0.0);
+            }
+            for (t, tile) in scratch.chunks_exact_mut(kc * width).take(tiles).enumerate() {
+                for v in 0..width / LANES {
+                    let first = t * width + v * LANES;
+                    let rows = n.saturating_sub(first).min(LANES);
+                    for kk0 in (0..kc).step_by(LANES) {
+                        let steps = (kc - kk0).min(LANES);
+                        let mask = ((1u32 << steps) - 1) as u16;
+                        // SAFETY: AVX-512F (the caller's promise, which `transpose16` needs
+                        // too); rows first + r < n of b, values k0 + kk0 .. + steps ≤ k (masked);
+                        // the stores go to tile rows kk0 .. + steps ≤ kc, lanes v·16 .. + 16 ≤
+                        // width. Rows past n stay zero: the padding.
+                        unsafe {
+                            let mut block = [_mm512_setzero_ps(); LANES];
+                            for (r, row) in block.iter_mut().enumerate().take(rows) {
+                                let src = b.as_ptr().add((first + r) * k + k0 + kk0);
+                                *row = _mm512_maskz_loadu_ps(mask, src);
+                            }
+                            let columns = transpose16(block);
+                            for (s, column) in columns.iter().enumerate().take(steps) {
+                                let dst = tile.as_mut_ptr().add((kk0 + s) * width + v * LANES);
+                                _mm512_storeu_ps(dst, *column);
+                            }
                         }
                     }
                 }
             }
         }
-    }
 
-    /// Packs rows `k0..k0 + kc` of `B` from its transpose `b` (`n × k`, row-major) into `scratch`
-    /// as tiles `width` columns wide, each tile's rows contiguous and the last tile zero-padded.
-    ///
-    /// 16 rows of `b` × 16 values of `kk` at a time are loaded as vectors (masked past `kc`; rows
-    /// past `n` are not loaded and stay zero), transposed in registers and stored as 16 tile rows.
-    /// The 64 × 128 × 128 `δ·Wᵀ` took 31 µs this way against 42 µs with gathers (BENCHMARKS.md).
-    ///
-    /// # Safety
-    /// AVX-512F, and `b` holds `n·k` values.
-    #[inline(always)]
-    unsafe fn pack_transposed(
-        b: &[f32],
-        (k, n): (usize, usize),
-        (k0, kc): (usize, usize),
-        width: usize,
-        scratch: &mut Vec<f32>,
-    ) {
-        let tiles = n.div_ceil(width);
-        if scratch.len() < tiles * kc * width {
-            scratch.resize(tiles * kc * width, 0.0);
-        }
-        for (t, tile) in scratch.chunks_exact_mut(kc * width).take(tiles).enumerate() {
-            for v in 0..width / LANES {
-                let first = t * width + v * LANES;
-                let rows = n.saturating_sub(first).min(LANES);
-                for kk0 in (0..kc).step_by(LANES) {
-                    let steps = (kc - kk0).min(LANES);
-                    let mask = ((1u32 << steps) - 1) as u16;
-                    // SAFETY: AVX-512F (the caller's promise, which `transpose16` needs too);
-                    // rows first + r < n of b, values k0 + kk0 .. + steps ≤ k (masked); the
-                    // stores go to tile rows kk0 .. + steps ≤ kc, lanes v·16 .. + 16 ≤ width.
-                    // Rows past n stay zero: the padding.
-                    unsafe {
-                        let mut block = [_mm512_setzero_ps(); LANES];
-                        for (r, row) in block.iter_mut().enumerate().take(rows) {
-                            let src = b.as_ptr().add((first + r) * k + k0 + kk0);
-                            *row = _mm512_maskz_loadu_ps(mask, src);
-                        }
-                        let columns = transpose16(block);
-                        for (s, column) in columns.iter().enumerate().take(steps) {
-                            let dst = tile.as_mut_ptr().add((kk0 + s) * width + v * LANES);
-                            _mm512_storeu_ps(dst, *column);
-                        }
-                    }
+        #[inline(always)]
+        unsafe fn run(block: &Block, single_row: bool, rows: usize) {
+            // SAFETY: the caller's promises.
+            unsafe {
+                match (single_row, rows) {
+                    (true, _) => run::<1, 8>(block),
+                    (_, 8) => run::<8, 2>(block),
+                    (_, 7) => run::<7, 2>(block),
+                    (_, 6) => run::<6, 2>(block),
+                    (_, 5) => run::<5, 2>(block),
+                    (_, 4) => run::<4, 2>(block),
+                    (_, 3) => run::<3, 2>(block),
+                    (_, 2) => run::<2, 2>(block),
+                    _ => run::<1, 2>(block),
                 }
             }
         }
@@ -355,72 +453,304 @@ mod avx512 {
         }
     }
 
-    /// One tile of `C` and the slices of `A` and `B` it sums over.
-    struct Block {
-        /// Element (first row, first kk) of A (row-major).
-        a: *const f32,
-        /// Step between rows of A.
-        a_row: usize,
-        /// Steps of kk.
-        kc: usize,
-        /// First column of the tile in row kk = 0 of B.
-        b: *const f32,
-        /// Step between rows of B.
-        b_step: usize,
-        /// Element (first row, first column) of the tile in C.
-        c: *mut f32,
-        /// Row length of C.
-        n: usize,
-        /// Columns of the tile inside C (the rest are masked off).
-        columns: usize,
+    /// Sums the `R`-row tile of `V` vectors and writes or adds it into C.
+    ///
+    /// # Safety
+    /// AVX-512F; `R` rows of A from `a` (steps `a_row`) with `kc` values each, `kc` rows of B
+    /// from `b` (step `b_step`) with `columns` values each, and `R` rows of C from `c` (step `n`)
+    /// with `columns` values each, all in bounds.
+    #[inline(always)]
+    unsafe fn run<const R: usize, const V: usize>(block: &Block) {
+        debug_assert!(block.columns <= V * LANES);
+        let mut masks = [0u16; V];
+        for (v, mask) in masks.iter_mut().enumerate() {
+            let lanes = block.columns.saturating_sub(v * LANES).min(LANES);
+            *mask = ((1u32 << lanes) - 1) as u16;
+        }
+        // SAFETY: the loads and stores stay within the rows and columns the caller vouches for
+        // (masked-off lanes are neither read nor written), on a CPU with AVX-512F.
+        unsafe {
+            let mut sums = [[_mm512_setzero_ps(); V]; R];
+            for kk in 0..block.kc {
+                let b_row = block.b.add(kk * block.b_step);
+                let mut bv = [_mm512_setzero_ps(); V];
+                for v in 0..V {
+                    // `wrapping_add`: a vector wholly past the last column has mask 0 and a
+                    // pointer that may lie past the allocation; it is never dereferenced.
+                    bv[v] = _mm512_maskz_loadu_ps(masks[v], b_row.wrapping_add(v * LANES));
+                }
+                let a_col = block.a.add(kk);
+                for r in 0..R {
+                    let x = _mm512_set1_ps(*a_col.add(r * block.a_row));
+                    for v in 0..V {
+                        sums[r][v] = _mm512_fmadd_ps(x, bv[v], sums[r][v]);
+                    }
+                }
+            }
+            for (r, row) in sums.iter().enumerate() {
+                for v in 0..V {
+                    let out = block.c.wrapping_add(r * block.n + v * LANES);
+                    let value = match block.update {
+                        Update::Overwrite => row[v],
+                        Update::Accumulate => {
+                            _mm512_add_ps(_mm512_maskz_loadu_ps(masks[v], out), row[v])
+                        }
+                    };
+                    _mm512_mask_storeu_ps(out, masks[v], value);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod avx2 {
+    //! The AVX2 + FMA kernels: tiles of 6 rows × 16 columns (12 sums, 2 vectors of `B` and a
+    //! broadcast in the 16 registers) or 1 row × 64, `Wᵀ` packed by 8 × 8 register transposes.
+
+    use super::tiles::{self, Block, Kernel};
+    use super::{Operands, Update};
+    use std::arch::x86_64::*;
+
+    /// Lanes of a vector.
+    const LANES: usize = 8;
+
+    /// The AVX2 + FMA instruction sets.
+    struct Avx2;
+
+    /// See [`super::matmul`]; `A` must be row-major.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA, and `ops.a`, `ops.b` and `c` must hold the values of their
+    /// shapes (`m·k`, `k·n`, `m·n`).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn product(
+        ops: Operands<'_>,
+        c: &mut [f32],
         update: Update,
+        scratch: &mut Vec<f32>,
+    ) {
+        // SAFETY: the caller's promises are `tiles::product`'s.
+        unsafe { tiles::product::<Avx2>(ops, c, update, scratch) }
     }
 
-    impl Block {
-        /// Sums the `R`-row tile and writes or adds it into C.
-        ///
-        /// # Safety
-        /// AVX-512F; `R` rows of A from `a` (steps `a_row`) with `kc` values each, `kc`
-        /// rows of B from `b` (step `b_step`) with `columns` values each, and `R` rows of C from
-        /// `c` (step `n`) with `columns` values each, all in bounds.
+    /// The mask of the first `lanes` (≤ 8) lanes, for `maskload` and `maskstore`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[inline(always)]
+    unsafe fn first_lanes(lanes: usize) -> __m256i {
+        // SAFETY: value intrinsics only, on a CPU with AVX2 (the caller's promise).
+        unsafe {
+            let index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes as i32), index)
+        }
+    }
+
+    impl Kernel for Avx2 {
+        const LANES: usize = LANES;
+        const ROWS: usize = 6;
+        const VECTORS: usize = 2;
+        const ROW_VECTORS: usize = 8;
+
+        /// 8 rows of `b` × 8 values of `kk` at a time are loaded as vectors (masked past `kc`;
+        /// rows past `n` are not loaded and stay zero), transposed in registers and stored as 8
+        /// tile rows.
         #[inline(always)]
-        unsafe fn run<const R: usize, const V: usize>(&self) {
-            debug_assert!(self.columns <= V * LANES);
-            let mut masks = [0u16; V];
-            for (v, mask) in masks.iter_mut().enumerate() {
-                let lanes = self.columns.saturating_sub(v * LANES).min(LANES);
-                *mask = ((1u32 << lanes) - 1) as u16;
+        unsafe fn pack_transposed(
+            b: &[f32],
+            (k, n): (usize, usize),
+            (k0, kc): (usize, usize),
+            width: usize,
+            scratch: &mut Vec<f32>,
+        ) {
+            let tiles = n.div_ceil(width);
+            if scratch.len() < tiles * kc * width {
+                scratch.resize(tiles * kc * width, 0.0);
             }
-            // SAFETY: the loads and stores stay within the rows and columns the caller vouches
-            // for (masked-off lanes are neither read nor written), on a CPU with AVX-512F.
-            unsafe {
-                let mut sums = [[_mm512_setzero_ps(); V]; R];
-                for kk in 0..self.kc {
-                    let b_row = self.b.add(kk * self.b_step);
-                    let mut bv = [_mm512_setzero_ps(); V];
-                    for v in 0..V {
-                        // `wrapping_add`: a vector wholly past the last column has mask 0 and a
-                        // pointer that may lie past the allocation; it is never dereferenced.
-                        bv[v] = _mm512_maskz_loadu_ps(masks[v], b_row.wrapping_add(v * LANES));
-                    }
-                    let a_col = self.a.add(kk);
-                    for r in 0..R {
-                        let x = _mm512_set1_ps(*a_col.add(r * self.a_row));
-                        for v in 0..V {
-                            sums[r][v] = _mm512_fmadd_ps(x, bv[v], sums[r][v]);
+            for (t, tile) in scratch.chunks_exact_mut(kc * width).take(tiles).enumerate() {
+                for v in 0..width / LANES {
+                    let first = t * width + v * LANES;
+                    let rows = n.saturating_sub(first).min(LANES);
+                    for kk0 in (0..kc).step_by(LANES) {
+                        let steps = (kc - kk0).min(LANES);
+                        // SAFETY: AVX2 (the caller's promise, which `first_lanes` and
+                        // `transpose8` need too); rows first + r < n of b, values k0 + kk0 ..
+                        // + steps ≤ k (masked); the stores go to tile rows kk0 .. + steps ≤ kc,
+                        // lanes v·8 .. + 8 ≤ width. Rows past n stay zero: the padding.
+                        unsafe {
+                            let mask = first_lanes(steps);
+                            let mut block = [_mm256_setzero_ps(); LANES];
+                            for (r, row) in block.iter_mut().enumerate().take(rows) {
+                                let src = b.as_ptr().add((first + r) * k + k0 + kk0);
+                                *row = _mm256_maskload_ps(src, mask);
+                            }
+                            let columns = transpose8(block);
+                            for (s, column) in columns.iter().enumerate().take(steps) {
+                                let dst = tile.as_mut_ptr().add((kk0 + s) * width + v * LANES);
+                                _mm256_storeu_ps(dst, *column);
+                            }
                         }
                     }
                 }
-                for (r, row) in sums.iter().enumerate() {
+            }
+        }
+
+        #[inline(always)]
+        unsafe fn run(block: &Block, single_row: bool, rows: usize) {
+            // A masked load is several times slower than a plain one on some CPUs (AMD's
+            // `vmaskmovps`), so only a partial tile is masked, and a tile of at most 8 columns
+            // (a policy head) is one vector wide.
+            // SAFETY: the caller's promises.
+            unsafe {
+                match (single_row, block.columns <= LANES, rows) {
+                    (true, _, _) => rows_of::<1, 8>(block),
+                    (_, true, 6) => rows_of::<6, 1>(block),
+                    (_, true, 5) => rows_of::<5, 1>(block),
+                    (_, true, 4) => rows_of::<4, 1>(block),
+                    (_, true, 3) => rows_of::<3, 1>(block),
+                    (_, true, 2) => rows_of::<2, 1>(block),
+                    (_, true, _) => rows_of::<1, 1>(block),
+                    (_, _, 6) => rows_of::<6, 2>(block),
+                    (_, _, 5) => rows_of::<5, 2>(block),
+                    (_, _, 4) => rows_of::<4, 2>(block),
+                    (_, _, 3) => rows_of::<3, 2>(block),
+                    (_, _, 2) => rows_of::<2, 2>(block),
+                    _ => rows_of::<1, 2>(block),
+                }
+            }
+        }
+    }
+
+    /// [`run`] for a tile of `R` rows × `V` vectors, plain if it is whole.
+    ///
+    /// # Safety
+    /// As [`run`]'s.
+    #[inline(always)]
+    unsafe fn rows_of<const R: usize, const V: usize>(block: &Block) {
+        // SAFETY: the caller's promises.
+        unsafe {
+            if block.columns == V * LANES {
+                run::<R, V, true>(block)
+            } else {
+                run::<R, V, false>(block)
+            }
+        }
+    }
+
+    /// The transpose of an 8 × 8 block held as 8 row vectors: element `r` of output `c` is
+    /// element `c` of input `r`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[inline(always)]
+    unsafe fn transpose8(r: [__m256; LANES]) -> [__m256; LANES] {
+        // SAFETY: value intrinsics only, on a CPU with AVX (the caller's promise).
+        unsafe {
+            let mut t = [_mm256_setzero_ps(); LANES];
+            for i in 0..4 {
+                t[2 * i] = _mm256_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+                t[2 * i + 1] = _mm256_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+            }
+            let mut u = [_mm256_setzero_ps(); LANES];
+            for g in 0..2 {
+                let (a, b, c, d) = (t[4 * g], t[4 * g + 1], t[4 * g + 2], t[4 * g + 3]);
+                u[4 * g] = _mm256_shuffle_ps::<0x44>(a, c);
+                u[4 * g + 1] = _mm256_shuffle_ps::<0xEE>(a, c);
+                u[4 * g + 2] = _mm256_shuffle_ps::<0x44>(b, d);
+                u[4 * g + 3] = _mm256_shuffle_ps::<0xEE>(b, d);
+            }
+            let mut out = [_mm256_setzero_ps(); LANES];
+            for i in 0..4 {
+                out[i] = _mm256_permute2f128_ps::<0x20>(u[i], u[4 + i]);
+                out[4 + i] = _mm256_permute2f128_ps::<0x31>(u[i], u[4 + i]);
+            }
+            out
+        }
+    }
+
+    #[cfg(test)]
+    #[test]
+    fn transpose8_transposes() {
+        if !(std::arch::is_x86_feature_detected!("avx2")) {
+            eprintln!("no AVX2 on this CPU: transpose8 is not run");
+            return;
+        }
+        let values: Vec<f32> = (0..64).map(|i| i as f32).collect();
+        // SAFETY: AVX2 checked above; loads and stores of 8 values inside 64.
+        unsafe {
+            let mut rows = [_mm256_setzero_ps(); LANES];
+            for (r, row) in rows.iter_mut().enumerate() {
+                *row = _mm256_loadu_ps(values.as_ptr().add(8 * r));
+            }
+            let columns = transpose8(rows);
+            let mut out = [0.0f32; 64];
+            for (c, column) in columns.iter().enumerate() {
+                _mm256_storeu_ps(out.as_mut_ptr().add(8 * c), *column);
+            }
+            for r in 0..8 {
+                for c in 0..8 {
+                    assert_eq!(out[8 * c + r], values[8 * r + c], "row {r} column {c}");
+                }
+            }
+        }
+    }
+
+    /// Sums the `R`-row tile of `V` vectors and writes or adds it into C, with plain loads and
+    /// stores if `FULL` (the tile is `V` whole vectors wide), else masked ones.
+    ///
+    /// # Safety
+    /// AVX2 and FMA; `R` rows of A from `a` (steps `a_row`) with `kc` values each, `kc` rows of B
+    /// from `b` (step `b_step`) with `columns` values each, and `R` rows of C from `c` (step `n`)
+    /// with `columns` values each, all in bounds.
+    #[inline(always)]
+    unsafe fn run<const R: usize, const V: usize, const FULL: bool>(block: &Block) {
+        debug_assert!(block.columns <= V * LANES);
+        debug_assert!(!FULL || block.columns == V * LANES);
+        // SAFETY: the loads and stores stay within the rows and columns the caller vouches for
+        // (masked-off lanes are neither read nor written), on a CPU with AVX2 and FMA.
+        unsafe {
+            let mut masks = [_mm256_setzero_si256(); V];
+            for (v, mask) in masks.iter_mut().enumerate() {
+                *mask = first_lanes(block.columns.saturating_sub(v * LANES).min(LANES));
+            }
+            let mut sums = [[_mm256_setzero_ps(); V]; R];
+            for kk in 0..block.kc {
+                let b_row = block.b.add(kk * block.b_step);
+                let mut bv = [_mm256_setzero_ps(); V];
+                for v in 0..V {
+                    // `wrapping_add`: a vector wholly past the last column has an empty mask
+                    // and a pointer that may lie past the allocation; it is never dereferenced.
+                    let src = b_row.wrapping_add(v * LANES);
+                    bv[v] = if FULL {
+                        _mm256_loadu_ps(src)
+                    } else {
+                        _mm256_maskload_ps(src, masks[v])
+                    };
+                }
+                let a_col = block.a.add(kk);
+                for r in 0..R {
+                    let x = _mm256_set1_ps(*a_col.add(r * block.a_row));
                     for v in 0..V {
-                        let out = self.c.wrapping_add(r * self.n + v * LANES);
-                        let value = match self.update {
-                            Update::Overwrite => row[v],
-                            Update::Accumulate => {
-                                _mm512_add_ps(_mm512_maskz_loadu_ps(masks[v], out), row[v])
-                            }
-                        };
-                        _mm512_mask_storeu_ps(out, masks[v], value);
+                        sums[r][v] = _mm256_fmadd_ps(x, bv[v], sums[r][v]);
+                    }
+                }
+            }
+            for (r, row) in sums.iter().enumerate() {
+                for v in 0..V {
+                    let out = block.c.wrapping_add(r * block.n + v * LANES);
+                    let value = match (block.update, FULL) {
+                        (Update::Overwrite, _) => row[v],
+                        (Update::Accumulate, true) => _mm256_add_ps(_mm256_loadu_ps(out), row[v]),
+                        (Update::Accumulate, false) => {
+                            _mm256_add_ps(_mm256_maskload_ps(out, masks[v]), row[v])
+                        }
+                    };
+                    if FULL {
+                        _mm256_storeu_ps(out, value);
+                    } else {
+                        _mm256_maskstore_ps(out, masks[v], value);
                     }
                 }
             }
@@ -433,16 +763,42 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// Whether this CPU runs the kernels (otherwise both sides below are `sgemm`).
-    fn kernels_run() -> bool {
+    /// A product as [`matmul`] computes it.
+    type Product = fn(Operands<'_>, &mut [f32], Update, &mut Vec<f32>);
+
+    /// `matmul` itself, and each kernel this CPU can run called directly (so that the AVX2
+    /// kernels are checked on CPUs that would dispatch to AVX-512F), for a row-major `A`.
+    #[allow(unsafe_code)]
+    fn products(a_layout: Layout) -> Vec<(&'static str, Product)> {
+        let mut all: Vec<(&'static str, Product)> = vec![("matmul", matmul)];
         #[cfg(target_arch = "x86_64")]
-        {
-            std::arch::is_x86_feature_detected!("avx512f")
+        if a_layout == Layout::RowMajor {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                all.push(("avx512", |ops, c, update, scratch| {
+                    assert_fits(ops, c);
+                    // SAFETY: AVX-512F is checked above, the shapes just now.
+                    unsafe { avx512::product(ops, c, update, scratch) }
+                }));
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                all.push(("avx2", |ops, c, update, scratch| {
+                    assert_fits(ops, c);
+                    // SAFETY: AVX2 and FMA are checked above, the shapes just now.
+                    unsafe { avx2::product(ops, c, update, scratch) }
+                }));
+            }
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            false
-        }
+        let _ = a_layout;
+        all
+    }
+
+    /// Panics unless A, B and C hold their shapes and A is row-major, as the kernels need.
+    fn assert_fits(ops: Operands<'_>, c: &[f32]) {
+        let Operands { a, b, m, k, n, .. } = ops;
+        assert!(ops.a_layout == Layout::RowMajor);
+        assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
     }
 
     fn values(len: usize, seed: u64) -> Vec<f32> {
@@ -473,22 +829,26 @@ mod tests {
             n,
         };
         const TAIL: usize = 40;
-        let mut ours = values(m * n, seed ^ 0xc);
-        let mut theirs = ours.clone();
-        ours.extend([f32::NAN; TAIL]);
-        matmul(ops, &mut ours, update, scratch);
+        let start = values(m * n, seed ^ 0xc);
+        let mut theirs = start.clone();
         sgemm(ops, &mut theirs, update);
-        for (i, (x, y)) in ours.iter().zip(&theirs).enumerate() {
-            assert_eq!(
-                x.to_bits(),
-                y.to_bits(),
-                "{m}×{k}·{k}×{n} {layouts:?} {update:?}, element {i}: {x} against sgemm's {y}"
+        for (name, product) in products(layouts.0) {
+            let mut ours = start.clone();
+            ours.extend([f32::NAN; TAIL]);
+            product(ops, &mut ours, update, scratch);
+            for (i, (x, y)) in ours.iter().zip(&theirs).enumerate() {
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "{name}: {m}×{k}·{k}×{n} {layouts:?} {update:?}, element {i}: {x} against \
+                     sgemm's {y}"
+                );
+            }
+            assert!(
+                ours[m * n..].iter().all(|v| v.is_nan()),
+                "{name}: {m}×{k}·{k}×{n}: values past C were written"
             );
         }
-        assert!(
-            ours[m * n..].iter().all(|v| v.is_nan()),
-            "{m}×{k}·{k}×{n}: values past C were written"
-        );
     }
 
     fn layout(transposed: bool) -> Layout {
@@ -526,18 +886,22 @@ mod tests {
         }
     }
 
-    /// The tile edges (rows 1, 7–9, 17; columns around 16, 32 and 128; `k` around 16 and 256),
-    /// one scratch reused from large products to small.
+    /// The tile edges of both kernels (rows 1, 5–9, 12, 13, 17; columns around 8, 16, 32, 64
+    /// and 128; `k` around 8, 16 and 256), one scratch reused from large products to small.
     #[test]
     fn tile_edges_match_matrixmultiply_bit_for_bit() {
-        if !kernels_run() {
-            eprintln!("no AVX-512F on this CPU: both sides of the comparison are sgemm");
+        if products(Layout::RowMajor).len() == 1 {
+            eprintln!(
+                "no AVX-512F nor AVX2 + FMA on this CPU: both sides of the comparison are sgemm"
+            );
         }
         let mut scratch = Vec::new();
         let mut seed = 0;
-        for k in [513, 257, 256, 255, 17, 16, 1] {
-            for n in [257, 129, 128, 127, 33, 31, 17, 16, 15, 1] {
-                for m in [17, 9, 8, 7, 2, 1] {
+        for k in [513, 257, 256, 255, 17, 16, 9, 8, 7, 1] {
+            for n in [
+                257, 129, 128, 127, 65, 64, 63, 33, 31, 17, 16, 15, 9, 8, 7, 1,
+            ] {
+                for m in [17, 13, 12, 9, 8, 7, 6, 5, 2, 1] {
                     for b_t in [false, true] {
                         for accumulate in [false, true] {
                             seed += 1;

@@ -43,9 +43,10 @@
 //!
 //! The networks are written here rather than taken from a framework: at 3 × 128 with minibatches
 //! of 64, per-operation overhead dominates general frameworks. [`nn::Mlp`] runs `X·W` and `δ·Wᵀ`
-//! on AVX-512F kernels of its own where the CPU has them (no packing of `X` or `δ`; the crate's
-//! only `unsafe`, in one private module) and everything else on `matrixmultiply`'s `sgemm`, with
-//! the same bits on every CPU with FMA (each element a sequential fused multiply-add). It
+//! on AVX-512F or AVX2 + FMA kernels of its own where the CPU has them (no packing of `X` or
+//! `δ`; the crate's only `unsafe`, in one private module) and everything else on
+//! `matrixmultiply`'s `sgemm`, with the same bits on every CPU with FMA (each element a
+//! sequential fused multiply-add). It
 //! implements the small [`nn::Network`] trait (`forward`, `backward`, `parameters_and_gradients`),
 //! the seam for another backend. Every gradient is written by hand and checked against finite
 //! differences.

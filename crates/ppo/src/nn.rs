@@ -1,8 +1,8 @@
 //! The multi-layer perceptron, its optimiser and initialisation.
 //!
 //! Layers compute `Y = act(X·W + b)` on row-major batches (`X` is `batch × in`, `W` is `in × out`).
-//! The products go through module `gemm`: AVX-512F kernels for `X·W` and `δ·Wᵀ` where the CPU
-//! has them, matrixmultiply's `sgemm` otherwise, with the same results on every CPU with FMA.
+//! The products go through module `gemm`: AVX-512F or AVX2 + FMA kernels for `X·W` and `δ·Wᵀ`
+//! where the CPU has them, matrixmultiply's `sgemm` otherwise, with the same results on every CPU with FMA.
 //! Gradients are written by hand and checked against finite differences in the tests.
 
 use crate::gemm::{Layout, Operands, Update, matmul};
