@@ -170,12 +170,12 @@ mod tiles {
         const ROW_VECTORS: usize;
 
         /// Packs rows `k0..k0 + kc` (`block`) of `B` from its transpose `b` (`n × k`, row-major;
-        /// `shape` is `(k, n)`) into
-        /// `scratch` as tiles `width` columns wide, each tile's rows contiguous and the last tile
-        /// zero-padded.
+        /// `shape` is `(k, n)`) into `scratch` as tiles `width` columns wide, each tile's rows
+        /// contiguous and the last tile zero-padded.
         ///
         /// # Safety
-        /// The instruction set is the CPU's, and `b` holds `n·k` values.
+        /// The instruction set is the CPU's, `b` holds `n·k` values, `k0 + kc ≤ k`, and `width`
+        /// is a multiple of [`Kernel::LANES`].
         unsafe fn pack_transposed(
             b: &[f32],
             shape: (usize, usize),
@@ -188,7 +188,9 @@ mod tiles {
         /// else `rows` ≤ [`Kernel::ROWS`] × [`Kernel::VECTORS`]) and writes or adds it into C.
         ///
         /// # Safety
-        /// The instruction set is the CPU's, and the block lies inside A, B and C.
+        /// The instruction set is the CPU's; `rows` ≤ [`Kernel::ROWS`] and `block.columns` ≤ the
+        /// tile's width; the block's rows of A and C, and its `kc` rows of B (in place or
+        /// packed), lie inside their buffers.
         unsafe fn run(block: &Block, single_row: bool, rows: usize);
     }
 
@@ -277,7 +279,8 @@ mod tiles {
                         columns: (n - j0).min(width),
                         update,
                     };
-                    // SAFETY: the block's rows, steps of k and columns lie inside A, B and C.
+                    // SAFETY: the block's rows, steps of k and columns lie inside A, C and B
+                    // (or its packed block in `scratch`); `rows` ≤ ROWS, columns ≤ width.
                     unsafe { K::run(&block, m == 1, rows) };
                 }
             }
@@ -297,6 +300,10 @@ mod avx512 {
 
     /// Lanes of a vector.
     const LANES: usize = 16;
+    /// Vectors across a tile of several rows.
+    const VECTORS: usize = 2;
+    /// Vectors across a single row's tile.
+    const ROW_VECTORS: usize = 8;
 
     /// The AVX-512F instruction set.
     struct Avx512;
@@ -320,8 +327,8 @@ mod avx512 {
     impl Kernel for Avx512 {
         const LANES: usize = LANES;
         const ROWS: usize = 8;
-        const VECTORS: usize = 2;
-        const ROW_VECTORS: usize = 8;
+        const VECTORS: usize = VECTORS;
+        const ROW_VECTORS: usize = ROW_VECTORS;
 
         /// 16 rows of `b` × 16 values of `kk` at a time are loaded as vectors (masked past `kc`;
         /// rows past `n` are not loaded and stay zero), transposed in registers and stored as 16
@@ -372,15 +379,15 @@ mod avx512 {
             // SAFETY: the caller's promises.
             unsafe {
                 match (single_row, rows) {
-                    (true, _) => run::<1, 8>(block),
-                    (_, 8) => run::<8, 2>(block),
-                    (_, 7) => run::<7, 2>(block),
-                    (_, 6) => run::<6, 2>(block),
-                    (_, 5) => run::<5, 2>(block),
-                    (_, 4) => run::<4, 2>(block),
-                    (_, 3) => run::<3, 2>(block),
-                    (_, 2) => run::<2, 2>(block),
-                    _ => run::<1, 2>(block),
+                    (true, _) => run::<1, ROW_VECTORS>(block),
+                    (_, 8) => run::<8, VECTORS>(block),
+                    (_, 7) => run::<7, VECTORS>(block),
+                    (_, 6) => run::<6, VECTORS>(block),
+                    (_, 5) => run::<5, VECTORS>(block),
+                    (_, 4) => run::<4, VECTORS>(block),
+                    (_, 3) => run::<3, VECTORS>(block),
+                    (_, 2) => run::<2, VECTORS>(block),
+                    _ => run::<1, VECTORS>(block),
                 }
             }
         }
@@ -515,6 +522,10 @@ mod avx2 {
 
     /// Lanes of a vector.
     const LANES: usize = 8;
+    /// Vectors across a tile of several rows.
+    const VECTORS: usize = 2;
+    /// Vectors across a single row's tile.
+    const ROW_VECTORS: usize = 8;
 
     /// The AVX2 + FMA instruction sets.
     struct Avx2;
@@ -551,8 +562,8 @@ mod avx2 {
     impl Kernel for Avx2 {
         const LANES: usize = LANES;
         const ROWS: usize = 6;
-        const VECTORS: usize = 2;
-        const ROW_VECTORS: usize = 8;
+        const VECTORS: usize = VECTORS;
+        const ROW_VECTORS: usize = ROW_VECTORS;
 
         /// 8 rows of `b` × 8 values of `kk` at a time are loaded as vectors (masked past `kc`;
         /// rows past `n` are not loaded and stay zero), transposed in registers and stored as 8
@@ -605,19 +616,19 @@ mod avx2 {
             // SAFETY: the caller's promises.
             unsafe {
                 match (single_row, block.columns <= LANES, rows) {
-                    (true, _, _) => rows_of::<1, 8>(block),
+                    (true, false, _) => rows_of::<1, ROW_VECTORS>(block),
                     (_, true, 6) => rows_of::<6, 1>(block),
                     (_, true, 5) => rows_of::<5, 1>(block),
                     (_, true, 4) => rows_of::<4, 1>(block),
                     (_, true, 3) => rows_of::<3, 1>(block),
                     (_, true, 2) => rows_of::<2, 1>(block),
                     (_, true, _) => rows_of::<1, 1>(block),
-                    (_, _, 6) => rows_of::<6, 2>(block),
-                    (_, _, 5) => rows_of::<5, 2>(block),
-                    (_, _, 4) => rows_of::<4, 2>(block),
-                    (_, _, 3) => rows_of::<3, 2>(block),
-                    (_, _, 2) => rows_of::<2, 2>(block),
-                    _ => rows_of::<1, 2>(block),
+                    (_, _, 6) => rows_of::<6, VECTORS>(block),
+                    (_, _, 5) => rows_of::<5, VECTORS>(block),
+                    (_, _, 4) => rows_of::<4, VECTORS>(block),
+                    (_, _, 3) => rows_of::<3, VECTORS>(block),
+                    (_, _, 2) => rows_of::<2, VECTORS>(block),
+                    _ => rows_of::<1, VECTORS>(block),
                 }
             }
         }
@@ -646,7 +657,7 @@ mod avx2 {
     /// The CPU must have AVX2.
     #[inline(always)]
     unsafe fn transpose8(r: [__m256; LANES]) -> [__m256; LANES] {
-        // SAFETY: value intrinsics only, on a CPU with AVX (the caller's promise).
+        // SAFETY: value intrinsics only, on a CPU with AVX2 (the caller's promise).
         unsafe {
             let mut t = [_mm256_setzero_ps(); LANES];
             for i in 0..4 {
@@ -797,8 +808,11 @@ mod tests {
     /// Panics unless A, B and C hold their shapes and A is row-major, as the kernels need.
     fn assert_fits(ops: Operands<'_>, c: &[f32]) {
         let Operands { a, b, m, k, n, .. } = ops;
+        let holds = |len: usize, rows: usize, cols: usize| {
+            rows.checked_mul(cols).is_some_and(|values| values <= len)
+        };
         assert!(ops.a_layout == Layout::RowMajor);
-        assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+        assert!(holds(a.len(), m, k) && holds(b.len(), k, n) && holds(c.len(), m, n));
     }
 
     fn values(len: usize, seed: u64) -> Vec<f32> {
