@@ -991,9 +991,11 @@ mod timing {
     #[test]
     #[ignore = "a measurement, not a check: run it with --ignored --nocapture"]
     fn per_shape_timings_against_sgemm() {
-        // (m, k, n, A transposed, B transposed): forward passes, δ·Wᵀ, Xᵀ·δ, acting.
+        // (m, k, n, A transposed, B transposed): acting (one row, a hidden layer and the head),
+        // forward passes, δ·Wᵀ, Xᵀ·δ.
         let shapes = [
             (1, 128, 128, false, false),
+            (1, 128, 6, false, false),
             (8, 128, 128, false, false),
             (64, 128, 128, false, false),
             (64, 128, 6, false, false),
