@@ -747,10 +747,9 @@ fn train(args: &Args) -> Result<(), CliError> {
             let mut rng = ChaCha8Rng::seed_from_u64(av_marl::copy_seed(seed ^ 0x5eed, car));
             let spec = policy_spec(&runner, car)?;
             let mut config = config.clone();
-            if let (true, Some(gail)) = (
-                race.opponent_observation,
-                config.reward_signals.gail.as_mut(),
-            ) {
+            if race.opponent_observation
+                && let Some(gail) = config.reward_signals.gail.as_mut()
+            {
                 // The demonstrations are driven alone, so their opponent inputs always read
                 // zero; in view, they would tell the discriminator every state near another
                 // car is the policy's.
