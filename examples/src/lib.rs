@@ -373,6 +373,52 @@ pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError
         .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))
 }
 
+/// `export --policy FILE [--out DIR]`, the same in both studies: writes the policy in `FILE` (a
+/// `policy*.json` that `train` wrote) as an ONNX model (`av_ppo::Policy::to_onnx`: raw
+/// observations `obs` in, `logits` and greedy `actions` out) to `DIR` (the policy's own folder by
+/// default) under the policy's name with the extension `.onnx`, and prints a JSON summary of the
+/// model's interface.
+pub fn export_onnx(args: &Args) -> Result<(), CliError> {
+    args.only(&["--policy", "--out"])?;
+    let policy_path = PathBuf::from(args.value("--policy")?.ok_or_else(|| {
+        CliError("`export` needs `--policy FILE` (a policy JSON that `train` wrote)".into())
+    })?);
+    let policy = av_ppo::Policy::load(&policy_path)
+        .map_err(|e| CliError(format!("{}: {e}", policy_path.display())))?;
+    let folder = match args.value("--out")? {
+        Some(_) => out_dir(args, "")?,
+        None => policy_path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default(),
+    };
+    let name = policy_path
+        .with_extension("onnx")
+        .file_name()
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("policy.onnx"));
+    let model = folder.join(name);
+    policy
+        .save_onnx(&model)
+        .map_err(|e| CliError(format!("cannot write {}: {e}", model.display())))?;
+    let summary = serde_json::json!({
+        "onnx": model.display().to_string(),
+        "opset": av_ppo::onnx::ONNX_OPSET,
+        "input": { "name": av_ppo::onnx::ONNX_INPUT, "shape": ["batch", policy.obs_dim()] },
+        "outputs": [
+            { "name": av_ppo::onnx::ONNX_LOGITS, "shape": ["batch", policy.branches().total()] },
+            { "name": av_ppo::onnx::ONNX_ACTIONS, "shape": ["batch", policy.branches().len()] },
+        ],
+        "action_branches": policy.branches().sizes(),
+        "normalizes_observations": policy.normalizer().is_some(),
+    });
+    outln!(
+        "{}",
+        serde_json::to_string_pretty(&summary).map_err(CliError::new)?
+    );
+    Ok(())
+}
+
 /// Runs a study binary's command line: `dispatch(command, args)` runs a subcommand, or returns
 /// `None` for an unknown one; no command or `--help` prints `usage`. An error is printed as one line
 /// `program: message` and the process exits with code 2 (never a panic trace).

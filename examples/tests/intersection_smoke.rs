@@ -66,6 +66,15 @@ fn train_resume_eval_and_figures_run_end_to_end() {
     assert!(String::from_utf8_lossy(&wrong.stderr).contains("cannot resume"));
 
     let policy = dir.join("policy.json");
+    // The policy as ONNX beside it, the interface in the summary.
+    let exported = intersection(&["export", "--policy", policy.to_str().unwrap()]);
+    succeeded(&exported);
+    let summary: serde_json::Value = serde_json::from_slice(&exported.stdout).unwrap();
+    assert_eq!(summary["input"]["name"], "obs");
+    assert_eq!(summary["outputs"][1]["name"], "actions");
+    let model = dir.join("policy.onnx");
+    // An ONNX ModelProto opens with its IR version (field 1, varint 7).
+    assert_eq!(std::fs::read(&model).unwrap()[..2], [0x08, 7]);
     let evaluated = intersection(&[
         "eval",
         "--policy",
@@ -236,6 +245,8 @@ fn bad_arguments_and_files_are_messages_not_panics() {
         vec!["fly"],
         vec!["eval"],
         vec!["eval", "--policy", "/nonexistent/policy.json"],
+        vec!["export"],
+        vec!["export", "--policy", "/nonexistent/policy.json"],
     ] {
         let out = intersection(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

@@ -159,6 +159,23 @@ fn record_train_race_and_solo_end_to_end() {
         );
         assert!(run.join(format!("best_policy_car{car}.json")).is_file());
     }
+    // Car 1's kept policy as ONNX, into a folder of its own: the interface names the run's
+    // observation width (the true speed and 27 beams) and the two three-way branches (av-ppo's
+    // tests run such models in an ONNX runtime).
+    let onnx_dir = run.join("onnx");
+    let exported = ok(&racing(&[
+        "export",
+        "--policy",
+        s(&run.join("best_policy_car1.json")),
+        "--out",
+        s(&onnx_dir),
+    ]));
+    let model = onnx_dir.join("best_policy_car1.onnx");
+    assert_eq!(exported["onnx"], s(&model));
+    assert_eq!(exported["input"]["shape"][1], 28, "{exported}");
+    assert_eq!(exported["action_branches"], serde_json::json!([3, 3]));
+    // An ONNX ModelProto opens with its IR version (field 1, varint 7).
+    assert_eq!(std::fs::read(&model).unwrap()[..2], [0x08, 7]);
     assert_eq!(train["updates_per_car"], 2);
     assert!(train["agent_steps_per_s"].as_f64().unwrap() > 0.0);
     // The measured extensions are off by default and stay out of the run's identity.
@@ -496,6 +513,11 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(&["train", "--stepz", "5"], "unknown option `--stepz`");
     fails_cleanly(&["train", "--steps", "many"], "`--steps` expects a number");
     fails_cleanly(&["race", "--laps", "0"], "at least 1");
+    fails_cleanly(&["export"], "needs `--policy FILE`");
+    fails_cleanly(
+        &["export", "--policy", "/nonexistent/policy_car0.json"],
+        "/nonexistent/policy_car0.json",
+    );
 
     fails_cleanly(
         &["record-demos", "--track", "/nonexistent/track"],

@@ -69,6 +69,9 @@
 //!
 //! # Features
 //! - `serde` (default): serde derives, JSON checkpoints, policy export and demonstration files.
+//!
+//! A policy also exports to ONNX without any feature ([`Policy::to_onnx`], module [`onnx`]): raw
+//! observations in, logits and greedy actions out, for any ONNX runtime.
 //! - `parallel`: with `gradient_threads = 2`, the two halves of each minibatch run on rayon's pool.
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
@@ -85,6 +88,7 @@ pub mod gail;
 mod gemm;
 pub mod heads;
 pub mod nn;
+pub mod onnx;
 mod par;
 pub mod policy;
 pub mod trainer;
@@ -93,3 +97,8 @@ pub use config::PpoConfig;
 pub use env::{MatchEnv, Runner, StepBuffers, VecEnv};
 pub use policy::Policy;
 pub use trainer::{EnvSpec, PpoError, StepResult, Trainer, UpdateMetrics};
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

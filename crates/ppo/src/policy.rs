@@ -44,6 +44,11 @@ impl ObsNormalizer {
         &self.mean
     }
 
+    /// The `f32` mean and inverse standard deviation that [`normalize`](Self::normalize) uses.
+    pub fn f32_parameters(&self) -> (&[f32], &[f32]) {
+        (&self.mean_f32, &self.inv_std)
+    }
+
     /// Current variance `m2 / count`.
     pub fn variance(&self) -> Vec<f64> {
         self.m2.iter().map(|m| m / self.count).collect()

@@ -10,6 +10,7 @@
 //! ENVIRONMENT OPTIONS: [--paper] [--throttle fixed|two-branch|LEVELS] [--observe-ego]
 //!                      [--decision-period S] [--spawn-jitter M] [--dense-shaping]
 //! intersection figures [--single DIR] [--multi DIR] [--out FILE]
+//! intersection export  --policy FILE [--out DIR]
 //! ```
 //!
 //! `--mode single` is the paper's single-agent scenario; `--mode multi` is the multi-agent one
@@ -28,7 +29,8 @@
 //! summary (also written to `eval.json`); `--snapshots` adds three top-down frames of one
 //! episode (the paper's Fig. 4) as `snapshot_{1,2,3}.png` and the whole episode as
 //! `episode.gif` (one frame per decision, in real time). `figures` draws Fig. 3 for both
-//! scenarios from two runs.
+//! scenarios from two runs. `export` writes a policy file as an ONNX model beside it (or into
+//! `--out`): raw observations in, logits and greedy actions out (`av_ppo::onnx`).
 
 use std::path::{Path, PathBuf};
 
@@ -55,12 +57,14 @@ const USAGE: &str = "usage:
   intersection eval    --policy FILE [--mode single|multi] [--episodes N] [--seed S] [--out DIR] [--envs M]
                        [ENVIRONMENT OPTIONS] [--sample] [--snapshots]
   intersection figures [--single DIR] [--multi DIR] [--out FILE]
+  intersection export  --policy FILE [--out DIR]
 ENVIRONMENT OPTIONS: [--paper] [--throttle fixed|two-branch|LEVELS] [--observe-ego] [--decision-period S]
                      [--spawn-jitter M] [--dense-shaping]";
 
 fn main() {
     av_examples::run_cli("intersection", USAGE, |command, args| match command {
         "train" => Some(train(args)),
+        "export" => Some(av_examples::export_onnx(args)),
         "eval" => Some(eval(args)),
         "figures" => Some(figures(args)),
         _ => None,

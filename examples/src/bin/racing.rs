@@ -12,6 +12,7 @@
 //!                     [--opponent-observation] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //!                     [--sample] [--snapshots] [--final] [--pole C]
+//! racing export       --policy FILE [--out DIR]
 //! ```
 //!
 //! `record-demos` drives each car alone (a single-car session in its own grid slot) for 5 laps with
@@ -90,6 +91,10 @@
 //! study's target: 10 clean laps, best lap within 5% of the baseline), written to `solo.json`.
 //! `--snapshots` draws the first overtake of the race (the paper's Fig. 6, see
 //! `overtake_snapshots`).
+//!
+//! `export` writes one car's policy file (`policy_car0.json`, `best_policy_car1.json`, ...) as an
+//! ONNX model beside it (or into `--out`): raw observations in, logits and greedy actions out
+//! (`av_ppo::onnx`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -128,7 +133,8 @@ const USAGE: &str = "usage:
                       [--respawn-ahead LOW,HIGH] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
                       [--opponent-observation] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
-                      [--snapshots] [--final] [--pole C]";
+                      [--snapshots] [--final] [--pole C]
+  racing export       --policy FILE [--out DIR]";
 
 /// Cars in the race (one policy each).
 const CARS: usize = 2;
@@ -161,6 +167,7 @@ fn main() {
     av_examples::run_cli("racing", USAGE, |command, args| match command {
         "record-demos" => Some(record_demos(args)),
         "train" => Some(train(args)),
+        "export" => Some(av_examples::export_onnx(args)),
         "race" => Some(race(args)),
         _ => None,
     });

@@ -6,3 +6,4 @@ mod cartpole;
 mod checkpoint;
 mod imitation;
 mod multidiscrete;
+mod onnx;
