@@ -383,8 +383,8 @@ pub fn export_onnx(args: &Args) -> Result<(), CliError> {
     let policy_path = PathBuf::from(args.value("--policy")?.ok_or_else(|| {
         CliError("`export` needs `--policy FILE` (a policy JSON that `train` wrote)".into())
     })?);
-    let policy = av_ppo::Policy::load(&policy_path)
-        .map_err(|e| CliError(format!("{}: {e}", policy_path.display())))?;
+    // The policy file's error names the file.
+    let policy = av_ppo::Policy::load(&policy_path).map_err(CliError::new)?;
     let folder = match args.value("--out")? {
         Some(_) => out_dir(args, "")?,
         None => policy_path
@@ -392,22 +392,33 @@ pub fn export_onnx(args: &Args) -> Result<(), CliError> {
             .map(Path::to_path_buf)
             .unwrap_or_default(),
     };
-    let name = policy_path
-        .with_extension("onnx")
-        .file_name()
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("policy.onnx"));
-    let model = folder.join(name);
+    let model = folder.join(
+        policy_path
+            .with_extension("onnx")
+            .file_name()
+            .ok_or_else(|| {
+                CliError(format!(
+                    "`--policy {}` names no file",
+                    policy_path.display()
+                ))
+            })?,
+    );
+    if model == policy_path {
+        return Err(CliError(format!(
+            "{} would be overwritten by its own ONNX model: give the policy JSON that `train` wrote",
+            policy_path.display()
+        )));
+    }
     policy
         .save_onnx(&model)
         .map_err(|e| CliError(format!("cannot write {}: {e}", model.display())))?;
     let summary = serde_json::json!({
         "onnx": model.display().to_string(),
-        "opset": av_ppo::onnx::ONNX_OPSET,
-        "input": { "name": av_ppo::onnx::ONNX_INPUT, "shape": ["batch", policy.obs_dim()] },
+        "opset": av_ppo::onnx::OPSET,
+        "input": { "name": av_ppo::onnx::INPUT_NAME, "shape": ["batch", policy.obs_dim()] },
         "outputs": [
-            { "name": av_ppo::onnx::ONNX_LOGITS, "shape": ["batch", policy.branches().total()] },
-            { "name": av_ppo::onnx::ONNX_ACTIONS, "shape": ["batch", policy.branches().len()] },
+            { "name": av_ppo::onnx::LOGITS_NAME, "shape": ["batch", policy.branches().total()] },
+            { "name": av_ppo::onnx::ACTIONS_NAME, "shape": ["batch", policy.branches().len()] },
         ],
         "action_branches": policy.branches().sizes(),
         "normalizes_observations": policy.normalizer().is_some(),

@@ -490,6 +490,18 @@ fn train_with_traffic_and_more_beams_then_race() {
     // refused.
     let race = race_in(&dir, "1", &[]);
     assert!(race["race"]["laps_driven"].as_u64().is_some(), "{race}");
+    // Two cars race, without the training's scripted third car, each from its grid slot.
+    assert_eq!(race["mode"], "head-to-head");
+    let cars = race["cars"].as_array().unwrap();
+    assert_eq!(cars.len(), 2, "{race}");
+    let mut slots = Vec::new();
+    for (car, value) in cars.iter().enumerate() {
+        assert_eq!(value["car"], car);
+        assert!(value["collisions"]["total"].is_u64(), "{value}");
+        slots.push(value["grid_slot"].as_u64().unwrap());
+    }
+    slots.sort_unstable();
+    assert_eq!(slots, [0, 1], "{race}");
     // The run resumes (a no-op: it is finished) with every setting its identity recorded: the
     // checkpoints hold 14-input policies for copies of three cars.
     let resumed = resume_in(&dir, "2");

@@ -69,10 +69,10 @@
 //!
 //! # Features
 //! - `serde` (default): serde derives, JSON checkpoints, policy export and demonstration files.
+//! - `parallel`: with `gradient_threads = 2`, the two halves of each minibatch run on rayon's pool.
 //!
 //! A policy also exports to ONNX without any feature ([`Policy::to_onnx`], module [`onnx`]): raw
-//! observations in, logits and greedy actions out, for any ONNX runtime.
-//! - `parallel`: with `gradient_threads = 2`, the two halves of each minibatch run on rayon's pool.
+//! observations in, logits and greedy actions out, for an ONNX runtime.
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
 // Numeric kernels index several parallel buffers with one counter; iterators would obscure that.
@@ -84,6 +84,7 @@ pub mod config;
 pub mod curiosity;
 pub mod demo;
 pub mod env;
+mod files;
 pub mod gail;
 mod gemm;
 pub mod heads;

@@ -1,7 +1,7 @@
-//! ONNX export of a [`Policy`], for inference in any ONNX runtime (onnxruntime, tract, Unity
-//! Sentis, ...) without this crate.
+//! ONNX export of a [`Policy`], for inference in an ONNX runtime (tested with tract, checked
+//! with onnxruntime) without this crate.
 //!
-//! The graph ([`Policy::to_onnx`]) computes exactly what [`Policy::act_greedy`] does:
+//! The graph ([`Policy::to_onnx`]) computes what [`Policy::act_greedy`] does:
 //! - input `obs`: `float32 [batch, obs_dim]`, the raw observations (`batch` is symbolic);
 //! - the running normalisation, if the policy has one: `clip((obs − μ)·(1/σ), −5, 5)` with the
 //!   policy's `f32` mean and inverse standard deviation (`Sub`, `Mul`, `Clip`);
@@ -12,15 +12,19 @@
 //!   (`Slice` then `ArgMax`, first index on ties, as [`crate::heads::ActionBranches::greedy`]).
 //!
 //! The model uses ONNX opset 13 (IR version 7), the default domain only. Its metadata properties
-//! record `obs_dim`, `action_branches` (comma-separated sizes) and the producing crate's version.
+//! record `obs_dim` and `action_branches` (comma-separated sizes); `producer_version` is this
+//! crate's version.
 //!
 //! The file is written with a few lines of protocol-buffer encoding rather than a protobuf crate:
 //! the graph is fixed in shape and only ever written, never read.
 //!
-//! The one numeric difference from the crate's own forward pass: [`crate::nn::fast_tanh`] and
+//! Where the numbers can differ from the crate's own forward pass: [`crate::nn::fast_tanh`] and
 //! [`crate::nn::sigmoid`] are rational approximations within a few `f32` ulps, where runtimes use
-//! their own `tanh` and logistic function. Logits agree to about `1e-6` relative; the greedy
-//! action can differ only where two logits are that close.
+//! their own `tanh` and logistic function, and a runtime's matrix product may sum in another
+//! order. The tests hold the logits to `1e-4` relative (a trained 3 × 128 racing policy agreed
+//! to 7e-6 in onnxruntime); the greedy action can differ only where two logits are that close.
+//! [`Policy::act_greedy`] refuses a non-finite observation ([`crate::policy::ShapeError`]); the
+//! graph does not check, so a deployment should.
 
 use std::path::Path;
 
@@ -28,26 +32,28 @@ use crate::nn::Activation;
 use crate::policy::{NORMALIZATION_CLIP, Policy};
 
 /// The ONNX operator set the exported graph uses.
-pub const ONNX_OPSET: i64 = 13;
+pub const OPSET: i64 = 13;
 
-/// The ONNX IR version that goes with [`ONNX_OPSET`].
+/// The ONNX IR version that goes with [`OPSET`].
 const IR_VERSION: i64 = 7;
 
 /// Name of the graph's observation input.
-pub const ONNX_INPUT: &str = "obs";
+pub const INPUT_NAME: &str = "obs";
 /// Name of the graph's logits output.
-pub const ONNX_LOGITS: &str = "logits";
+pub const LOGITS_NAME: &str = "logits";
 /// Name of the graph's greedy-action output.
-pub const ONNX_ACTIONS: &str = "actions";
+pub const ACTIONS_NAME: &str = "actions";
 
-/// ONNX `TensorProto.DataType` codes.
+/// ONNX `TensorProto.DataType.FLOAT`.
 const FLOAT: i64 = 1;
+/// ONNX `TensorProto.DataType.INT64`.
 const INT64: i64 = 7;
 
-/// ONNX `AttributeProto.AttributeType.INT`.
+/// ONNX `AttributeProto.AttributeType.INT` (the only attribute type the graph uses).
 const ATTRIBUTE_INT: i64 = 2;
 
-/// A protocol-buffer message under construction (proto3 wire format).
+/// A protocol-buffer message under construction (onnx.proto is proto2; the wire format is the
+/// same for every version).
 #[derive(Default)]
 struct Message(Vec<u8>);
 
@@ -180,7 +186,7 @@ impl Policy {
     pub fn to_onnx(&self) -> Vec<u8> {
         let mut graph = Graph::default();
         let obs_dim = self.obs_dim();
-        let mut x = ONNX_INPUT.to_string();
+        let mut x = INPUT_NAME.to_string();
         if let Some(normalizer) = self.normalizer() {
             let (mean, inv_std) = normalizer.f32_parameters();
             graph.initializer(float_tensor("obs_mean", &[obs_dim as i64], mean));
@@ -220,7 +226,7 @@ impl Policy {
                 data.hidden_activation
             };
             let out = if last {
-                ONNX_LOGITS.to_string()
+                LOGITS_NAME.to_string()
             } else {
                 format!("layer{l}_out")
             };
@@ -252,7 +258,7 @@ impl Policy {
             start += size;
             let slice = graph.node(
                 "Slice",
-                &[ONNX_LOGITS, &starts, &ends, "branch_axis"],
+                &[LOGITS_NAME, &starts, &ends, "branch_axis"],
                 &format!("branch{b}_logits"),
                 &[],
             );
@@ -264,7 +270,7 @@ impl Policy {
             ));
         }
         let choices: Vec<&str> = choices.iter().map(String::as_str).collect();
-        graph.node("Concat", &choices, ONNX_ACTIONS, &[("axis", 1)]);
+        graph.node("Concat", &choices, ACTIONS_NAME, &[("axis", 1)]);
 
         let mut graph_proto = Message::default();
         for node in &graph.nodes {
@@ -280,12 +286,12 @@ impl Policy {
                 "A discrete-action policy exported by av-ppo: raw observations in; \
                  each branch's logits and its greedy choice out",
             )
-            .message(11, &batch_value_info(ONNX_INPUT, FLOAT, obs_dim))
-            .message(12, &batch_value_info(ONNX_LOGITS, FLOAT, branches.total()))
-            .message(12, &batch_value_info(ONNX_ACTIONS, INT64, branches.len()));
+            .message(11, &batch_value_info(INPUT_NAME, FLOAT, obs_dim))
+            .message(12, &batch_value_info(LOGITS_NAME, FLOAT, branches.total()))
+            .message(12, &batch_value_info(ACTIONS_NAME, INT64, branches.len()));
 
         let mut opset = Message::default();
-        opset.string(1, "").int(2, ONNX_OPSET);
+        opset.string(1, "").int(2, OPSET);
         let sizes: Vec<String> = branches.sizes().iter().map(usize::to_string).collect();
         let mut model = Message::default();
         model
@@ -305,12 +311,13 @@ impl Policy {
         model.0
     }
 
-    /// Writes [`to_onnx`](Self::to_onnx)'s model to `path`.
+    /// Writes [`to_onnx`](Self::to_onnx)'s model to `path`, atomically (a temporary file, then a
+    /// rename), as the crate writes its policy files.
     ///
     /// # Errors
     /// The I/O error if the file cannot be written.
     pub fn save_onnx(&self, path: impl AsRef<Path>) -> std::io::Result<()> {
-        std::fs::write(path, self.to_onnx())
+        crate::files::write_atomic(path.as_ref(), &self.to_onnx())
     }
 }
 

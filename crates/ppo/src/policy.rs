@@ -44,6 +44,30 @@ impl ObsNormalizer {
         &self.mean
     }
 
+    /// Checks that every statistic has one value per input and is finite (as every update
+    /// leaves them; a damaged file may not).
+    fn check(&self) -> Result<(), ShapeError> {
+        let d = self.dim();
+        let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
+        let finite_f32 = |values: &[f32]| values.iter().all(|v| v.is_finite());
+        if self.m2.len() != d || !finite(&self.m2) || self.m2.iter().any(|&m| m < 0.0) {
+            return Err(ShapeError::Normalizer("sum of squared deviations"));
+        }
+        if !finite(&self.mean) {
+            return Err(ShapeError::Normalizer("mean"));
+        }
+        if !(self.count.is_finite() && self.count > 0.0) {
+            return Err(ShapeError::Normalizer("count"));
+        }
+        if self.mean_f32.len() != d || !finite_f32(&self.mean_f32) {
+            return Err(ShapeError::Normalizer("f32 mean"));
+        }
+        if self.inv_std.len() != d || !finite_f32(&self.inv_std) {
+            return Err(ShapeError::Normalizer("inverse standard deviation"));
+        }
+        Ok(())
+    }
+
     /// The `f32` mean and inverse standard deviation that [`normalize`](Self::normalize) uses.
     pub fn f32_parameters(&self) -> (&[f32], &[f32]) {
         (&self.mean_f32, &self.inv_std)
@@ -131,13 +155,18 @@ pub enum ShapeError {
         /// Index in the flat buffer.
         index: usize,
     },
+    /// The normaliser's statistics disagree in length or are not finite (a damaged policy
+    /// file): which of them.
+    #[error("the observation normaliser's {0} is malformed")]
+    Normalizer(&'static str),
 }
 
 impl Policy {
     /// Assembles a policy; `actor` maps `obs_dim` inputs to `branches.total()` logits.
     ///
     /// # Errors
-    /// [`ShapeError::Length`] if the network's widths do not fit.
+    /// [`ShapeError::Length`] if the network's widths do not fit, [`ShapeError::Normalizer`] if
+    /// the normaliser's statistics are malformed.
     pub fn new(
         obs_dim: usize,
         branches: ActionBranches,
@@ -158,14 +187,15 @@ impl Policy {
                 found: actor.output_dim(),
             });
         }
-        if let Some(n) = &normalizer
-            && n.dim() != obs_dim
-        {
-            return Err(ShapeError::Length {
-                what: "normaliser",
-                expected: obs_dim,
-                found: n.dim(),
-            });
+        if let Some(n) = &normalizer {
+            if n.dim() != obs_dim {
+                return Err(ShapeError::Length {
+                    what: "normaliser",
+                    expected: obs_dim,
+                    found: n.dim(),
+                });
+            }
+            n.check()?;
         }
         Ok(Policy {
             obs_dim,
@@ -345,5 +375,47 @@ mod tests {
         let mut out = [0.0];
         n.normalize(&[1e6], &mut out);
         assert_eq!(out[0], NORMALIZATION_CLIP);
+    }
+
+    #[test]
+    fn a_malformed_normaliser_is_refused_not_indexed() {
+        use crate::nn::{Activation, Mlp};
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let branches = ActionBranches::new(vec![2]).unwrap();
+        let actor = Mlp::new(
+            &[3, 4, 2],
+            Activation::Swish,
+            Activation::Identity,
+            1.0,
+            &mut rng,
+        )
+        .unwrap();
+        let fitted = {
+            let mut n = ObsNormalizer::new(3);
+            n.update(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+            n
+        };
+        let policy = |n: ObsNormalizer| Policy::new(3, branches.clone(), actor.clone(), Some(n));
+        assert!(policy(fitted.clone()).is_ok());
+        type Damage = fn(&mut ObsNormalizer);
+        let damaged: [(Damage, &str); 5] = [
+            (|n| n.mean_f32.truncate(2), "f32 mean"),
+            (
+                |n| n.inv_std[1] = f32::INFINITY,
+                "inverse standard deviation",
+            ),
+            (|n| n.m2.push(1.0), "sum of squared deviations"),
+            (|n| n.mean[0] = f64::NAN, "mean"),
+            (|n| n.count = 0.0, "count"),
+        ];
+        for (damage, what) in damaged {
+            let mut n = fitted.clone();
+            damage(&mut n);
+            match policy(n) {
+                Err(ShapeError::Normalizer(found)) => assert_eq!(found, what),
+                other => panic!("{what}: {other:?}"),
+            }
+        }
     }
 }

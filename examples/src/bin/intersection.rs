@@ -404,7 +404,7 @@ fn eval(args: &Args) -> Result<(), CliError> {
     let path = args
         .value("--policy")?
         .ok_or_else(|| CliError("eval needs `--policy FILE`".into()))?;
-    let mut policy = Policy::load(path).map_err(|e| CliError(format!("{path}: {e}")))?;
+    let mut policy = Policy::load(path).map_err(CliError::new)?;
     let env = env_config(args)?;
     let episodes: usize = args.parsed("--episodes", 1000)?;
     let seed: u64 = args.parsed("--seed", 1)?;

@@ -1057,8 +1057,7 @@ fn race(args: &Args) -> Result<(), CliError> {
                 dir.display()
             )));
         }
-        let policy =
-            Policy::load(&path).map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+        let policy = Policy::load(&path).map_err(CliError::new)?;
         check_policy(&policy, &probe, &path)?;
         policies.push(policy);
     }

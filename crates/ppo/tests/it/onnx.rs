@@ -5,7 +5,7 @@
 use av_ppo::Policy;
 use av_ppo::heads::ActionBranches;
 use av_ppo::nn::{Activation, Mlp, Network};
-use av_ppo::onnx::{ONNX_ACTIONS, ONNX_INPUT, ONNX_LOGITS};
+use av_ppo::onnx::{ACTIONS_NAME, INPUT_NAME, LOGITS_NAME};
 use av_ppo::policy::ObsNormalizer;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -68,10 +68,10 @@ fn tract_outputs(model: &[u8], obs: &[f32], rows: usize, obs_dim: usize) -> (Vec
     assert_eq!(
         outputs.len(),
         2,
-        "outputs `{ONNX_LOGITS}` and `{ONNX_ACTIONS}`"
+        "outputs `{LOGITS_NAME}` and `{ACTIONS_NAME}`"
     );
-    let logits = outputs[0].to_plain_array_view::<f32>().unwrap();
-    let actions = outputs[1].to_plain_array_view::<i64>().unwrap();
+    let logits = outputs[0].to_array_view::<f32>().unwrap();
+    let actions = outputs[1].to_array_view::<i64>().unwrap();
     (
         logits.iter().copied().collect(),
         actions.iter().copied().collect(),
@@ -116,10 +116,36 @@ fn an_onnx_runtime_reproduces_the_policys_logits_and_greedy_actions() {
                     "{activations:?}, logit {i}: ONNX {got} against {want}"
                 );
             }
-            let mut greedy = vec![0usize; rows * shape.branches.len()];
+            let branches = shape.branches.len();
+            let mut greedy = vec![0usize; rows * branches];
             policy.act_greedy(&obs, &mut greedy).unwrap();
-            let greedy: Vec<i64> = greedy.iter().map(|&a| a as i64).collect();
-            assert_eq!(actions, greedy, "{activations:?}, {rows} rows");
+            // The same choice, except where the policy's own logits of the two choices are
+            // within the logits' tolerance (a `tanh` output saturates to 1 at a slightly
+            // different input in each implementation).
+            let total: usize = shape.branches.iter().sum();
+            let mut near_ties = 0;
+            for row in 0..rows {
+                let mut start = row * total;
+                for (b, &size) in shape.branches.iter().enumerate() {
+                    let z = &expected[start..start + size];
+                    start += size;
+                    let (own, onnx) = (greedy[row * branches + b], actions[row * branches + b]);
+                    if onnx as usize == own {
+                        continue;
+                    }
+                    near_ties += 1;
+                    let gap = z[own] - z[onnx as usize];
+                    assert!(
+                        gap <= 1e-4 * z[own].abs().max(1.0),
+                        "{activations:?}, row {row} branch {b}: ONNX chose {onnx} \
+                         ({gap} below the policy's {own})"
+                    );
+                }
+            }
+            assert!(
+                near_ties <= rows / 10,
+                "{activations:?}: {near_ties} near ties"
+            );
         }
     }
 }
@@ -142,9 +168,9 @@ fn the_onnx_model_names_its_interface_and_records_its_shape() {
     let names = |values: &[tract_onnx::pb::ValueInfoProto]| -> Vec<String> {
         values.iter().map(|v| v.name.clone()).collect()
     };
-    assert_eq!(names(&graph.input), [ONNX_INPUT]);
-    assert_eq!(names(&graph.output), [ONNX_LOGITS, ONNX_ACTIONS]);
-    assert_eq!(model.opset_import[0].version, av_ppo::onnx::ONNX_OPSET);
+    assert_eq!(names(&graph.input), [INPUT_NAME]);
+    assert_eq!(names(&graph.output), [LOGITS_NAME, ACTIONS_NAME]);
+    assert_eq!(model.opset_import[0].version, av_ppo::onnx::OPSET);
     let properties: Vec<(String, String)> = model
         .metadata_props
         .iter()
@@ -152,4 +178,36 @@ fn the_onnx_model_names_its_interface_and_records_its_shape() {
         .collect();
     assert!(properties.contains(&("obs_dim".into(), "6".into())));
     assert!(properties.contains(&("action_branches".into(), "3,2".into())));
+}
+
+#[test]
+fn tied_logits_choose_the_first_action_as_the_policy_does() {
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let shape = Shape {
+        obs_dim: 4,
+        hidden: &[8],
+        activations: (Activation::Swish, Activation::Identity),
+        branches: &[3, 4],
+        normalize: false,
+    };
+    let policy = random_policy(&shape, &mut rng);
+    // The output layer's weights and biases set to zero: every logit of every branch ties.
+    let mut data = policy.actor().to_data();
+    let output_params = 8 * 7 + 7;
+    let start = data.params.len() - output_params;
+    data.params[start..].fill(0.0);
+    let mut tied = Policy::new(
+        4,
+        policy.branches().clone(),
+        Mlp::from_data(data).unwrap(),
+        None,
+    )
+    .unwrap();
+    let obs: Vec<f32> = (0..5 * 4).map(|_| rng.random_range(-3.0f32..3.0)).collect();
+    let (logits, actions) = tract_outputs(&tied.to_onnx(), &obs, 5, 4);
+    assert!(logits.iter().all(|&z| z == 0.0), "{logits:?}");
+    let mut greedy = vec![0usize; 5 * 2];
+    tied.act_greedy(&obs, &mut greedy).unwrap();
+    assert_eq!(greedy, [0; 10]);
+    assert_eq!(actions, [0; 10]);
 }
