@@ -392,17 +392,9 @@ pub fn export_onnx(args: &Args) -> Result<(), CliError> {
             .map(Path::to_path_buf)
             .unwrap_or_default(),
     };
-    let model = folder.join(
-        policy_path
-            .with_extension("onnx")
-            .file_name()
-            .ok_or_else(|| {
-                CliError(format!(
-                    "`--policy {}` names no file",
-                    policy_path.display()
-                ))
-            })?,
-    );
+    // A path that loaded names a file.
+    let name = policy_path.file_name().unwrap_or_default();
+    let model = folder.join(Path::new(name).with_extension("onnx"));
     if model == policy_path {
         return Err(CliError(format!(
             "{} would be overwritten by its own ONNX model: give the policy JSON that `train` wrote",

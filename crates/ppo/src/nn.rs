@@ -324,6 +324,24 @@ impl Mlp {
         &self.grads
     }
 
+    /// Layer `l`'s weights (`in × out`, row-major), biases (`out`) and activation, or `None` past
+    /// the last layer.
+    pub fn layer(&self, l: usize) -> Option<(&[f32], &[f32], Activation)> {
+        let (&inputs, &outputs) = (self.sizes.get(l)?, self.sizes.get(l + 1)?);
+        let weights = self.offsets[l];
+        let biases = weights + inputs * outputs;
+        let activation = if l + 2 == self.sizes.len() {
+            self.output_activation
+        } else {
+            self.hidden_activation
+        };
+        Some((
+            &self.params[weights..biases],
+            &self.params[biases..biases + outputs],
+            activation,
+        ))
+    }
+
     /// Pre-activations of layer `layer` from the last forward pass (`batch × width`); for Swish
     /// layers the buffer holds `σ(pre)` instead.
     #[cfg(test)]
@@ -727,6 +745,36 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn each_layer_reads_its_own_slice_of_the_parameters() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut data = Mlp::new(
+            &[3, 4, 2],
+            Activation::Relu,
+            Activation::Tanh,
+            1.0,
+            &mut rng,
+        )
+        .unwrap()
+        .to_data();
+        for (i, p) in data.params.iter_mut().enumerate() {
+            *p = i as f32;
+        }
+        let net = Mlp::from_data(data).unwrap();
+        let (w0, b0, a0) = net.layer(0).unwrap();
+        assert_eq!(
+            (w0.len(), b0, a0),
+            (12, &[12.0, 13.0, 14.0, 15.0][..], Activation::Relu)
+        );
+        assert_eq!(w0[0], 0.0);
+        let (w1, b1, a1) = net.layer(1).unwrap();
+        assert_eq!(
+            (w1[0], w1.len(), b1, a1),
+            (16.0, 8, &[24.0, 25.0][..], Activation::Tanh)
+        );
+        assert!(net.layer(2).is_none());
     }
 
     #[test]

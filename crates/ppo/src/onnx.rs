@@ -105,28 +105,28 @@ impl Message {
     }
 }
 
-/// `TensorProto` of `values` (`f32`, little-endian raw data) with shape `dims`.
-fn float_tensor(name: &str, dims: &[i64], values: &[f32]) -> Message {
-    let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+/// `TensorProto` named `name` of shape `dims` and element type `data_type`, holding `raw`
+/// (little-endian values).
+fn tensor(name: &str, dims: &[i64], data_type: i64, raw: &[u8]) -> Message {
     let mut tensor = Message::default();
     tensor
         .packed_ints(1, dims)
-        .int(2, FLOAT)
+        .int(2, data_type)
         .string(8, name)
-        .bytes(9, &raw);
+        .bytes(9, raw);
     tensor
+}
+
+/// `f32` `TensorProto` of shape `dims`.
+fn float_tensor(name: &str, dims: &[i64], values: &[f32]) -> Message {
+    let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    tensor(name, dims, FLOAT, &raw)
 }
 
 /// One-dimensional `int64` `TensorProto`.
 fn int_tensor(name: &str, values: &[i64]) -> Message {
     let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-    let mut tensor = Message::default();
-    tensor
-        .packed_ints(1, &[values.len() as i64])
-        .int(2, INT64)
-        .string(8, name)
-        .bytes(9, &raw);
-    tensor
+    tensor(name, &[values.len() as i64], INT64, &raw)
 }
 
 /// `ValueInfoProto` of a rank-2 tensor `[batch, width]` of element type `elem_type`.
@@ -174,10 +174,6 @@ impl Graph {
         self.nodes.push(node);
         output.to_string()
     }
-
-    fn initializer(&mut self, tensor: Message) {
-        self.initializers.push(tensor);
-    }
 }
 
 impl Policy {
@@ -189,10 +185,18 @@ impl Policy {
         let mut x = INPUT_NAME.to_string();
         if let Some(normalizer) = self.normalizer() {
             let (mean, inv_std) = normalizer.f32_parameters();
-            graph.initializer(float_tensor("obs_mean", &[obs_dim as i64], mean));
-            graph.initializer(float_tensor("obs_inv_std", &[obs_dim as i64], inv_std));
-            graph.initializer(float_tensor("clip_low", &[], &[-NORMALIZATION_CLIP]));
-            graph.initializer(float_tensor("clip_high", &[], &[NORMALIZATION_CLIP]));
+            graph
+                .initializers
+                .push(float_tensor("obs_mean", &[obs_dim as i64], mean));
+            graph
+                .initializers
+                .push(float_tensor("obs_inv_std", &[obs_dim as i64], inv_std));
+            graph
+                .initializers
+                .push(float_tensor("clip_low", &[], &[-NORMALIZATION_CLIP]));
+            graph
+                .initializers
+                .push(float_tensor("clip_high", &[], &[NORMALIZATION_CLIP]));
             let centred = graph.node("Sub", &[&x, "obs_mean"], "obs_centred", &[]);
             let scaled = graph.node("Mul", &[&centred, "obs_inv_std"], "obs_scaled", &[]);
             x = graph.node(
@@ -203,28 +207,18 @@ impl Policy {
             );
         }
         let actor = self.actor();
-        let data = actor.to_data();
-        let layers = data.sizes.len() - 1;
-        let mut offset = 0;
-        for (l, w) in data.sizes.windows(2).enumerate() {
-            let (inputs, outputs) = (w[0], w[1]);
-            let weights = &data.params[offset..offset + inputs * outputs];
-            let biases =
-                &data.params[offset + inputs * outputs..offset + inputs * outputs + outputs];
-            offset += inputs * outputs + outputs;
+        let layers: Vec<_> = (0..).map_while(|l| actor.layer(l)).collect();
+        for (l, &(weights, biases, activation)) in layers.iter().enumerate() {
             let (w_name, b_name) = (format!("layer{l}_weight"), format!("layer{l}_bias"));
-            graph.initializer(float_tensor(
-                &w_name,
-                &[inputs as i64, outputs as i64],
-                weights,
-            ));
-            graph.initializer(float_tensor(&b_name, &[outputs as i64], biases));
-            let last = l + 1 == layers;
-            let activation = if last {
-                data.output_activation
-            } else {
-                data.hidden_activation
-            };
+            let outputs = biases.len() as i64;
+            let inputs = weights.len() as i64 / outputs;
+            graph
+                .initializers
+                .push(float_tensor(&w_name, &[inputs, outputs], weights));
+            graph
+                .initializers
+                .push(float_tensor(&b_name, &[outputs], biases));
+            let last = l + 1 == layers.len();
             let out = if last {
                 LOGITS_NAME.to_string()
             } else {
@@ -248,13 +242,17 @@ impl Policy {
             };
         }
         let branches = self.branches();
-        graph.initializer(int_tensor("branch_axis", &[1]));
+        graph.initializers.push(int_tensor("branch_axis", &[1]));
         let mut choices = Vec::with_capacity(branches.len());
         let mut start = 0;
         for (b, &size) in branches.sizes().iter().enumerate() {
             let (starts, ends) = (format!("branch{b}_start"), format!("branch{b}_end"));
-            graph.initializer(int_tensor(&starts, &[start as i64]));
-            graph.initializer(int_tensor(&ends, &[(start + size) as i64]));
+            graph
+                .initializers
+                .push(int_tensor(&starts, &[start as i64]));
+            graph
+                .initializers
+                .push(int_tensor(&ends, &[(start + size) as i64]));
             start += size;
             let slice = graph.node(
                 "Slice",

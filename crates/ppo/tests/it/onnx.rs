@@ -21,6 +21,23 @@ struct Shape {
     normalize: bool,
 }
 
+/// A [`Shape`] from its fields in order.
+fn shape(
+    obs_dim: usize,
+    hidden: &'static [usize],
+    activations: (Activation, Activation),
+    branches: &'static [usize],
+    normalize: bool,
+) -> Shape {
+    Shape {
+        obs_dim,
+        hidden,
+        activations,
+        branches,
+        normalize,
+    }
+}
+
 /// A policy with random weights *and biases* (a fresh network's biases are zero) and, if asked,
 /// a normaliser fitted to observations of mean 2 and a spread that grows with the input's index.
 fn random_policy(shape: &Shape, rng: &mut ChaCha8Rng) -> Policy {
@@ -82,13 +99,6 @@ fn tract_outputs(model: &[u8], obs: &[f32], rows: usize, obs_dim: usize) -> (Vec
 fn an_onnx_runtime_reproduces_the_policys_logits_and_greedy_actions() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     use Activation::{Identity, Relu, Swish, Tanh};
-    let shape = |obs_dim, hidden, activations, branches, normalize| Shape {
-        obs_dim,
-        hidden,
-        activations,
-        branches,
-        normalize,
-    };
     let shapes = [
         // The studies' policy: 3 × 128 Swish, two branches of three, normalised.
         shape(28, &[128, 128, 128], (Swish, Identity), &[3, 3], true),
@@ -153,13 +163,13 @@ fn an_onnx_runtime_reproduces_the_policys_logits_and_greedy_actions() {
 #[test]
 fn the_onnx_model_names_its_interface_and_records_its_shape() {
     let mut rng = ChaCha8Rng::seed_from_u64(12);
-    let shape = Shape {
-        obs_dim: 6,
-        hidden: &[8],
-        activations: (Activation::Swish, Activation::Identity),
-        branches: &[3, 2],
-        normalize: true,
-    };
+    let shape = shape(
+        6,
+        &[8],
+        (Activation::Swish, Activation::Identity),
+        &[3, 2],
+        true,
+    );
     let policy = random_policy(&shape, &mut rng);
     let model = tract_onnx::onnx()
         .proto_model_for_read(&mut &policy.to_onnx()[..])
@@ -183,13 +193,13 @@ fn the_onnx_model_names_its_interface_and_records_its_shape() {
 #[test]
 fn tied_logits_choose_the_first_action_as_the_policy_does() {
     let mut rng = ChaCha8Rng::seed_from_u64(13);
-    let shape = Shape {
-        obs_dim: 4,
-        hidden: &[8],
-        activations: (Activation::Swish, Activation::Identity),
-        branches: &[3, 4],
-        normalize: false,
-    };
+    let shape = shape(
+        4,
+        &[8],
+        (Activation::Swish, Activation::Identity),
+        &[3, 4],
+        false,
+    );
     let policy = random_policy(&shape, &mut rng);
     // The output layer's weights and biases set to zero: every logit of every branch ties.
     let mut data = policy.actor().to_data();
