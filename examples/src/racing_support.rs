@@ -918,6 +918,26 @@ pub fn deploy(
     seed: u64,
     options: DeployOptions,
 ) -> Result<RaceResult, CliError> {
+    let mut observations = vec![0.0; env.spec().n_agents() * env.spec().obs_dim()];
+    env.reset(seed, &mut observations);
+    deploy_from_current_state(env, policies, laps, max_time_s, seed, options)
+}
+
+/// [`deploy`] without the reset: from the cars as they stand (a scene built with
+/// [`RacingEnv::place_car`] after a reset, for tests), until every car has `laps` laps or the
+/// environment's clock reaches `max_time_s`. `seed` seeds only the sampling of actions.
+///
+/// # Errors
+/// As [`deploy`], and a [`CliError`] if a car has timed a lap since the reset (the race counts
+/// laps from none).
+pub fn deploy_from_current_state(
+    env: &mut RacingEnv,
+    policies: &mut [Policy],
+    laps: usize,
+    max_time_s: f64,
+    seed: u64,
+    options: DeployOptions,
+) -> Result<RaceResult, CliError> {
     let n = env.spec().n_agents();
     let d = env.spec().obs_dim();
     if policies.len() != n {
@@ -926,8 +946,13 @@ pub fn deploy(
             policies.len()
         )));
     }
+    if let Some(i) = (0..n).find(|&i| !env.cars()[i].lap_times().is_empty()) {
+        return Err(CliError(format!("car {i} has timed a lap since the reset")));
+    }
     let mut b = Buffers::new(env);
-    env.reset(seed, &mut b.obs);
+    for i in 0..n {
+        env.write_observation(i, &mut b.obs[i * d..(i + 1) * d]);
+    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5a3b1e);
     let mut actions = vec![0usize; 2 * n];
     let mut result = RaceResult {
@@ -1129,6 +1154,112 @@ mod tests {
         assert!(
             (end - next_collision).abs() < 1e-6,
             "{pass:?}, next collision {next_collision}"
+        );
+    }
+
+    /// Porto with car 1 parked 0.535 m past the line and car 0 rolling at 3 m/s, its centre
+    /// 0.01 m short of the line at the end of its first lap (every other gate passed): it
+    /// completes the lap and runs into car 1 within one decision.
+    fn crash_on_the_line(laps: usize) -> (RacingEnv, RaceResult) {
+        let mut env = RacingEnv::new(RacingConfig::default()).unwrap();
+        let d = env.spec().obs_dim();
+        let mut observations = vec![0.0; 2 * d];
+        env.reset(0, &mut observations);
+        let (length, gap_m) = (env.track().lap_length(), 0.535);
+        let at = |env: &RacingEnv, s: f64| {
+            let pose = env.track().centerline().pose_at(s, 0.0);
+            let counter = av_scenario::LapCounter::at_progress(env.track().checkpoints(), s);
+            (pose, counter)
+        };
+        let (pose, counter) = at(&env, gap_m);
+        env.place_car(1, pose, 0.0, counter);
+        let (pose, counter) = at(&env, length - 0.01);
+        assert_eq!(
+            counter.gates_passed() as usize,
+            env.track().checkpoints().len()
+        );
+        env.place_car(0, pose, 3.0, counter);
+        // Car 0 at half throttle (its 3 m/s is well below that level's top speed), straight on;
+        // car 1 at the lowest throttle.
+        let mut policies = [constant_policy(d, 1, 1), constant_policy(d, 0, 1)];
+        let result = deploy_from_current_state(
+            &mut env,
+            &mut policies,
+            laps,
+            0.2,
+            0,
+            DeployOptions {
+                record_poses: true,
+                ..DeployOptions::default()
+            },
+        )
+        .unwrap();
+        (env, result)
+    }
+
+    #[test]
+    fn a_crash_on_the_lap_completing_step_counts_the_lap_and_the_collision() {
+        let (env, result) = crash_on_the_line(2);
+        let period = env.config().decision_period;
+        let car0 = &result.cars[0];
+        assert_eq!(car0.lap_times.len(), 1, "{car0:?}");
+        assert_eq!(car0.collision_log.len(), 1, "{car0:?}");
+        let crash = &car0.collision_log[0];
+        assert!(crash.opponent, "{crash:?}");
+        assert!(
+            (crash.time_s - period).abs() < 1e-9,
+            "on the first decision: {crash:?}"
+        );
+        assert_eq!(crash.after_gate.as_deref(), Some("A"), "{crash:?}");
+        assert_eq!(car0.finish_time_s, None);
+        // Car 1 was run into from behind: a contact for it too, and no lap.
+        let car1 = &result.cars[1];
+        assert_eq!(car1.collision_log.len(), 1, "{car1:?}");
+        assert!(car1.collision_log[0].opponent);
+        assert!(car1.lap_times.is_empty());
+        // Both restarted from the grid, car 0 one lap up: it keeps the lap in its race distance,
+        // neither restart is an overtake, and car 0 leads.
+        let grid = env.config().start_grid();
+        let end = result.distances.last().unwrap();
+        for (i, laps) in [(0, 1.0), (1, 0.0)] {
+            let slot = grid.slot(env.grid_slot(i)).0 + laps * env.track().lap_length();
+            assert!(
+                end[i] >= slot && end[i] < slot + 0.2,
+                "car {i} at {} m from the grid slot at {slot} m",
+                end[i]
+            );
+        }
+        assert!(result.overtake_log.is_empty(), "{:?}", result.overtake_log);
+        assert_eq!(result.final_leader, Some(0));
+        assert_eq!(result.winner(), Some(0));
+    }
+
+    #[test]
+    fn a_crash_on_the_line_that_completes_the_race_still_counts() {
+        let (env, result) = crash_on_the_line(1);
+        let car0 = &result.cars[0];
+        assert_eq!(car0.lap_times.len(), 1, "{car0:?}");
+        assert_eq!(car0.collision_log.len(), 1, "{car0:?}");
+        let finish = car0.finish_time_s.expect("car 0 finished");
+        assert!(
+            (finish - env.config().decision_period).abs() < 1e-9,
+            "{finish}"
+        );
+        assert!(!result.finished, "car 1 has no lap");
+        assert_eq!(result.winner(), Some(0));
+    }
+
+    #[test]
+    fn deploying_from_a_state_with_timed_laps_is_refused() {
+        let (mut env, _) = crash_on_the_line(2);
+        let d = env.spec().obs_dim();
+        let mut policies = [constant_policy(d, 0, 1), constant_policy(d, 0, 1)];
+        let error =
+            deploy_from_current_state(&mut env, &mut policies, 2, 1.0, 0, DeployOptions::default())
+                .unwrap_err();
+        assert!(
+            error.to_string().contains("car 0 has timed a lap"),
+            "{error}"
         );
     }
 
