@@ -455,11 +455,11 @@ pub fn best_policy_score_path(dir: &Path, car: usize) -> PathBuf {
 pub struct Validation {
     /// Training steps of the policy.
     pub steps: u64,
-    /// Collisions over both validation sessions.
+    /// Collisions over all the validation sessions.
     pub collisions: usize,
-    /// Laps not completed within the time cap, over both sessions.
+    /// Laps not completed within the time cap, over all the sessions.
     pub missing_laps: usize,
-    /// Mean of the two sessions' best laps, s (`f64::INFINITY` if a session completed none).
+    /// Mean of the sessions' best laps, s (`f64::INFINITY` if a session completed none).
     pub best_lap_s: f64,
 }
 
@@ -493,16 +493,24 @@ impl Score for Validation {
     }
 }
 
-/// Seed of the sampled validation session (no race or training uses it).
+/// Seed of the first sampled validation session, the others' following it (no race or training
+/// uses them).
 const VALIDATION_SEED: u64 = 0x7a11_da7e;
 
-/// Validates car `car`'s `policy` (trained for `steps`) alone on `track` for `laps` laps in two
+/// Sampled sessions in each validation ([`validate_alone`]). Sampled driving crashes more often
+/// than greedy driving: of the six cars that three default runs (seeds 0, 1, 3) kept, all clean
+/// greedy alone, three crashed alone 6 to 11 times in 100 sampled laps. At 0.06 crashes per lap
+/// one sampled session of 10 laps shows none 55 % of the time, eight (80 laps) 0.8 %.
+pub const VALIDATION_SAMPLED_SESSIONS: u64 = 8;
+
+/// Validates car `car`'s `policy` (trained for `steps`) alone on `track` for `laps` laps in
 /// sessions that `race --solo` does not run: greedy from the *other* car's grid slot (1 m away
 /// along the track, the other side of the line; greedy driving is deterministic, so this is one
-/// draw of where a small difference leads), and sampling its actions from its own slot with a
-/// seed of its own (the policy as it was trained). Training's best-policy selection keeps the
-/// policy with the fewest collisions and missing laps, then the fastest best lap (averaged over
-/// the two sessions).
+/// draw of where a small difference leads), and [`VALIDATION_SAMPLED_SESSIONS`] sampling its
+/// actions from its own slot with seeds of their own (the policy as it was trained, and as
+/// `race --sample` and ML-Agents' inference drive it). Training's best-policy selection keeps
+/// the policy with the fewest collisions and missing laps over all the sessions, then the
+/// fastest best lap (averaged over the sessions).
 ///
 /// # Errors
 /// A [`CliError`] if the environment cannot be built or a step fails.
@@ -515,19 +523,22 @@ pub fn validate_alone(
     steps: u64,
 ) -> Result<Validation, CliError> {
     let max_time = 30.0 * laps as f64;
-    let sessions = [
-        (
-            solo_config(race, (car + 1) % race.cars.max(2)),
-            DeployOptions::default(),
-        ),
+    let greedy = (
+        solo_config(race, (car + 1) % race.cars.max(2)),
+        DeployOptions::default(),
+        VALIDATION_SEED,
+    );
+    let sampled = (0..VALIDATION_SAMPLED_SESSIONS).map(|k| {
         (
             solo_config(race, car),
             DeployOptions {
                 sample: true,
                 ..DeployOptions::default()
             },
-        ),
-    ];
+            VALIDATION_SEED + k,
+        )
+    });
+    let sessions: Vec<_> = std::iter::once(greedy).chain(sampled).collect();
     let mut validation = Validation {
         steps,
         collisions: 0,
@@ -535,21 +546,14 @@ pub fn validate_alone(
         best_lap_s: 0.0,
     };
     let share = 1.0 / sessions.len() as f64;
-    for (slot, options) in sessions {
+    for (slot, options, seed) in sessions {
         let config = RacingConfig {
             time_limit_s: max_time + 10.0,
             ..slot
         };
         let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
         let mut policies = [policy.clone()];
-        let result = deploy(
-            &mut env,
-            &mut policies,
-            laps,
-            max_time,
-            VALIDATION_SEED,
-            options,
-        )?;
+        let result = deploy(&mut env, &mut policies, laps, max_time, seed, options)?;
         let record = &result.cars[0];
         validation.collisions += record.collisions();
         validation.missing_laps += laps.saturating_sub(record.lap_times.len());
@@ -1261,6 +1265,39 @@ mod tests {
             error.to_string().contains("car 0 has timed a lap"),
             "{error}"
         );
+    }
+
+    #[test]
+    fn validation_counts_every_session() {
+        // A car that turns into the wall after every restart, with logits so far apart that
+        // sampling picks what greedy does: the greedy session from the other car's slot and
+        // each sampled one from its own crash as greedy driving from that slot does.
+        let race = RacingConfig::default();
+        let track = RacingEnv::new(race.clone()).unwrap().shared_track().clone();
+        let d = RacingEnv::new(race.clone()).unwrap().spec().obs_dim();
+        let policy = constant_policy(d, 2, 2);
+        let crashes_from = |slot: usize| {
+            let config = RacingConfig {
+                time_limit_s: 40.0,
+                ..solo_config(&race, slot)
+            };
+            let mut env = RacingEnv::with_track(config, track.clone()).unwrap();
+            let options = DeployOptions::default();
+            let result = deploy(&mut env, &mut [policy.clone()], 1, 30.0, 0, options).unwrap();
+            result.cars[0].collisions()
+        };
+        let (own, other) = (crashes_from(0), crashes_from(1));
+        assert!(own > 0 && other > 0, "{own} {other}");
+        let validation = validate_alone(&track, &race, &policy, 0, 1, 7).unwrap();
+        let sessions = 1 + VALIDATION_SAMPLED_SESSIONS as usize;
+        assert_eq!(validation.steps, 7);
+        assert_eq!(
+            validation.collisions,
+            other + (sessions - 1) * own,
+            "{validation:?}"
+        );
+        assert_eq!(validation.missing_laps, sessions);
+        assert_eq!(validation.best_lap_s, f64::INFINITY);
     }
 
     fn car(laps: usize, finish_time_s: Option<f64>) -> LapRecord {

@@ -28,7 +28,7 @@
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
 //! epochs, 3 × 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config`
 //! gives an ML-Agents-style TOML or JSON trainer config. Three defaults deviate from the original,
-//! each measured in examples/README.md and one flag away from it: the collision reward is −10
+//! each measured in examples/README.md and one flag away from it: the collision reward is −20
 //! (`--collision-penalty 1` for the paper's −1, see `DEFAULT_COLLISION_PENALTY`), the policies
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
 //! `DEFAULT_SPEED_OBSERVATION`), behavioural cloning fades out linearly over the run
@@ -68,10 +68,10 @@
 //! `training.png` (the charts of the paper's Fig. 5 for both cars), `run.json` (the run's identity:
 //! what `--resume` and `race` read back) and `train.json` (wall clock, throughput, settings, every
 //! validation). Every `--select-every` steps per car (100k; 0 turns it off) and at the end, each
-//! car's policy is validated alone in two 10-lap sessions that `race` does not run (greedy from
-//! the other car's grid slot, sampled from its own; `racing_support::validate_alone`), and the
-//! one with
-//! the fewest collisions and missing laps, then the fastest best lap, is kept as `best_policy_car0.json` /
+//! car's policy is validated alone in nine 10-lap sessions that `race` does not run (greedy from
+//! the other car's grid slot, and eight sampled from its own; `racing_support::validate_alone`),
+//! and the one with the fewest collisions and missing laps over them, then the fastest best lap,
+//! is kept as `best_policy_car0.json` /
 //! `best_policy_car1.json`. The default budget is 1M agent-steps per car, the original's
 //! `max_steps` (4 minutes on the idle 2-core machine of the first measurements, 5–10 minutes on
 //! the slower VMs of later sessions; examples/README.md). Ctrl-C saves the checkpoints and
@@ -143,12 +143,16 @@ const CARS: usize = 2;
 /// standing start, where the races' contacts happen, is a large part of their driving.
 const START_PRACTICE_S: f64 = 15.0;
 
-/// The collision penalty `train` uses unless `--collision-penalty` says otherwise: 10, against the
+/// The collision penalty `train` uses unless `--collision-penalty` says otherwise: 20, against the
 /// paper's 1. The speed term pays 0.01·v per 50 Hz decision (about 1.4 per second at Porto's
 /// 2.8 m/s), so a penalty of 1 costs less than a second of driving and the policies learned to
 /// trade crashes for pace (measured with 1: one car crashed 9 times in 10 solo laps, and
-/// head-to-head the cars ran into each other at the same bend after every restart).
-const DEFAULT_COLLISION_PENALTY: f64 = 10.0;
+/// head-to-head the cars ran into each other at the same bend after every restart). With 10,
+/// the default before, a crash cost about 7 s of driving; over seeds 0–5, 11 of 12 cars were
+/// clean alone and no series of 20 sampled races met the head-to-head target. With 20 (about
+/// 14 s), and the validation's eight sampled sessions, 12 of 12 were clean and 3 of 6 series met
+/// it (examples/README.md).
+const DEFAULT_COLLISION_PENALTY: f64 = 20.0;
 
 /// The speed observation `train` uses unless `--speed-observation` says otherwise: the true speed.
 /// On this drive model the rear encoders read about the commanded throttle level's wheel speed
@@ -957,11 +961,29 @@ fn validate_cars(
     track: &Arc<Track>,
     race: &RacingConfig,
 ) -> Result<(), CliError> {
-    for (car, (trainer, selection)) in trainers.iter().zip(selection).enumerate() {
-        let steps = trainer.steps();
-        let validation =
-            validate_alone(track, race, trainer.policy(), car, VALIDATION_LAPS, steps)?;
-        selection.offer(trainer.policy(), validation)?;
+    // One thread per car: the sessions are independent, and training waits for them.
+    let validations: Vec<_> = std::thread::scope(|scope| {
+        let handles: Vec<_> = trainers
+            .iter()
+            .enumerate()
+            .map(|(car, trainer)| {
+                scope.spawn(move || {
+                    let (policy, steps) = (trainer.policy(), trainer.steps());
+                    validate_alone(track, race, policy, car, VALIDATION_LAPS, steps)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|handle| {
+                handle
+                    .join()
+                    .unwrap_or_else(|_| Err(CliError("a validation thread panicked".into())))
+            })
+            .collect()
+    });
+    for ((trainer, selection), validation) in trainers.iter().zip(selection).zip(validations) {
+        selection.offer(trainer.policy(), validation?)?;
     }
     Ok(())
 }
