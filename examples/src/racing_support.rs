@@ -455,6 +455,8 @@ pub fn best_policy_score_path(dir: &Path, car: usize) -> PathBuf {
 pub struct Validation {
     /// Training steps of the policy.
     pub steps: u64,
+    /// Laps asked for over all the validation sessions.
+    pub laps: usize,
     /// Collisions over all the validation sessions.
     pub collisions: usize,
     /// Laps not completed within the time cap, over all the sessions.
@@ -463,29 +465,40 @@ pub struct Validation {
     pub best_lap_s: f64,
 }
 
+impl Validation {
+    /// Collisions and missing laps per lap asked for (so that scores over different numbers of
+    /// laps compare).
+    fn faults_per_lap(&self) -> f64 {
+        (self.collisions + self.missing_laps) as f64 / self.laps.max(1) as f64
+    }
+}
+
 impl Score for Validation {
     fn steps(&self) -> u64 {
         self.steps
     }
 
-    /// Fewer collisions and missing laps, then the faster best lap.
+    /// Fewer collisions and missing laps per lap asked for, then the faster best lap.
     fn at_least_as_good_as(&self, best: &Self) -> bool {
-        (self.collisions + self.missing_laps, self.best_lap_s)
-            <= (best.collisions + best.missing_laps, best.best_lap_s)
+        (self.faults_per_lap(), self.best_lap_s) <= (best.faults_per_lap(), best.best_lap_s)
     }
 
     fn to_json(&self) -> serde_json::Value {
         json!({
             "steps": self.steps,
+            "laps": self.laps,
             "collisions": self.collisions,
             "missing_laps": self.missing_laps,
             "best_lap_s": self.best_lap_s.is_finite().then(|| ms(self.best_lap_s)),
         })
     }
 
+    /// `None` for a score without `laps`, saved before validations had nine sessions (their
+    /// counts were over 20 laps): a run resumed from one keeps its best from the next validation.
     fn from_json(value: &serde_json::Value) -> Option<Self> {
         Some(Self {
             steps: value["steps"].as_u64()?,
+            laps: value["laps"].as_u64()? as usize,
             collisions: value["collisions"].as_u64()? as usize,
             missing_laps: value["missing_laps"].as_u64()? as usize,
             best_lap_s: value["best_lap_s"].as_f64().unwrap_or(f64::INFINITY),
@@ -493,8 +506,8 @@ impl Score for Validation {
     }
 }
 
-/// Seed of the first sampled validation session, the others' following it (no race or training
-/// uses them).
+/// Seed of the greedy validation session's reset and of the first sampled session, the others'
+/// following it (no race or training uses them).
 const VALIDATION_SEED: u64 = 0x7a11_da7e;
 
 /// Sampled sessions in each validation ([`validate_alone`]). Sampled driving crashes more often
@@ -541,6 +554,7 @@ pub fn validate_alone(
     let sessions: Vec<_> = std::iter::once(greedy).chain(sampled).collect();
     let mut validation = Validation {
         steps,
+        laps: laps * sessions.len(),
         collisions: 0,
         missing_laps: 0,
         best_lap_s: 0.0,
@@ -901,9 +915,9 @@ impl RaceResult {
     }
 }
 
-/// Drives every car of `env` with its policy (`policies[i]` for car `i`; greedy unless
-/// `options.sample`) until every car has
-/// completed `laps` laps or `max_time_s` of simulated time has passed. A car that has finished
+/// Resets `env` with `seed` and drives every car with its policy (`policies[i]` for car `i`;
+/// greedy unless `options.sample`, sampled from a generator seeded with `seed`) until every car
+/// has completed `laps` laps or `max_time_s` of simulated time has passed. A car that has finished
 /// keeps driving (it is still on the track) but nothing more is counted for it. Collisions restart
 /// the car on its grid slot (the environment's rule) and are counted by kind.
 ///
@@ -929,7 +943,9 @@ pub fn deploy(
 
 /// [`deploy`] without the reset: from the cars as they stand (a scene built with
 /// [`RacingEnv::place_car`] after a reset, for tests), until every car has `laps` laps or the
-/// environment's clock reaches `max_time_s`. `seed` seeds only the sampling of actions.
+/// environment's clock reaches `max_time_s`. `seed` seeds only the sampling of actions. The
+/// first observations hold each car's last LIDAR scan, and `place_car` scans only the car it
+/// places: a car placed before another sees that one where it was until its next scan.
 ///
 /// # Errors
 /// As [`deploy`], and a [`CliError`] if a car has timed a lap since the reset (the race counts
@@ -1110,12 +1126,13 @@ mod tests {
     use super::*;
     use av_ppo::nn::{Activation, Mlp, MlpData};
 
-    /// A policy that always picks `throttle` and `steer` (indices into the levels).
+    /// A policy that always picks `throttle` and `steer` (indices into the levels), sampled or
+    /// not: the other choices' probabilities underflow to 0 in `f32` (logits 120 apart).
     fn constant_policy(obs_dim: usize, throttle: usize, steer: usize) -> Policy {
         let mut params = vec![0.0f32; obs_dim * 6];
         let mut biases = [0.0f32; 6];
-        biases[throttle] = 10.0;
-        biases[3 + steer] = 10.0;
+        biases[throttle] = 120.0;
+        biases[3 + steer] = 120.0;
         params.extend(biases);
         let actor = Mlp::from_data(MlpData {
             sizes: vec![obs_dim, 6],
@@ -1221,8 +1238,10 @@ mod tests {
         assert_eq!(car1.collision_log.len(), 1, "{car1:?}");
         assert!(car1.collision_log[0].opponent);
         assert!(car1.lap_times.is_empty());
-        // Both restarted from the grid, car 0 one lap up: it keeps the lap in its race distance,
-        // neither restart is an overtake, and car 0 leads.
+        // Both restarted from the grid, car 0 one lap up: it keeps the lap in its race distance.
+        // Car 0 was ahead before the crash too, so the order, the leader and the winner below are
+        // checks of consistency; no restart here changes the order, so this does not test that a
+        // restart is not taken for an overtake.
         let grid = env.config().start_grid();
         let end = result.distances.last().unwrap();
         for (i, laps) in [(0, 1.0), (1, 0.0)] {
@@ -1269,9 +1288,9 @@ mod tests {
 
     #[test]
     fn validation_counts_every_session() {
-        // A car that turns into the wall after every restart, with logits so far apart that
-        // sampling picks what greedy does: the greedy session from the other car's slot and
-        // each sampled one from its own crash as greedy driving from that slot does.
+        // A car that turns into the wall after every restart, sampled as greedy (see
+        // `constant_policy`): the greedy session from the other car's slot and each sampled one
+        // from its own crash as greedy driving from that slot does.
         let race = RacingConfig::default();
         let track = RacingEnv::new(race.clone()).unwrap().shared_track().clone();
         let d = RacingEnv::new(race.clone()).unwrap().spec().obs_dim();
@@ -1298,6 +1317,26 @@ mod tests {
         );
         assert_eq!(validation.missing_laps, sessions);
         assert_eq!(validation.best_lap_s, f64::INFINITY);
+    }
+
+    #[test]
+    fn validations_compare_per_lap_and_old_scores_are_not_read_back() {
+        let score = |laps, collisions, best_lap_s| Validation {
+            steps: 1,
+            laps,
+            collisions,
+            missing_laps: 0,
+            best_lap_s,
+        };
+        // 2 crashes in 90 laps beat 1 in 20; at equal rates the faster best lap wins.
+        assert!(score(90, 2, 11.2).at_least_as_good_as(&score(20, 1, 11.0)));
+        assert!(!score(20, 1, 11.0).at_least_as_good_as(&score(90, 2, 11.2)));
+        assert!(score(90, 0, 11.0).at_least_as_good_as(&score(20, 0, 11.1)));
+        let saved = score(90, 3, 11.25);
+        assert_eq!(Validation::from_json(&saved.to_json()), Some(saved));
+        let mut old = saved.to_json();
+        old.as_object_mut().unwrap().remove("laps");
+        assert_eq!(Validation::from_json(&old), None);
     }
 
     fn car(laps: usize, finish_time_s: Option<f64>) -> LapRecord {
