@@ -943,9 +943,7 @@ pub fn deploy(
 
 /// [`deploy`] without the reset: from the cars as they stand (a scene built with
 /// [`RacingEnv::place_car`] after a reset, for tests), until every car has `laps` laps or the
-/// environment's clock reaches `max_time_s`. `seed` seeds only the sampling of actions. The
-/// first observations hold each car's last LIDAR scan, and `place_car` scans only the car it
-/// places: a car placed before another sees that one where it was until its next scan.
+/// environment's clock reaches `max_time_s`. `seed` seeds only the sampling of actions.
 ///
 /// # Errors
 /// As [`deploy`], and a [`CliError`] if a car has timed a lap since the reset (the race counts

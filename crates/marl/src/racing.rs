@@ -887,7 +887,7 @@ impl RacingEnv {
 
     /// Puts car `i` at `pose` with forward `speed`, m/s, and lap counter `laps`, starting a
     /// fresh episode for it without reporting the old one (for hand-built scenes and tests), and
-    /// takes a LIDAR scan. Build `laps` with [`LapCounter::new`] (behind the line) or
+    /// scans every car's LIDAR again, so that each observation sees the car where it now is. Build `laps` with [`LapCounter::new`] (behind the line) or
     /// [`LapCounter::at_progress`]; if it has passed gate A, the current lap is timed from now.
     /// Its race distance starts from the pose's arc length (negative within half a lap behind the
     /// line if no gate is passed).
@@ -908,7 +908,9 @@ impl RacingEnv {
         car.best_passed = laps.gates_passed();
         car.lap_start = (laps.gates_passed() > 0).then_some(self.time);
         self.refresh_boxes();
-        self.scan(i);
+        for j in 0..self.cars.len() {
+            self.scan(j);
+        }
         self.reset_order();
     }
 

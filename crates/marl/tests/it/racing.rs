@@ -170,6 +170,18 @@ fn observation_matches_a_hand_built_scene() {
     // and its ranges never include itself.
     env.write_observation(1, &mut row);
     assert!(row[1..].iter().all(|&r| r > 0.05 && r <= 10.0));
+
+    // Placed the other way round, the ego (placed first) still sees the opponent where it was
+    // put: placing a car scans every car again.
+    env.reset(3, &mut obs);
+    env.place_car(0, ego, 2.5, LapCounter::new());
+    env.place_car(1, opponent, 0.0, LapCounter::new());
+    env.write_observation(0, &mut row);
+    assert!(
+        (f64::from(row[14]) - (13.92 - 10.2733)).abs() < 1e-5,
+        "{}",
+        row[14]
+    );
 }
 
 /// Drives car 0 (alone) with pure pursuit on `line` until `laps` laps are done or `max_s` of
