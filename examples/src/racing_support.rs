@@ -1290,8 +1290,8 @@ mod tests {
         // `constant_policy`): the greedy session from the other car's slot and each sampled one
         // from its own crash as greedy driving from that slot does.
         let race = RacingConfig::default();
-        let track = RacingEnv::new(race.clone()).unwrap().shared_track().clone();
-        let d = RacingEnv::new(race.clone()).unwrap().spec().obs_dim();
+        let env = RacingEnv::new(race.clone()).unwrap();
+        let (track, d) = (env.shared_track().clone(), env.spec().obs_dim());
         let policy = constant_policy(d, 2, 2);
         let crashes_from = |slot: usize| {
             let config = RacingConfig {

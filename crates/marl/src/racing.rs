@@ -887,8 +887,9 @@ impl RacingEnv {
 
     /// Puts car `i` at `pose` with forward `speed`, m/s, and lap counter `laps`, starting a
     /// fresh episode for it without reporting the old one (for hand-built scenes and tests), and
-    /// scans every car's LIDAR again, so that each observation sees the car where it now is. Build `laps` with [`LapCounter::new`] (behind the line) or
-    /// [`LapCounter::at_progress`]; if it has passed gate A, the current lap is timed from now.
+    /// scans every car's LIDAR again, so that each observation sees the car where it now is.
+    /// Build `laps` with [`LapCounter::new`] (behind the line) or [`LapCounter::at_progress`]; if
+    /// it has passed gate A, the current lap is timed from now.
     /// Its race distance starts from the pose's arc length (negative within half a lap behind the
     /// line if no gate is passed).
     ///

@@ -162,8 +162,8 @@ const DEFAULT_SPEED_OBSERVATION: SpeedObservation = SpeedObservation::True;
 
 /// The overtake reward `train` uses unless `--overtake-reward` says otherwise: none, as in the
 /// paper. Measured with 1 per pass (about 0.7 s of the speed term at Porto's pace, a tenth of the
-/// collision penalty of 10 then): the cars passed more often in sampled races but crashed more in traffic,
-/// and on seed 3 a greedy pass ended in a contact at gate G after every restart
+/// collision penalty of 10 then): the cars passed more often in sampled races but crashed more
+/// in traffic, and on seed 3 a greedy pass ended in a contact at gate G after every restart
 /// (examples/README.md).
 const DEFAULT_OVERTAKE_REWARD: f64 = 0.0;
 
