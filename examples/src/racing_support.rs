@@ -1238,8 +1238,7 @@ mod tests {
         assert!(car1.lap_times.is_empty());
         // Both restarted from the grid, car 0 one lap up: it keeps the lap in its race distance.
         // Car 0 was ahead before the crash too, so the order, the leader and the winner below are
-        // checks of consistency; no restart here changes the order, so this does not test that a
-        // restart is not taken for an overtake.
+        // checks of consistency; a restart that changes the order is the next test's.
         let grid = env.config().start_grid();
         let end = result.distances.last().unwrap();
         for (i, laps) in [(0, 1.0), (1, 0.0)] {
@@ -1268,6 +1267,53 @@ mod tests {
         );
         assert!(!result.finished, "car 1 has no lap");
         assert_eq!(result.winner(), Some(0));
+    }
+
+    #[test]
+    fn a_restart_that_changes_the_order_is_a_leader_change_not_an_overtake() {
+        // Porto: car 1 leads from 3 m past the line and turns hard left at full throttle into
+        // the wall (at 0.66 s); car 0, 0.5 m past the line, goes straight on at the lowest
+        // throttle, which reaches the wall at 0.96 s, after the race's 0.9 s. Car 1's crash puts
+        // it back on its grid slot, behind car 0, which leads from then on without having passed
+        // anybody.
+        let mut env = RacingEnv::new(RacingConfig::default()).unwrap();
+        let d = env.spec().obs_dim();
+        let mut observations = vec![0.0; 2 * d];
+        env.reset(0, &mut observations);
+        for (i, s) in [(0, 0.5), (1, 3.0)] {
+            let pose = env.track().centerline().pose_at(s, 0.0);
+            let counter = av_scenario::LapCounter::at_progress(env.track().checkpoints(), s);
+            env.place_car(i, pose, 0.0, counter);
+        }
+        let mut policies = [constant_policy(d, 0, 1), constant_policy(d, 2, 2)];
+        let result = deploy_from_current_state(
+            &mut env,
+            &mut policies,
+            1,
+            0.9,
+            0,
+            DeployOptions {
+                record_poses: true,
+                ..DeployOptions::default()
+            },
+        )
+        .unwrap();
+        let car1 = &result.cars[1];
+        assert!(!car1.collision_log.is_empty(), "{car1:?}");
+        assert!(
+            result.cars[0].collision_log.is_empty(),
+            "{:?}",
+            result.cars[0]
+        );
+        // The order did change: car 1 ahead at the start, car 0 ahead at the end.
+        let (first, last) = (&result.distances[0], result.distances.last().unwrap());
+        assert!(
+            first[1] > first[0] && last[0] > last[1],
+            "{first:?} → {last:?}"
+        );
+        assert_eq!(result.leader_changes, 1);
+        assert_eq!(result.final_leader, Some(0));
+        assert!(result.overtake_log.is_empty(), "{:?}", result.overtake_log);
     }
 
     #[test]

@@ -1056,6 +1056,44 @@ fn park_car_1_at_38(env: &mut RacingEnv) {
     env.place_car(1, Pose2::new(15.0, 11.0, std::f64::consts::PI), 0.0, laps);
 }
 
+#[test]
+fn a_restart_behind_another_car_is_not_an_overtake_for_it() {
+    let (mut env, mut b) = scene(RacingConfig {
+        rewards: RacingRewards {
+            overtake: 1.0,
+            ..RacingRewards::default()
+        },
+        time_limit_s: 1.0,
+        ..RacingConfig::default()
+    });
+    park_car_1_at_38(&mut env);
+    // Car 0 ahead at s = 50 on the upper straight, 0.45 m from its wall and heading into it.
+    env.place_car(
+        0,
+        Pose2::new(3.0, 11.55, std::f64::consts::FRAC_PI_2),
+        2.0,
+        counter_at(&env, 50.0),
+    );
+    assert_eq!((env.position(0), env.position(1)), (1, 2));
+    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
+        .unwrap();
+    assert!(b.terminated[0] && !b.terminated[1]);
+    // Back on the grid, behind car 1, which moves up to first. The step's rewards are settled
+    // before the restart, so a pass taken for one would show in car 1's episode count (the time
+    // limit ends that episode 1 s after its placing) and, had the order been left stale, in
+    // a later step's reward.
+    assert_eq!((env.position(0), env.position(1)), (2, 1));
+    for _ in 1..50 {
+        env.step_controls(&[[0.0, 0.0], [0.0, 0.0]], b.output())
+            .unwrap();
+        assert!(b.rewards[1].abs() < 1e-9, "{}", b.rewards[1]);
+    }
+    assert!(b.truncated[1]);
+    let episode = b.infos[1].episode.as_ref().unwrap();
+    assert_eq!(episode.metric("position"), Some(1.0));
+    assert_eq!(episode.metric("overtakes"), Some(0.0));
+}
+
 /// A config restarting cars `[low, high]` m ahead of a running one.
 fn respawn_ahead(low: f64, high: f64) -> RacingConfig {
     RacingConfig {
