@@ -190,7 +190,9 @@ pub fn free_wheel_acceleration(drive_torque: f64, wheel_inertia: f64) -> f64 {
 ///    `max_torque · wheel_radius / top_speed`, so the wheel torque is `τ − c·ω`;
 /// 3. the torque follows the target with the first-order lag τ̇ = (τ_target − τ)/T, integrated
 ///    exactly over the step: τ ← τ_target + (τ − τ_target)·e^(−dt/T);
-/// 4. the torque saturates at ±`max_torque` and goes to the driven wheels of the layout;
+/// 4. the torque saturates at ±`max_torque` and goes to the driven wheels of the layout (with
+///    [`SpeedLimit::BackEmf`] the wheel's `τ − c·ω` is not capped: an ideal DC motor without a
+///    current limit, so reversing the throttle at speed brakes with up to twice `max_torque`);
 /// 5. while the throttle is exactly 0, every wheel also gets `idle_brake_torque` of brake.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -282,10 +284,11 @@ impl Actuator for DriveActuator {
     fn step(&mut self, command: DriveCommand, dt: f64) -> DriveOutput {
         let dt = sanitize_dt(dt);
         let target = self.target_torque(command);
+        // A zero (or rejected) step leaves the torque where it is, even without a delay.
         if self.params.time_constant > 0.0 {
             let decay = (-dt / self.params.time_constant).exp();
             self.torque = target + (self.torque - target) * decay;
-        } else {
+        } else if dt > 0.0 {
             self.torque = target;
         }
         let limit = self.params.max_torque;
@@ -410,6 +413,28 @@ mod tests {
         // Five time constants: within 1% of the step.
         let out = drive.hold(command, dt, 200);
         assert!(out.drive_torque[0] > 0.99 * 85.6);
+    }
+
+    #[test]
+    fn a_zero_or_rejected_step_leaves_the_torque_even_without_a_delay() {
+        let mut drive = DriveActuator::new(DriveParams::f1tenth()).unwrap();
+        let half = DriveCommand {
+            throttle: 0.5,
+            forward_speed: 0.0,
+        };
+        drive.step(half, 0.01);
+        assert_eq!(drive.torque(), 0.5 * 85.6);
+        let full = DriveCommand {
+            throttle: 1.0,
+            ..half
+        };
+        for dt in [0.0, -0.01, f64::NAN, f64::INFINITY] {
+            drive.step(full, dt);
+            assert_eq!(drive.torque(), 0.5 * 85.6, "dt {dt}");
+        }
+        assert_eq!(drive.hold(full, 0.01, 0).drive_torque[0], 0.5 * 85.6);
+        drive.step(full, 0.01);
+        assert_eq!(drive.torque(), 85.6);
     }
 
     #[test]

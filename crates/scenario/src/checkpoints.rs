@@ -20,11 +20,14 @@ pub enum CheckpointError {
     /// No gates requested.
     #[error("at least one checkpoint is needed")]
     NoGates,
-    /// A length parameter is not positive and finite.
-    #[error("{name} must be positive and finite, got {value}")]
+    /// A length parameter is out of range: `max_half_width` must be positive and finite,
+    /// `margin` finite and not negative.
+    #[error("{name} must be {must_be}, got {value}")]
     BadParameter {
         /// The parameter.
         name: &'static str,
+        /// What it must be.
+        must_be: &'static str,
         /// Its value.
         value: f64,
     },
@@ -144,10 +147,20 @@ impl Checkpoints {
         if s_values.is_empty() {
             return Err(CheckpointError::NoGates);
         }
-        for (name, value) in [("max_half_width", max_half_width), ("margin", margin + 1.0)] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(CheckpointError::BadParameter { name, value });
-            }
+        if !(max_half_width.is_finite() && max_half_width > 0.0) {
+            return Err(CheckpointError::BadParameter {
+                name: "max_half_width",
+                must_be: "positive and finite",
+                value: max_half_width,
+            });
+        }
+        // A negative margin would turn a gate round where a wall is nearer than it.
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(CheckpointError::BadParameter {
+                name: "margin",
+                must_be: "finite and not negative",
+                value: margin,
+            });
         }
         let mut s: Vec<f64> = s_values.iter().map(|&v| path.wrap_s(v)).collect();
         s.sort_by(f64::total_cmp);
@@ -368,6 +381,26 @@ mod tests {
             counter.update(cp, path.point_at(w[0]), path.point_at(w[1]));
         }
         counter.laps(cp)
+    }
+
+    #[test]
+    fn gate_parameters_out_of_range_are_named() {
+        let path = circle();
+        for (margin, max_half_width, name) in [
+            (-0.5, 1.0, "margin"),
+            (f64::NAN, 1.0, "margin"),
+            (0.0, 0.0, "max_half_width"),
+            (0.0, f64::INFINITY, "max_half_width"),
+        ] {
+            let e =
+                Checkpoints::evenly_spaced(&path, 19, &Open, margin, max_half_width).unwrap_err();
+            assert!(
+                matches!(e, CheckpointError::BadParameter { name: n, .. } if n == name),
+                "{e}"
+            );
+            assert!(e.to_string().starts_with(name), "{e}");
+        }
+        assert!(Checkpoints::evenly_spaced(&path, 19, &Open, 0.0, 1.0).is_ok());
     }
 
     #[test]

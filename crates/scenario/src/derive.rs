@@ -12,7 +12,7 @@
 //!    runs the way the start pose faces. Without a start pose it runs counter-clockwise from the
 //!    point nearest the map frame's origin (f1tenth_simulator starts cars at (0, 0, 0)).
 
-use crate::field::{DistanceField, squared_edt};
+use crate::field::{DistanceField, squared_edt_of_grid};
 use crate::path::{ClosedPath, PathError};
 use crate::pose::Pose2;
 use crate::walls::trace_level_set;
@@ -115,8 +115,8 @@ pub fn derive_centerline(
         .ok_or(CenterlineError::NoInfield)?;
     let is_outer: Vec<bool> = label.iter().map(|&l| l == outer).collect();
     let is_infield: Vec<bool> = label.iter().map(|&l| l == infield).collect();
-    let d_outer = squared_edt(&is_outer, pw, ph);
-    let d_infield = squared_edt(&is_infield, pw, ph);
+    let d_outer = squared_edt_of_grid(&is_outer, pw, ph);
+    let d_infield = squared_edt_of_grid(&is_infield, pw, ph);
     let frame = *field.frame();
     let loops = trace_level_set(
         pw,

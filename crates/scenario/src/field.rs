@@ -62,11 +62,42 @@ fn dt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
     }
 }
 
+/// The source mask given to [`squared_edt`] does not cover its grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{len} source cells for a {width} x {height} grid")]
+pub struct GridSizeError {
+    /// Cells in the mask.
+    pub len: usize,
+    /// The grid's width, cells.
+    pub width: usize,
+    /// The grid's height, cells.
+    pub height: usize,
+}
+
 /// Exact squared Euclidean distances, in cells², from every cell to the nearest source cell of a
-/// `width × height` grid (row-major). Cells are at integer positions; with no source at all every
-/// value is about 1e20.
-pub fn squared_edt(sources: &[bool], width: usize, height: usize) -> Vec<f64> {
-    assert_eq!(sources.len(), width * height, "sources must cover the grid");
+/// `width × height` grid (row-major), in O(cells) (Felzenszwalb and Huttenlocher's lower
+/// envelope of parabolas along rows after a column pass). Cells are at integer positions; with no
+/// source at all every value is about 1e20.
+///
+/// # Errors
+/// [`GridSizeError`] if `sources` does not hold `width × height` cells.
+pub fn squared_edt(
+    sources: &[bool],
+    width: usize,
+    height: usize,
+) -> Result<Vec<f64>, GridSizeError> {
+    if width.checked_mul(height) != Some(sources.len()) {
+        return Err(GridSizeError {
+            len: sources.len(),
+            width,
+            height,
+        });
+    }
+    Ok(squared_edt_of_grid(sources, width, height))
+}
+
+/// [`squared_edt`] for a mask that covers its grid by construction.
+pub(crate) fn squared_edt_of_grid(sources: &[bool], width: usize, height: usize) -> Vec<f64> {
     // Pass 1, along columns: on a binary input the 1D transform is the squared distance to the
     // nearest source in the column, found by two sweeps over whole rows (cache-friendly).
     const NONE: u32 = u32::MAX / 2;
@@ -137,8 +168,8 @@ impl DistanceField {
             }
         }
         let outside: Vec<bool> = inside.iter().map(|&m| !m).collect();
-        let to_outside = squared_edt(&outside, pw, ph);
-        let to_inside = squared_edt(&inside, pw, ph);
+        let to_outside = squared_edt_of_grid(&outside, pw, ph);
+        let to_inside = squared_edt_of_grid(&inside, pw, ph);
         let res = frame.resolution;
         let sdf = inside
             .iter()
@@ -316,12 +347,19 @@ mod tests {
             .collect()
     }
 
+    #[test]
+    fn a_mask_of_the_wrong_size_is_an_error() {
+        let e = squared_edt(&[true; 5], 2, 3).unwrap_err();
+        assert_eq!(e.to_string(), "5 source cells for a 2 x 3 grid");
+        assert!(squared_edt(&[], usize::MAX, 2).is_err());
+    }
+
     proptest! {
         #[test]
         fn edt_is_exact(w in 1usize..12, h in 1usize..12, bits in proptest::collection::vec(any::<u8>(), 144)) {
             let sources: Vec<bool> = (0..w * h).map(|i| bits[i] < 40).collect();
             if sources.iter().any(|&s| s) {
-                let fast = squared_edt(&sources, w, h);
+                let fast = squared_edt(&sources, w, h).unwrap();
                 let slow = brute(&sources, w, h);
                 for (a, b) in fast.iter().zip(&slow) {
                     prop_assert!((a - b).abs() < 1e-9, "{a} vs {b}");

@@ -100,7 +100,7 @@ pub use csv::{
     read_centerline_csv, read_raceline_csv,
 };
 pub use derive::{CenterlineError, CenterlineOptions, derive_centerline, orient};
-pub use field::{DistanceField, squared_edt};
+pub use field::{DistanceField, GridSizeError, squared_edt};
 pub use intersection::{
     Arm, Boundary, BoundaryKind, ConflictZone, GoalRegion, Intersection, IntersectionConfig,
     IntersectionError, Lane, LaneViolation, Movement, Route, RouteId,

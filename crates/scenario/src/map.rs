@@ -241,20 +241,9 @@ impl MapMetadata {
                 },
             )
         })?;
-        if image.is_empty() {
-            return Err(err("image", MapProblem::Invalid("empty file name".into())));
-        }
 
         let e = get("resolution")?;
         let resolution = number("resolution", e, e.value)?;
-        if !(resolution.is_finite() && resolution > 0.0) {
-            return Err(err(
-                "resolution",
-                MapProblem::Invalid(format!(
-                    "must be a positive number of metres, got {resolution}"
-                )),
-            ));
-        }
 
         let e = get("origin")?;
         let inner = e
@@ -283,12 +272,6 @@ impl MapMetadata {
         let mut origin = [0.0; 3];
         for (slot, part) in origin.iter_mut().zip(&parts) {
             *slot = number("origin", e, part)?;
-            if !slot.is_finite() {
-                return Err(err(
-                    "origin",
-                    MapProblem::Invalid(format!("not finite: `{part}`")),
-                ));
-            }
         }
 
         let negate = match entries.iter().find(|(k, _)| *k == "negate") {
@@ -310,25 +293,10 @@ impl MapMetadata {
 
         let threshold = |key: &str| -> Result<f64, MapError> {
             let e = get(key)?;
-            let v = number(key, e, e.value)?;
-            if !(0.0..=1.0).contains(&v) {
-                return Err(err(
-                    key,
-                    MapProblem::Invalid(format!("must be a probability in [0, 1], got {v}")),
-                ));
-            }
-            Ok(v)
+            number(key, e, e.value)
         };
         let occupied_thresh = threshold("occupied_thresh")?;
         let free_thresh = threshold("free_thresh")?;
-        if free_thresh > occupied_thresh {
-            return Err(err(
-                "free_thresh",
-                MapProblem::Invalid(format!(
-                    "free_thresh {free_thresh} exceeds occupied_thresh {occupied_thresh}"
-                )),
-            ));
-        }
 
         let mode = match entries.iter().find(|(k, _)| *k == "mode") {
             None => MapMode::Trinary,
@@ -348,7 +316,7 @@ impl MapMetadata {
             },
         };
 
-        Ok(Self {
+        let meta = Self {
             image: PathBuf::from(image),
             resolution,
             origin,
@@ -356,7 +324,52 @@ impl MapMetadata {
             occupied_thresh,
             free_thresh,
             mode,
-        })
+        };
+        meta.validate(file)?;
+        Ok(meta)
+    }
+
+    /// Checks the values: a positive, finite resolution, a finite origin, thresholds that are
+    /// probabilities in [0, 1] with `free_thresh <= occupied_thresh`, and an image name. `file`
+    /// only names the source in errors. [`Self::parse`] and [`OccupancyGrid::from_image_bytes`]
+    /// call it, so metadata built in code is held to the same rules as a YAML file.
+    pub fn validate(&self, file: &Path) -> Result<(), MapError> {
+        let err = |field: &str, message: String| {
+            Err(MapError::new(file, field, MapProblem::Invalid(message)))
+        };
+        if self.image.as_os_str().is_empty() {
+            return err("image", "empty file name".into());
+        }
+        if !(self.resolution.is_finite() && self.resolution > 0.0) {
+            return err(
+                "resolution",
+                format!(
+                    "must be a positive number of metres, got {}",
+                    self.resolution
+                ),
+            );
+        }
+        if let Some(v) = self.origin.iter().find(|v| !v.is_finite()) {
+            return err("origin", format!("not finite: `{v}`"));
+        }
+        for (key, v) in [
+            ("occupied_thresh", self.occupied_thresh),
+            ("free_thresh", self.free_thresh),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return err(key, format!("must be a probability in [0, 1], got {v}"));
+            }
+        }
+        if self.free_thresh > self.occupied_thresh {
+            return err(
+                "free_thresh",
+                format!(
+                    "free_thresh {} exceeds occupied_thresh {}",
+                    self.free_thresh, self.occupied_thresh
+                ),
+            );
+        }
+        Ok(())
     }
 }
 
@@ -454,14 +467,16 @@ impl OccupancyGrid {
         Self::from_image_bytes(&meta, &bytes, &image_path, options)
     }
 
-    /// Builds a grid from parsed metadata and the image file's bytes (PGM P5/P2 or PNG, detected
-    /// by their magic bytes); `image_file` only names the image in errors.
+    /// Builds a grid from metadata and the image file's bytes (PGM P5/P2 or PNG, detected by their
+    /// magic bytes); `image_file` only names the image in errors. The metadata is checked first
+    /// ([`MapMetadata::validate`]; its errors name `image_file` too).
     pub fn from_image_bytes(
         meta: &MapMetadata,
         bytes: &[u8],
         image_file: &Path,
         options: &LoadOptions,
     ) -> Result<Self, MapError> {
+        meta.validate(image_file)?;
         let image = decode_image(bytes, image_file)?;
         if image.channels > 1 && options.color == ColorHandling::Reject {
             return Err(MapError::new(

@@ -146,11 +146,14 @@ impl ClosedPath {
         d
     }
 
+    /// The segment holding arc length `s` (wrapped) and the fraction along it. A NaN `s` (either
+    /// sign: `total_cmp` puts a negative NaN before every length) gives segment 0 or the last
+    /// with a NaN fraction: a NaN point, not a panic.
     fn locate(&self, s: f64) -> (usize, f64) {
         let s = self.wrap_s(s);
         let i = match self.cumulative.binary_search_by(|c| c.total_cmp(&s)) {
             Ok(i) => i,
-            Err(i) => i - 1,
+            Err(i) => i.saturating_sub(1),
         }
         .min(self.points.len() - 1);
         let seg_len = self.cumulative[i + 1] - self.cumulative[i];
@@ -371,6 +374,16 @@ mod tests {
                 .collect(),
         )
         .unwrap()
+    }
+
+    #[test]
+    fn a_nan_arc_length_gives_a_nan_point_not_a_panic() {
+        let c = circle(2.0, 16);
+        for s in [f64::NAN, -f64::NAN, f64::INFINITY] {
+            assert!(c.point_at(s).x.is_nan(), "{s}");
+            assert!(c.tangent_at(s).norm().is_finite(), "{s}");
+            let _ = c.pose_at(s, 0.1);
+        }
     }
 
     #[test]

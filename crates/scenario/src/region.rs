@@ -127,9 +127,11 @@ impl DrivableRegion {
         Self::flood_fill(grid, &[frame.cell_center(c, r)])
     }
 
-    /// A region from a mask over a frame (row 0 = bottom); `None` if the sizes disagree.
+    /// A region from a mask over a frame (row 0 = bottom); `None` if the sizes disagree or the
+    /// frame has no cell.
     pub fn from_mask(frame: GridFrame, mask: Vec<bool>) -> Option<Self> {
-        (mask.len() == frame.width * frame.height).then(|| {
+        let cells = frame.width.checked_mul(frame.height);
+        (cells.is_some_and(|n| n > 0) && cells == Some(mask.len())).then(|| {
             let cells = mask.iter().filter(|&&m| m).count();
             Self { frame, mask, cells }
         })
@@ -189,6 +191,21 @@ mod tests {
             }
         }
         OccupancyGrid::from_values(7, 7, 1.0, [0.0, 0.0, 0.0], data).unwrap()
+    }
+
+    #[test]
+    fn a_mask_over_a_frame_without_cells_is_refused() {
+        for (w, h) in [(0, 3), (3, 0), (0, 0)] {
+            let frame = GridFrame::new(w, h, 0.1, [0.0, 0.0, 0.0]);
+            assert!(
+                DrivableRegion::from_mask(frame, vec![]).is_none(),
+                "{w} x {h}"
+            );
+        }
+        let frame = GridFrame::new(2, 2, 0.1, [0.0, 0.0, 0.0]);
+        assert!(DrivableRegion::from_mask(frame, vec![true; 3]).is_none());
+        let region = DrivableRegion::from_mask(frame, vec![true, false, false, false]).unwrap();
+        assert!(region.touches_border());
     }
 
     #[test]

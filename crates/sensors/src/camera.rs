@@ -21,7 +21,7 @@ pub enum SensorFit {
     /// numbers) and widen or narrow the frustum to the image's aspect: square pixels, as Unity's
     /// physical camera with vertical gate fit renders.
     Vertical,
-    /// Keep the sensor width (horizontal field of view 2·atan(s_x / 2f) = 62.2°) and fit the height
+    /// Keep the sensor width (horizontal field of view 2·atan(s_x / 2f) = 62.4°) and fit the height
     /// to the image's aspect: square pixels.
     Horizontal,
 }
@@ -77,7 +77,9 @@ impl CameraConfig {
     /// The paper's camera: f = 3.04 mm, sensor 3.68 × 2.76 mm, 1280 × 720 pixels, N = 0.01 m,
     /// F = 1000 m, [`SensorFit::Stretch`], no distortion, mounted as on the F1TENTH twin at
     /// (−0.015, 0, 0.15) m pitched 10° down (PARAMETERS.md), a frame on every update (the frame rate
-    /// is not published).
+    /// is not published). PARAMETERS.md gives a "horizontal FOV 48.83°": that is the vertical
+    /// one of these numbers, 2·atan(2.76 / (2·3.04)); the horizontal is 2·atan(3.68 / (2·3.04)) =
+    /// 62.4°.
     pub fn autodrive() -> Self {
         CameraConfig {
             focal_length: 3.04e-3,
@@ -384,15 +386,19 @@ impl PinholeCamera {
         })
     }
 
-    /// NDC to the normalised image plane (x_eye/−z_eye, y_eye/−z_eye).
+    /// NDC to the normalised image plane (x_eye/−z_eye, y_eye/−z_eye): the inverse of
+    /// [`Self::normalized_to_ndc`].
     fn ndc_to_normalized(&self, x: f64, y: f64) -> (f64, f64) {
         let p = &self.projection;
-        ((x - p[(0, 2)]) / p[(0, 0)], (y - p[(1, 2)]) / p[(1, 1)])
+        ((x + p[(0, 2)]) / p[(0, 0)], (y + p[(1, 2)]) / p[(1, 1)])
     }
 
+    /// The normalised image plane to NDC: with w_clip = −z_eye, x_ndc = (P₀₀·x_eye + P₀₂·z_eye) /
+    /// −z_eye = P₀₀·x_n − P₀₂ (and likewise y). P₀₂ and P₁₂ are 0 for the symmetric frustum every
+    /// fit builds, but the signs are kept right for an off-centre one.
     fn normalized_to_ndc(&self, x: f64, y: f64) -> (f64, f64) {
         let p = &self.projection;
-        (x * p[(0, 0)] + p[(0, 2)], y * p[(1, 1)] + p[(1, 2)])
+        (x * p[(0, 0)] - p[(0, 2)], y * p[(1, 1)] - p[(1, 2)])
     }
 
     fn ndc_to_pixel(&self, x: f64, y: f64) -> Point2<f64> {

@@ -38,6 +38,14 @@ pub enum SensorError {
         /// Its upper end.
         max: f64,
     },
+    /// A LIDAR's beams span a whole turn or more, so that some would repeat others.
+    #[error(
+        "LIDAR beams span {span} rad ((beam_count - 1) x angle_increment): less than 2π needed"
+    )]
+    SpanOverOneTurn {
+        /// The span from the first beam to the last, rad.
+        span: f64,
+    },
     /// A count that must be at least one is zero.
     #[error("sensor parameter `{name}` must be at least 1")]
     Zero {

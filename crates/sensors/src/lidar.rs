@@ -141,12 +141,18 @@ impl LidarConfig {
         .expect("the racing LIDAR preset is valid")
     }
 
-    /// Checks the configuration.
+    /// Checks the configuration: finite angles, a positive increment, at least one beam, beams
+    /// spanning less than one turn (a beam at 2π from the first would repeat it), `0 <= range_min
+    /// < range_max`, a positive rate and a finite mount.
     pub fn validate(&self) -> Result<(), SensorError> {
         finite("angle_min", self.angle_min)?;
         positive("angle_increment", self.angle_increment)?;
         if self.beam_count == 0 {
             return Err(SensorError::Zero { name: "beam_count" });
+        }
+        let span = (self.beam_count - 1) as f64 * self.angle_increment;
+        if span >= std::f64::consts::TAU {
+            return Err(SensorError::SpanOverOneTurn { span });
         }
         interval("range", self.range_min, self.range_max)?;
         if self.range_min < 0.0 {

@@ -309,6 +309,9 @@ impl SegmentGrid {
             return;
         }
         let last = count as isize - 1;
+        // Beam angles are the same modulo 2π: with the first in [−π, π) the offsets below need at
+        // most two corrections each, however large the configured angle.
+        let angle_min = (angle_min + PI).rem_euclid(TAU) - PI;
         let margin = 1 + (ATAN2_APPROX_ERROR / angle_increment).ceil() as isize;
         let (sin, cos) = heading.sin_cos();
         // Into the fan's frame: rotate by −heading.
@@ -370,8 +373,8 @@ impl SegmentGrid {
                     start_angle + sweep
                 };
                 let width = sweep.abs();
-                // The offset from the first beam in [0, 2π), without `rem_euclid` (a libm call): the
-                // difference of two angles in (−π, π] and a finite `angle_min` needs few corrections.
+                // The offset from the first beam in [0, 2π), without `rem_euclid` (a libm call) per
+                // segment: the difference of two angles in (−2π, π] and [−π, π).
                 let mut offset = low - angle_min;
                 while offset < 0.0 {
                     offset += TAU;

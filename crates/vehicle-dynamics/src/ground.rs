@@ -33,8 +33,20 @@ impl Ground for FlatGround {
     }
 }
 
-/// A plane `z = height + slope_x·x + slope_y·y`, with a uniform grip multiplier.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// A plane `z = height + slope_x·x + slope_y·y`, with a uniform grip multiplier. The default is
+/// flat ground at z = 0 with full grip (friction 1).
+///
+/// ```
+/// use av_vehicle_dynamics::{Ground, InclinedPlane};
+///
+/// let ramp = InclinedPlane {
+///     slope_x: 0.1,
+///     ..InclinedPlane::default()
+/// };
+/// assert_eq!(ramp.height(2.0, 5.0), 0.2);
+/// assert_eq!(ramp.friction_scale(2.0, 5.0), 1.0);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct InclinedPlane {
     /// Height at the origin, m.
@@ -45,6 +57,17 @@ pub struct InclinedPlane {
     pub slope_y: f64,
     /// Tire friction multiplier (>= 0).
     pub friction: f64,
+}
+
+impl Default for InclinedPlane {
+    fn default() -> Self {
+        Self {
+            height: 0.0,
+            slope_x: 0.0,
+            slope_y: 0.0,
+            friction: 1.0,
+        }
+    }
 }
 
 impl Ground for InclinedPlane {

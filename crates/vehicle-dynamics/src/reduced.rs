@@ -566,9 +566,10 @@ impl VehicleModel for SingleTrack {
                 self.x[k] = x0[k] + h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
             }
             self.trig = stage(&self.x);
-            // The constraint acts on the RK4 stages; clamping the result keeps RK4 from
-            // overshooting the limits by a stage's worth of acceleration.
+            // The constraints act on the RK4 stages; clamping the result keeps RK4 from
+            // overshooting the speed and steer limits by a stage's worth of rate.
             self.x[3] = apply_brake(self.x[3], torque.brake, h).clamp(p.v_min, p.v_max);
+            self.x[2] = self.x[2].clamp(p.s_min, p.s_max);
             self.wheel_angle += h * self.x[3] / p.wheel_radius;
         }
         // Bounded angles keep the trigonometry fast and accurate over long runs; the sines and

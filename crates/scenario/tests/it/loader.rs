@@ -116,6 +116,34 @@ fn trinary_interpretation_and_row_order() {
 }
 
 #[test]
+fn metadata_built_in_code_is_checked_like_a_yaml_file() {
+    let img = b"P5\n2 2\n255\n\x00\xff\x80\xfe";
+    let bad = |edit: fn(&mut MapMetadata)| {
+        let mut m = meta();
+        edit(&mut m);
+        OccupancyGrid::from_image_bytes(&m, img, Path::new("x.pgm"), &LoadOptions::default())
+            .unwrap_err()
+    };
+    for (edit, field) in [
+        (
+            (|m| m.resolution = -0.05) as fn(&mut MapMetadata),
+            "resolution",
+        ),
+        (|m| m.resolution = 0.0, "resolution"),
+        (|m| m.resolution = f64::NAN, "resolution"),
+        (|m| m.origin[2] = f64::INFINITY, "origin"),
+        (|m| m.occupied_thresh = f64::NAN, "occupied_thresh"),
+        (|m| m.free_thresh = -0.1, "free_thresh"),
+        (|m| m.free_thresh = 0.9, "free_thresh"),
+        (|m| m.image = PathBuf::new(), "image"),
+    ] {
+        let e = bad(edit);
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.to_string().contains("x.pgm"), "{e}");
+    }
+}
+
+#[test]
 fn colour_is_averaged_like_map_server_or_rejected() {
     // RGB (254, 254, 254) and (0, 0, 255): averages 254 (free) and 85 (p = 0.667: occupied).
     let rgb = png_bytes(

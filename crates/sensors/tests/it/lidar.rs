@@ -1,7 +1,8 @@
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use av_sensors::{
-    BodyState, Boundary, Lidar2d, LidarConfig, LidarTruth, RayCast2d, SegmentGrid, Sensor, World2d,
+    BodyState, Boundary, Lidar2d, LidarConfig, LidarTruth, RayCast2d, SWEEP_MIN_BEAMS, SegmentGrid,
+    Sensor, SensorError, World2d,
 };
 use nalgebra::{Isometry2, Isometry3, Point2, Vector2, Vector3};
 use parry2d_f64::shape::{Ball, Cuboid};
@@ -286,6 +287,22 @@ fn a_wrong_buffer_length_is_an_error() {
     );
 }
 
+#[test]
+fn beams_spanning_a_whole_turn_are_refused() {
+    // 361 beams at 1°: the last would repeat the first.
+    let e = LidarConfig {
+        beam_count: 361,
+        ..LidarConfig::nigel()
+    }
+    .validate()
+    .unwrap_err();
+    assert!(matches!(e, SensorError::SpanOverOneTurn { .. }), "{e}");
+    assert!(
+        LidarConfig::evenly_spaced(-PI, PI, 100, 0.1, 5.0, 10.0, Isometry3::identity()).is_err()
+    );
+    assert!(LidarConfig::nigel().validate().is_ok());
+}
+
 /// A closed wiggly loop (a crude track wall) with `n` vertices.
 fn wiggly_loop(n: usize, radius: f64, wiggle: f64) -> Vec<Point2<f64>> {
     (0..n)
@@ -358,7 +375,17 @@ proptest! {
         let inner = wiggly_loop(300, 6.0, 0.8);
         let grid = SegmentGrid::from_polylines([(&outer[..], true), (&inner[..], true)], cell_size)
             .unwrap();
-        let config = [LidarConfig::f1tenth(), LidarConfig::nigel(), LidarConfig::racing_27()][preset];
+        // The third: 135 beams over 270° (enough to be swept, unlike the 27 of `racing_27`, which
+        // `scan_grid_into` casts ray by ray) with its first beam 1e6 rad round, the same angle as
+        // −3π/4 modulo 2π.
+        let turns = (1e6 / TAU).round();
+        let far = LidarConfig {
+            angle_min: -0.75 * PI + turns * TAU,
+            ..LidarConfig::evenly_spaced(-0.75 * PI, 0.75 * PI, 135, 0.06, 10.0, 40.0, Isometry3::identity())
+                .unwrap()
+        };
+        let config = [LidarConfig::f1tenth(), LidarConfig::nigel(), far][preset];
+        assert!(config.beam_count >= SWEEP_MIN_BEAMS);
         let lidar = Lidar2d::new(config).unwrap();
         let pose = BodyState::planar(x, y, yaw).pose;
         let mut by_ray = vec![0.0; lidar.beam_count()];

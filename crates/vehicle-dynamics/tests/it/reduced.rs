@@ -55,7 +55,8 @@ fn single_track_follows_f1tenth_gym_conventions() {
     for _ in 0..10 {
         car.step(&steer_and_torque(1.0, 0.0), 0.1).unwrap();
     }
-    assert!((car.raw_state()[2] - params.s_max).abs() < 0.04);
+    // Held there: RK4 alone would overshoot to about 0.432 rad.
+    assert!((car.raw_state()[2] - params.s_max).abs() < 1e-12);
 }
 
 /// At speed, the single-track model's steady-state yaw rate is close to the kinematic `v·tan δ / l`
