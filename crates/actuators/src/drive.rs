@@ -194,11 +194,34 @@ pub fn free_wheel_acceleration(drive_torque: f64, wheel_inertia: f64) -> f64 {
 ///    [`SpeedLimit::BackEmf`] the wheel's `τ − c·ω` is not capped: an ideal DC motor without a
 ///    current limit, so reversing the throttle at speed brakes with up to twice `max_torque`);
 /// 5. while the throttle is exactly 0, every wheel also gets `idle_brake_torque` of brake.
+///
+/// With the `serde` feature a saved actuator is checked as it is read back: its parameters as
+/// [`DriveActuator::new`] checks them, its torque finite and within ±`max_torque`.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "DriveActuatorState"))]
 pub struct DriveActuator {
     params: DriveParams,
     torque: f64,
+}
+
+/// What a saved [`DriveActuator`] holds, before its checks.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct DriveActuatorState {
+    params: DriveParams,
+    torque: f64,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<DriveActuatorState> for DriveActuator {
+    type Error = ParamError;
+
+    fn try_from(state: DriveActuatorState) -> Result<Self, ParamError> {
+        let mut actuator = Self::new(state.params)?;
+        actuator.torque = crate::error::within("torque", state.torque, actuator.params.max_torque)?;
+        Ok(actuator)
+    }
 }
 
 impl DriveActuator {

@@ -41,6 +41,27 @@ pub enum ParamError {
         /// `2l / w` for the given wheelbase and track width.
         limit: f64,
     },
+    /// A saved actuator state (read back with the `serde` feature) is not finite or lies beyond
+    /// its parameters' limit.
+    #[error("actuator state `{name}` must be finite and within ±{limit}, got {value}")]
+    StateOutOfRange {
+        /// The state's field name.
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+        /// The limit its parameters set.
+        limit: f64,
+    },
+}
+
+/// Checks a saved state value against its limit.
+#[cfg(feature = "serde")]
+pub(crate) fn within(name: &'static str, value: f64, limit: f64) -> Result<f64, ParamError> {
+    if value.is_finite() && value.abs() <= limit {
+        Ok(value)
+    } else {
+        Err(ParamError::StateOutOfRange { name, value, limit })
+    }
 }
 
 /// A command rejected by a strict (`try_*`) step.

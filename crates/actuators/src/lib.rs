@@ -60,3 +60,8 @@ pub use drive::{
 pub use error::{CommandError, ParamError};
 pub use powertrain::{Powertrain, PowertrainCommand};
 pub use steering::{AckermannAngles, SteeringActuator, SteeringOutput, SteeringParams, ackermann};
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

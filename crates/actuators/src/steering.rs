@@ -51,15 +51,44 @@ pub fn ackermann(delta: f64, wheelbase: f64, track_width: f64) -> AckermannAngle
 pub struct SteeringParams {
     /// Steering limit: the bicycle-model angle at command ±1, rad (> 0).
     pub max_angle: f64,
-    /// Largest steering rate |δ̇|, rad/s (> 0; `f64::INFINITY` for none).
+    /// Largest steering rate |δ̇|, rad/s (> 0; `f64::INFINITY` for none, saved as `null`).
+    #[cfg_attr(
+        feature = "serde",
+        serde(with = "unlimited", default = "unlimited::none")
+    )]
     pub max_rate: f64,
     /// Largest steering acceleration |δ̈| = τ_steer,max / I_steer, rad/s² (> 0; `f64::INFINITY` for
-    /// a massless steering linkage). See [`SteeringParams::with_servo`].
+    /// a massless steering linkage, saved as `null`). See [`SteeringParams::with_servo`].
+    #[cfg_attr(
+        feature = "serde",
+        serde(with = "unlimited", default = "unlimited::none")
+    )]
     pub max_acceleration: f64,
     /// Wheelbase l, m (> 0), for the Ackermann geometry.
     pub wheelbase: f64,
     /// Track width w, m (> 0), for the Ackermann geometry.
     pub track_width: f64,
+}
+
+/// A limit whose `f64::INFINITY` ("none") is saved as a missing value (`null` in JSON, which has
+/// no infinity); a `null` or a missing field reads back as no limit.
+#[cfg(feature = "serde")]
+mod unlimited {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub(super) fn none() -> f64 {
+        f64::INFINITY
+    }
+
+    pub(super) fn serialize<S: Serializer>(limit: &f64, serializer: S) -> Result<S::Ok, S::Error> {
+        (*limit != f64::INFINITY)
+            .then_some(*limit)
+            .serialize(serializer)
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::INFINITY))
+    }
 }
 
 impl SteeringParams {
@@ -137,12 +166,38 @@ pub struct SteeringOutput {
 /// at most at `max_acceleration`, runs at most at `max_rate`, and brakes in time to stop at δ*
 /// without overshoot (the time-optimal profile; with unlimited acceleration it is a pure slew at the
 /// rate limit, so a step of Δ rad is reached after Δ / max_rate seconds).
+///
+/// With the `serde` feature a saved actuator is checked as it is read back: its parameters as
+/// [`SteeringActuator::new`] checks them, its angle and rate finite and within their limits.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "SteeringActuatorState"))]
 pub struct SteeringActuator {
     params: SteeringParams,
     angle: f64,
     rate: f64,
+}
+
+/// What a saved [`SteeringActuator`] holds, before its checks.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct SteeringActuatorState {
+    params: SteeringParams,
+    angle: f64,
+    rate: f64,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<SteeringActuatorState> for SteeringActuator {
+    type Error = ParamError;
+
+    fn try_from(state: SteeringActuatorState) -> Result<Self, ParamError> {
+        let mut actuator = Self::new(state.params)?;
+        let limits = actuator.params;
+        actuator.angle = crate::error::within("angle", state.angle, limits.max_angle)?;
+        actuator.rate = crate::error::within("rate", state.rate, limits.max_rate)?;
+        Ok(actuator)
+    }
 }
 
 impl SteeringActuator {

@@ -221,6 +221,9 @@ impl CollisionWorld {
 
     /// All contacts between the cars (footprint `footprints[i]` at `poses[i]`) and the walls and
     /// each other, into `out` (cleared first). Cars beyond the shorter of the two slices are ignored.
+    /// The walls are polylines without an inside, so a car wholly within a solid region (placed
+    /// there, not driven: a driven car touches a wall first) has no wall contact; test such a
+    /// placement with the track's distance field or region.
     pub fn check(&mut self, footprints: &[Footprint], poses: &[Pose2], out: &mut Vec<Collision>) {
         out.clear();
         let n = footprints.len().min(poses.len());

@@ -118,3 +118,8 @@ pub use track::{
     PORTO_LICENSE, PORTO_PGM, PORTO_START, PORTO_YAML, Track, TrackError, TrackOptions,
 };
 pub use walls::{WallError, WallOptions, Walls};
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -22,6 +22,15 @@ pub enum RegionError {
     /// The map has no free cell at all.
     #[error("the map has no free cell")]
     NoFreeCell,
+    /// The region reaches the map's border: no walls close it in, so it is not a track (on maps
+    /// whose outside is free too, a seed point off the track or a wrong origin floods it).
+    #[error(
+        "the drivable region ({cells} cells) reaches the map's border: is a seed point off the          track, or the map's origin wrong?"
+    )]
+    OpenToTheBorder {
+        /// Cells in the region.
+        cells: usize,
+    },
 }
 
 /// A boolean mask over a grid: which cells a car may occupy.
@@ -164,6 +173,16 @@ impl DrivableRegion {
             .is_some_and(|(c, r)| self.mask[r * self.frame.width + c])
     }
 
+    /// The region, if no drivable cell lies on the grid's border; else
+    /// [`RegionError::OpenToTheBorder`].
+    pub fn enclosed(self) -> Result<Self, RegionError> {
+        if self.touches_border() {
+            Err(RegionError::OpenToTheBorder { cells: self.cells })
+        } else {
+            Ok(self)
+        }
+    }
+
     /// True if a drivable cell lies on the grid's border: the walls do not close the region in.
     pub fn touches_border(&self) -> bool {
         let (w, h) = (self.frame.width, self.frame.height);
@@ -217,6 +236,11 @@ mod tests {
         assert!(!r.contains(Point2::new(0.5, 0.5)));
         let outside = DrivableRegion::flood_fill(&g, &[Point2::new(0.5, 0.5)]).unwrap();
         assert!(outside.touches_border());
+        assert_eq!(r.clone().enclosed(), Ok(r.clone()));
+        assert_eq!(
+            outside.clone().enclosed(),
+            Err(RegionError::OpenToTheBorder { cells: 24 })
+        );
         assert_eq!(
             DrivableRegion::largest_free_component(&g)
                 .unwrap()

@@ -121,7 +121,8 @@ impl Track {
     }
 
     /// A track from a map alone: the drivable region is the largest free component (or the one
-    /// holding the start pose, if given), the centerline is derived (see [`derive_centerline`]).
+    /// holding the start pose, if given), which must not reach the map's border
+    /// ([`RegionError::OpenToTheBorder`]); the centerline is derived (see [`derive_centerline`]).
     pub fn from_map(
         name: &str,
         grid: OccupancyGrid,
@@ -130,7 +131,8 @@ impl Track {
         let region = match options.centerline.start {
             Some(p) => DrivableRegion::flood_fill(&grid, &[p.position()])?,
             None => DrivableRegion::largest_free_component(&grid)?,
-        };
+        }
+        .enclosed()?;
         let field = DistanceField::new(&region);
         let walls = Walls::trace(&field, &options.walls)?;
         let mut centerline = derive_centerline(&field, &options.centerline)?;
@@ -143,7 +145,7 @@ impl Track {
     }
 
     /// A track from a map and a published centerline: the drivable region is flood-filled from the
-    /// centerline points.
+    /// centerline points, and must not reach the map's border ([`RegionError::OpenToTheBorder`]).
     pub fn from_map_and_centerline(
         name: &str,
         grid: OccupancyGrid,
@@ -151,7 +153,7 @@ impl Track {
         options: &TrackOptions,
     ) -> Result<Self, TrackError> {
         let seeds: Vec<Point2<f64>> = centerline.iter().map(|c| c.position).collect();
-        let region = DrivableRegion::flood_fill(&grid, &seeds)?;
+        let region = DrivableRegion::flood_fill(&grid, &seeds)?.enclosed()?;
         let field = DistanceField::new(&region);
         let walls = Walls::trace(&field, &options.walls)?;
         let mut path = ClosedPath::new(seeds)?;

@@ -28,7 +28,7 @@ pub enum WallError {
     /// The simplification tolerance is not a positive finite number of metres.
     #[error("tolerance must be positive and finite, got {0} m")]
     BadTolerance(f64),
-    /// A loop has fewer than 3 distinct vertices or a non-finite coordinate.
+    /// A loop has fewer than 3 vertices or a non-finite coordinate.
     #[error("loop {index} is degenerate (fewer than 3 vertices or non-finite points)")]
     DegenerateLoop {
         /// Index of the loop.

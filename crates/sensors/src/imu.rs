@@ -5,7 +5,7 @@ use std::f64::consts::{PI, TAU};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::Rng;
 
-use crate::error::{SensorError, finite};
+use crate::error::{SensorError, finite, non_negative};
 use crate::sensor::{GaussianNoise, Sensor, UpdateClock, add_noise};
 use crate::state::BodyState;
 
@@ -139,9 +139,10 @@ impl Imu {
         self
     }
 
-    /// With a different gravity magnitude, m/s² (finite).
+    /// With a different gravity magnitude, m/s² (finite and not negative: gravity pulls along
+    /// −z).
     pub fn with_gravity(mut self, gravity: f64) -> Result<Self, SensorError> {
-        self.gravity = finite("gravity", gravity)?;
+        self.gravity = non_negative("gravity", gravity)?;
         Ok(self)
     }
 

@@ -95,3 +95,8 @@ pub use segment_grid::SegmentGrid;
 pub use sensor::{GaussianNoise, Sensor, UpdateClock};
 pub use state::BodyState;
 pub use world2d::{Boundary, World2d};
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -74,6 +74,19 @@ pub enum StepError {
         /// The offending time step, s.
         dt: f64,
     },
+    /// The step would take more than [`MAX_SUBSTEPS`](crate::MAX_SUBSTEPS) internal substeps
+    /// (a `dt` far longer than the integrator's substep).
+    #[error(
+        "a {dt} s step would take {substeps} substeps of at most {max_substep} s (at most 1e6)"
+    )]
+    TooManySubsteps {
+        /// The time step, s.
+        dt: f64,
+        /// The substeps it would take.
+        substeps: f64,
+        /// The model's longest substep, s.
+        max_substep: f64,
+    },
     /// An input value is NaN or infinite.
     #[error("input `{field}` of wheel {wheel} must be finite, got {value}")]
     NonFiniteInput {

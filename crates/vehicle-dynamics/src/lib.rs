@@ -78,7 +78,7 @@ pub use error::{FrictionCurveError, ParamsError, StepError};
 pub use friction::{CubicPiece, FrictionCurve, FrictionCurveSpec};
 pub use ground::{FlatGround, Ground, InclinedPlane};
 pub use input::{VehicleInput, WheelId, WheelInput};
-pub use model::VehicleModel;
+pub use model::{MAX_SUBSTEPS, VehicleModel};
 pub use params::{
     IntegratorParams, STANDARD_GRAVITY, SprungMass, SuspensionParams, VehicleParams, WheelParams,
 };

@@ -11,8 +11,8 @@ pub trait VehicleModel {
     /// Advances the model by `dt` seconds under `input`.
     ///
     /// # Errors
-    /// [`StepError`] if `dt` is not positive and finite or an input is not finite; the state is
-    /// then unchanged.
+    /// [`StepError`] if `dt` is not positive and finite, would take more than [`MAX_SUBSTEPS`]
+    /// internal substeps, or an input is not finite; the state is then unchanged.
     fn step(&mut self, input: &VehicleInput, dt: f64) -> Result<(), StepError>;
 
     /// The current state.
@@ -20,6 +20,24 @@ pub trait VehicleModel {
 
     /// Puts the vehicle at rest at `pose` on the ground, settled on its suspension.
     fn reset(&mut self, pose: Pose2);
+}
+
+/// The most internal substeps one [`VehicleModel::step`] takes; a longer step is refused with
+/// [`StepError::TooManySubsteps`] rather than left to run for minutes.
+pub const MAX_SUBSTEPS: f64 = 1e6;
+
+/// The substeps of a `dt` s step (already checked positive and finite) at most `max_substep` s
+/// long: `ceil(dt / max_substep)`, at least 1.
+pub(crate) fn substeps(dt: f64, max_substep: f64) -> Result<f64, StepError> {
+    let substeps = (dt / max_substep).ceil().max(1.0);
+    if substeps > MAX_SUBSTEPS {
+        return Err(StepError::TooManySubsteps {
+            dt,
+            substeps,
+            max_substep,
+        });
+    }
+    Ok(substeps)
 }
 
 /// Checks a step's arguments, the common first line of every [`VehicleModel::step`].

@@ -63,8 +63,8 @@ impl WheelParams {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct IntegratorParams {
-    /// Longest internal substep, s (> 0). A call to `step(dt)` takes `ceil(dt / max_substep)` equal
-    /// substeps.
+    /// Longest internal substep, s (>= 1e-6). A call to `step(dt)` takes `ceil(dt / max_substep)`
+    /// equal substeps, at most [`MAX_SUBSTEPS`](crate::MAX_SUBSTEPS).
     pub max_substep: f64,
     /// Speed `v_min` below which the slip denominator `max(|v_x|, v_min)` stops shrinking, m/s (> 0).
     pub min_slip_speed: f64,
@@ -93,7 +93,8 @@ pub struct VehicleParams {
     /// The chassis is one rigid body with `M = Σ ^iM` and `X_COM = Σ ^iM·^iX / Σ ^iM`.
     pub sprung_masses: [SprungMass; 4],
     /// Principal moments of inertia of the sprung body about its centre of mass, along the
-    /// vehicle axes (roll, pitch, yaw), kg·m² (each > 0).
+    /// vehicle axes (roll, pitch, yaw), kg·m² (each > 0). The wheels add their own yaw inertia as
+    /// point masses at their hardpoints.
     pub inertia: Vector3<f64>,
     /// The wheels in [`WheelId`](crate::WheelId) order.
     pub wheels: [WheelParams; 4],
@@ -168,7 +169,7 @@ impl VehicleParams {
     /// | spring 500 N/m, damper 100 N·s/m | guide |
     /// | longitudinal curve extremum (0.15, 0.72), asymptote (0.25, 0.464) | guide |
     /// | lateral curve extremum (0.01, 1.00), asymptote (0.10, 0.50) | guide |
-    /// | yaw inertia 0.04712 kg·m² | f1tenth_gym's identified `I` (whole car) |
+    /// | yaw inertia 0.04712 kg·m² | f1tenth_gym's identified `I` (whole car), given to the sprung body; the model adds the wheels' own `m·(x² + y²)` about the COM (0.0175), so the car turns with 0.0646 kg·m², 37 % above f1tenth_gym's. A known excess, kept because every measured result used it |
     /// | roll and pitch inertia 0.0121, 0.0379 kg·m² | yaw inertia scaled by a 0.50 × 0.27 × 0.10 m box's ratios (assumed) |
     /// | ride length 0.04 m, travel 0.02–`rest_length` m | assumed (not published) |
     /// | drags 0.05 1/s | Unity's default `angularDrag` (assumed for both) |
@@ -198,7 +199,7 @@ impl VehicleParams {
     ///
     /// | value | source |
     /// |---|---|
-    /// | total mass 2.68 kg, l_f 0.06226 m, l_r 0.07929 m, yaw inertia 0.01944 kg·m² | sys-id |
+    /// | total mass 2.68 kg, l_f 0.06226 m, l_r 0.07929 m, yaw inertia 0.01944 kg·m² | sys-id (whole car, given to the sprung body: with the wheels' 0.0022 the model's total is 0.0216, 11 % more, as for the F1TENTH) |
     /// | wheelbase 0.1415 m, track 0.153 m, wheel radius 0.0325 m | AutoDRIVE scripts |
     /// | μ 0.4 (curve peaks), cornering stiffness 22.48 N/rad per axle | sys-id |
     /// | lateral extremum slip 0.35: `F'(0) = 1.5·F_e/S_e` equals 22.48 N/rad over the static axle load 13.1 N | derived |
@@ -398,8 +399,9 @@ impl VehicleParams {
             (
                 "integrator.max_substep",
                 self.integrator.max_substep,
-                self.integrator.max_substep > 0.0,
-                "must be > 0 s",
+                // The constructor's settling runs 3 s in substeps of at most this.
+                self.integrator.max_substep >= 1e-6,
+                "must be >= 1e-6 s",
             ),
             (
                 "integrator.min_slip_speed",

@@ -4,7 +4,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::error::{ParamsError, check};
-use crate::model::validate_step;
+use crate::model::{substeps, validate_step};
 use crate::{Pose2, StepError, VehicleInput, VehicleModel, VehicleState};
 
 /// What the per-wheel torques do to a rigid car of mass `mass` on wheels of radius `radius`
@@ -547,7 +547,7 @@ impl VehicleModel for SingleTrack {
         let p = self.params;
         let torque = torque_acceleration(input, p.m, p.wheel_radius);
         let target = input.front_steer();
-        let substeps = (dt / RK4_STEP).ceil().max(1.0);
+        let substeps = substeps(dt, RK4_STEP)?;
         let h = dt / substeps;
         for _ in 0..substeps as usize {
             let steer_rate = (target - self.x[2]) / h;

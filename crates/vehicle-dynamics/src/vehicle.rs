@@ -3,7 +3,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 
-use crate::model::validate_step;
+use crate::model::{substeps, validate_step};
 use crate::{
     FlatGround, Ground, ParamsError, Pose2, Slip, StepError, TireForce, TireModel, VehicleInput,
     VehicleModel, VehicleParams, VehicleState,
@@ -211,8 +211,9 @@ impl<G: Ground> Vehicle<G> {
         settling.place(Pose2::default(), &design);
         let idle = VehicleInput::default();
         let dt = 0.01;
+        let substeps = (dt / params.integrator.max_substep).ceil().max(1.0);
         for _ in 0..(SETTLE_TIME / dt) as usize {
-            settling.advance(&idle, dt);
+            settling.advance(&idle, dt, substeps);
         }
         let state = settling.state();
         let t = state.pose.translation.vector;
@@ -355,10 +356,10 @@ impl<G: Ground> Vehicle<G> {
         self.body.velocity - self.body.angular_velocity.cross(&arm)
     }
 
-    fn advance(&mut self, input: &VehicleInput, dt: f64) {
+    /// Advances by `dt` in `substeps` equal substeps (from [`substeps`]).
+    fn advance(&mut self, input: &VehicleInput, dt: f64, substeps: f64) {
         let before = self.origin_velocity();
         let omega_before = self.body.angular_velocity;
-        let substeps = (dt / self.params.integrator.max_substep).ceil().max(1.0);
         let h = dt / substeps;
         // The steer angles are constant over the step: their unit headings once, not per substep.
         let headings: [(f64, f64); 4] = std::array::from_fn(|i| {
@@ -671,7 +672,8 @@ fn twist_jacobian(direction: &Vector3<f64>, arm: &Vector3<f64>) -> Vector6<f64> 
 impl<G: Ground> VehicleModel for Vehicle<G> {
     fn step(&mut self, input: &VehicleInput, dt: f64) -> Result<(), StepError> {
         validate_step(input, dt)?;
-        self.advance(input, dt);
+        let substeps = substeps(dt, self.params.integrator.max_substep)?;
+        self.advance(input, dt, substeps);
         Ok(())
     }
 

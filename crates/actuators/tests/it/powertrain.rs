@@ -98,3 +98,41 @@ proptest! {
         }
     }
 }
+
+/// A saved powertrain reads back as it was; a saved one edited out of its limits does not.
+#[cfg(feature = "serde")]
+#[test]
+fn saved_actuators_are_checked_as_they_are_read_back() {
+    let mut powertrain = Powertrain::f1tenth();
+    powertrain.hold(
+        PowertrainCommand {
+            throttle: 0.6,
+            steer: 0.5,
+            forward_speed: 1.0,
+        },
+        0.01,
+        5,
+    );
+    let saved = serde_json::to_value(&powertrain).unwrap();
+    let back: Powertrain = serde_json::from_value(saved.clone()).unwrap();
+    assert_eq!(back, powertrain);
+    let edited = |path: &[&str], value: f64| {
+        let mut v = saved.clone();
+        let mut at = &mut v;
+        for key in path {
+            at = &mut at[*key];
+        }
+        *at = serde_json::json!(value);
+        serde_json::from_value::<Powertrain>(v)
+            .unwrap_err()
+            .to_string()
+    };
+    let e = edited(&["drive", "params", "top_speed"], 0.0);
+    assert!(e.contains("top_speed"), "{e}");
+    let e = edited(&["drive", "torque"], 1e6);
+    assert!(e.contains("torque") && e.contains("85.6"), "{e}");
+    let e = edited(&["steering", "angle"], 2.0);
+    assert!(e.contains("angle"), "{e}");
+    let e = edited(&["steering", "params", "max_angle"], 1.56);
+    assert!(e.contains("Ackermann"), "{e}");
+}

@@ -11,6 +11,18 @@ fn rng() -> ChaCha8Rng {
 }
 
 #[test]
+fn gravity_must_be_a_finite_non_negative_magnitude() {
+    assert!(Imu::nigel().with_gravity(-9.81).is_err());
+    assert!(Imu::nigel().with_gravity(f64::NAN).is_err());
+    let moon = Imu::nigel().with_gravity(1.62).unwrap();
+    let reading = moon.exact(&BodyState::at_rest(Isometry3::identity()));
+    assert!(
+        (reading.linear_acceleration.z - 1.62).abs() < 1e-12,
+        "{reading:?}"
+    );
+}
+
+#[test]
 fn imu_at_rest_reads_plus_g_up_and_zero_rates() {
     for imu in [Imu::f1tenth(), Imu::nigel()] {
         let mut imu = imu;

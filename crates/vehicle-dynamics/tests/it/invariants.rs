@@ -1,6 +1,8 @@
 //! Invariants over random command sequences (proptest).
 
-use av_vehicle_dynamics::{Vehicle, VehicleInput, VehicleModel, VehicleParams};
+use av_vehicle_dynamics::{
+    SingleTrack, SingleTrackParams, StepError, Vehicle, VehicleInput, VehicleModel, VehicleParams,
+};
 use proptest::prelude::*;
 
 use crate::common::input;
@@ -119,7 +121,23 @@ fn bad_steps_are_typed_errors() {
     assert!(err.to_string().contains("drive_torque"), "{err}");
     assert!(car.step(&VehicleInput::default(), 0.0).is_err());
     assert!(car.step(&VehicleInput::default(), f64::INFINITY).is_err());
+    // 1e4 s in 5 ms substeps is 2e6 of them: refused, not run for minutes.
+    let err = car.step(&VehicleInput::default(), 1e4).unwrap_err();
+    assert!(
+        matches!(err, StepError::TooManySubsteps { substeps, .. } if substeps == 2e6),
+        "{err}"
+    );
     assert_eq!(car.state(), before);
+    let mut single = SingleTrack::new(SingleTrackParams::default()).unwrap();
+    assert!(matches!(
+        single.step(&VehicleInput::default(), 1e5),
+        Err(StepError::TooManySubsteps { .. })
+    ));
+    // Nor can the constructor's settling be made to run for ever.
+    let mut tiny = params;
+    tiny.integrator.max_substep = 1e-9;
+    let err = Vehicle::new(tiny).unwrap_err();
+    assert!(err.to_string().contains("max_substep"), "{err}");
 }
 
 /// Large outer steps stay stable: the implicit corners do not need the caller to step fast.
