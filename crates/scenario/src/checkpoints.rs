@@ -109,12 +109,44 @@ impl Gate {
     }
 }
 
-/// Gates around a track.
+/// Gates around a track. With the `serde` feature a saved set is checked as it is read back: at
+/// least one gate, and a positive, finite lap length.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "CheckpointsData"))]
 pub struct Checkpoints {
     gates: Vec<Gate>,
     lap_length: f64,
+}
+
+/// What a saved [`Checkpoints`] holds, before its checks.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct CheckpointsData {
+    gates: Vec<Gate>,
+    lap_length: f64,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<CheckpointsData> for Checkpoints {
+    type Error = CheckpointError;
+
+    fn try_from(d: CheckpointsData) -> Result<Self, CheckpointError> {
+        if d.gates.is_empty() {
+            return Err(CheckpointError::NoGates);
+        }
+        if !(d.lap_length.is_finite() && d.lap_length > 0.0) {
+            return Err(CheckpointError::BadParameter {
+                name: "lap_length",
+                must_be: "positive and finite",
+                value: d.lap_length,
+            });
+        }
+        Ok(Self {
+            gates: d.gates,
+            lap_length: d.lap_length,
+        })
+    }
 }
 
 impl Checkpoints {

@@ -428,14 +428,38 @@ pub enum CellState {
 /// Frames: cell `(col, row)` covers local `[col, col+1) × [row, row+1)` times `resolution`; the
 /// local frame is placed in the world by `origin` (the pose of the lower-left pixel's corner).
 /// In the image, row 0 is the top, so image row `r` is grid row `height - 1 - r`.
+///
+/// With the `serde` feature a saved grid is checked as it is read back, as
+/// [`OccupancyGrid::from_values`] checks its arguments.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "OccupancyGridData"))]
 pub struct OccupancyGrid {
     width: usize,
     height: usize,
     resolution: f64,
     origin: [f64; 3],
     data: Vec<i8>,
+}
+
+/// What a saved [`OccupancyGrid`] holds, before its checks.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct OccupancyGridData {
+    width: usize,
+    height: usize,
+    resolution: f64,
+    origin: [f64; 3],
+    data: Vec<i8>,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<OccupancyGridData> for OccupancyGrid {
+    type Error = MapError;
+
+    fn try_from(d: OccupancyGridData) -> Result<Self, MapError> {
+        Self::from_values(d.width, d.height, d.resolution, d.origin, d.data)
+    }
 }
 
 impl OccupancyGrid {

@@ -4,6 +4,8 @@ use std::f64::consts::TAU;
 
 use rand::Rng;
 
+#[cfg(feature = "serde")]
+use crate::error::finite;
 use crate::error::{SensorError, positive};
 use crate::sensor::{GaussianNoise, Sensor, UpdateClock};
 
@@ -47,6 +49,7 @@ pub struct EncoderReading {
 /// it does not accumulate, and the speed estimate sees it through Δticks.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "EncoderState"))]
 pub struct IncrementalEncoder {
     ticks_per_revolution: f64,
     clock: UpdateClock,
@@ -56,6 +59,58 @@ pub struct IncrementalEncoder {
     last_ticks: Option<i64>,
     #[cfg_attr(feature = "serde", serde(default))]
     tick_noise: Option<GaussianNoise>,
+}
+
+/// What a saved [`IncrementalEncoder`] holds, before its checks: positive ticks per revolution, a
+/// window of at least one finite rate, and positions inside it.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct EncoderState {
+    ticks_per_revolution: f64,
+    clock: UpdateClock,
+    rates: Vec<f64>,
+    next_rate: usize,
+    rate_count: usize,
+    last_ticks: Option<i64>,
+    #[serde(default)]
+    tick_noise: Option<GaussianNoise>,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<EncoderState> for IncrementalEncoder {
+    type Error = SensorError;
+
+    fn try_from(state: EncoderState) -> Result<Self, SensorError> {
+        positive("ticks_per_revolution", state.ticks_per_revolution)?;
+        let window = state.rates.len();
+        if window == 0 {
+            return Err(SensorError::Zero { name: "window" });
+        }
+        for &rate in &state.rates {
+            finite("rates", rate)?;
+        }
+        for (name, at, most) in [
+            ("next_rate", state.next_rate, window - 1),
+            ("rate_count", state.rate_count, window),
+        ] {
+            if at > most {
+                return Err(SensorError::StateOutOfRange {
+                    name,
+                    value: at as f64,
+                    max: most as f64,
+                });
+            }
+        }
+        Ok(IncrementalEncoder {
+            ticks_per_revolution: state.ticks_per_revolution,
+            clock: state.clock,
+            rates: state.rates,
+            next_rate: state.next_rate,
+            rate_count: state.rate_count,
+            last_ticks: state.last_ticks,
+            tick_noise: state.tick_noise,
+        })
+    }
 }
 
 impl IncrementalEncoder {

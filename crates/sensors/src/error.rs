@@ -46,6 +46,17 @@ pub enum SensorError {
         /// The span from the first beam to the last, rad.
         span: f64,
     },
+    /// A saved sensor state (read back with the `serde` feature) holds a value beyond what its
+    /// configuration allows.
+    #[error("saved sensor state `{name}` is {value}, at most {max} allowed")]
+    StateOutOfRange {
+        /// The state's field name.
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+        /// The largest allowed.
+        max: f64,
+    },
     /// A count that must be at least one is zero.
     #[error("sensor parameter `{name}` must be at least 1")]
     Zero {

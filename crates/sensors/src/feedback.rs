@@ -12,11 +12,36 @@ use crate::sensor::{GaussianNoise, Sensor, UpdateClock, add_noise};
 /// or the steer angle (rad) the steering actuator has reached.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "FeedbackSensorState"))]
 pub struct FeedbackSensor {
     min: f64,
     max: f64,
     noise: Option<GaussianNoise>,
     clock: UpdateClock,
+}
+
+/// What a saved [`FeedbackSensor`] holds, before its range is checked as [`FeedbackSensor::new`]
+/// checks it.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct FeedbackSensorState {
+    min: f64,
+    max: f64,
+    noise: Option<GaussianNoise>,
+    clock: UpdateClock,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<FeedbackSensorState> for FeedbackSensor {
+    type Error = SensorError;
+
+    fn try_from(state: FeedbackSensorState) -> Result<Self, SensorError> {
+        Ok(FeedbackSensor {
+            noise: state.noise,
+            clock: state.clock,
+            ..Self::new(state.min, state.max)?
+        })
+    }
 }
 
 impl FeedbackSensor {

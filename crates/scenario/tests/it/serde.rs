@@ -31,3 +31,32 @@ fn plain_data_round_trips() {
         assert!((a.s - b.s).abs() < 1e-12 && (a.left - b.left).norm() < 1e-12);
     }
 }
+
+#[test]
+fn saved_grids_and_gates_are_checked_as_they_are_read_back() {
+    let grid =
+        av_scenario::OccupancyGrid::from_values(2, 2, 0.1, [0.0; 3], vec![0, 100, -1, 0]).unwrap();
+    let saved = serde_json::to_value(&grid).unwrap();
+    let back: av_scenario::OccupancyGrid = serde_json::from_value(saved.clone()).unwrap();
+    assert_eq!(back, grid);
+    let read = |edit: fn(&mut serde_json::Value)| {
+        let mut v = saved.clone();
+        edit(&mut v);
+        serde_json::from_value::<av_scenario::OccupancyGrid>(v)
+            .unwrap_err()
+            .to_string()
+    };
+    assert!(read(|v| v["width"] = 3.into()).contains("data"));
+    assert!(read(|v| v["resolution"] = (-0.1).into()).contains("resolution"));
+    assert!(read(|v| v["data"][0] = 101.into()).contains("101"));
+
+    let track = Track::porto().unwrap();
+    let mut gates = serde_json::to_value(track.checkpoints()).unwrap();
+    gates["gates"] = serde_json::json!([]);
+    let e = serde_json::from_value::<av_scenario::Checkpoints>(gates.clone()).unwrap_err();
+    assert!(e.to_string().contains("checkpoint"), "{e}");
+    let mut gates = serde_json::to_value(track.checkpoints()).unwrap();
+    gates["lap_length"] = serde_json::json!(0.0);
+    let e = serde_json::from_value::<av_scenario::Checkpoints>(gates).unwrap_err();
+    assert!(e.to_string().contains("lap_length"), "{e}");
+}

@@ -138,3 +138,34 @@ fn zero_tick_noise_reads_like_no_noise() {
         );
     }
 }
+
+/// A saved encoder or feedback sensor reads back as it was; one edited out of range does not.
+#[cfg(feature = "serde")]
+#[test]
+fn saved_sensors_are_checked_as_they_are_read_back() {
+    use av_sensors::FeedbackSensor;
+    let encoder = IncrementalEncoder::autodrive();
+    let saved = serde_json::to_value(&encoder).unwrap();
+    let back: IncrementalEncoder = serde_json::from_value(saved.clone()).unwrap();
+    assert_eq!(back, encoder);
+    let read = |key: &str, value: serde_json::Value| {
+        let mut v = saved.clone();
+        v[key] = value;
+        serde_json::from_value::<IncrementalEncoder>(v)
+            .unwrap_err()
+            .to_string()
+    };
+    assert!(read("rates", serde_json::json!([])).contains("window"));
+    assert!(read("next_rate", serde_json::json!(5)).contains("next_rate"));
+    assert!(read("ticks_per_revolution", serde_json::json!(0.0)).contains("ticks_per_revolution"));
+
+    let feedback = FeedbackSensor::throttle();
+    let mut saved = serde_json::to_value(&feedback).unwrap();
+    assert_eq!(
+        serde_json::from_value::<FeedbackSensor>(saved.clone()).unwrap(),
+        feedback
+    );
+    saved["min"] = serde_json::json!(2.0);
+    let e = serde_json::from_value::<FeedbackSensor>(saved).unwrap_err();
+    assert!(e.to_string().contains("feedback range"), "{e}");
+}
