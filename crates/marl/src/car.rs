@@ -158,7 +158,8 @@ impl Car {
                 forward_speed: self.vehicle.forward_speed(),
             };
             let input = self.powertrain.step(self.command, dt);
-            // Inputs from the actuators are finite and dt is positive: the step cannot fail.
+            // Inputs from the actuators are finite, dt positive and at most 1 s (both environments
+            // check it): the step cannot fail.
             let _ = self.vehicle.step(&input, dt);
             self.count_ticks(dt, rng);
         }

@@ -55,15 +55,13 @@ pub enum RunnerError {
         /// Index of the first environment that differs.
         index: usize,
     },
-    /// Agents that share a policy must share the observation and action spaces.
-    #[error("agents `{first}` and `{second}` share policy {policy} but not their spaces")]
-    MismatchedPolicy {
-        /// The policy.
-        policy: usize,
-        /// One agent.
-        first: String,
-        /// Another agent with different spaces.
-        second: String,
+    /// The spec does not give one policy index per agent.
+    #[error("the spec gives {policies} policy indices for {agents} agents")]
+    PolicyCount {
+        /// Agents in the spec.
+        agents: usize,
+        /// Entries of its `policies`.
+        policies: usize,
     },
     /// The thread pool could not be built.
     #[error("cannot build a thread pool of {threads} threads: {reason}")]

@@ -318,8 +318,10 @@ struct CarSlot {
 ///   collision with a peer or the road edge or on a lane violation (‖g‖ the distance to the goal
 ///   then), which ends that car's episode; otherwise 0, plus the optional dense shaping, which
 ///   adds to whatever else the step gives. Events in one step do not add up: a collision (with a
-///   car, then with the edge) outranks a lane violation, which outranks reaching the goal, so a car
-///   that arrives while touching another has collided. The time limit truncates (reward 0).
+///   car, then with the edge) outranks reaching the goal, which outranks a lane violation, so a car
+///   that arrives while touching another has collided, and one that arrives with its footprint
+///   over the lane divider between the two outgoing lanes (both are its goal region) has arrived.
+///   The time limit truncates (reward 0).
 /// * Lane violation: the footprint touches a boundary line its route may not cross (road edges,
 ///   centre lines, the lane dividers of its entry and exit arms), or its reference point enters an
 ///   arm that is neither its entry nor its exit (leaving by a wrong arm).
@@ -370,6 +372,14 @@ impl IntersectionEnv {
                     requirement: "must be positive",
                 });
             }
+        }
+        // The vehicle refuses steps of more than 1e6 of its substeps.
+        if config.physics_dt > 1.0 {
+            return Err(IntersectionEnvError::Timing {
+                name: "physics_dt",
+                value: config.physics_dt,
+                requirement: "must be at most 1 s",
+            });
         }
         let ratio = config.decision_period / config.physics_dt;
         let physics_steps = ratio.round() as usize;

@@ -136,7 +136,7 @@ pub struct RacingConfig {
     pub lidar_rate_hz: f64,
     /// LIDAR beams, evenly over the field of view, both ends included (27).
     pub lidar_beams: usize,
-    /// LIDAR field of view, degrees, centred ahead (270).
+    /// LIDAR field of view, degrees, centred ahead (270; below 360 with more than one beam).
     pub lidar_fov_deg: f64,
     /// LIDAR range, m; a miss reads this (10).
     pub lidar_range: f64,
@@ -286,10 +286,21 @@ impl RacingConfig {
         if self.lidar_beams == 0 {
             return bad("lidar_beams", "at least one beam is needed".into());
         }
-        if self.lidar_fov_deg > 360.0 {
+        if self.lidar_fov_deg >= 360.0 && self.lidar_beams > 1 {
             return bad(
                 "lidar_fov_deg",
-                format!("at most 360, got {}", self.lidar_fov_deg),
+                format!(
+                    "below 360 (the last beam would repeat the first), got {}",
+                    self.lidar_fov_deg
+                ),
+            );
+        }
+        // The vehicle refuses steps of more than 1e6 of its substeps; a physics step this long is
+        // no simulation anyway.
+        if self.physics_dt > 1.0 {
+            return bad(
+                "physics_dt",
+                format!("at most 1 s, got {}", self.physics_dt),
             );
         }
         for (field, value) in [
@@ -1563,5 +1574,26 @@ mod tests {
             c.validate(),
             Err(RacingError::Config { field: "cars", .. })
         ));
+        for (edit, field) in [
+            (
+                (|c: &mut RacingConfig| c.lidar_fov_deg = 360.0) as fn(&mut RacingConfig),
+                "lidar_fov_deg",
+            ),
+            (
+                |c| {
+                    c.physics_dt = 2.0;
+                    c.decision_period = 4.0;
+                },
+                "physics_dt",
+            ),
+        ] {
+            let mut c = RacingConfig::default();
+            edit(&mut c);
+            assert!(
+                matches!(c.validate(), Err(RacingError::Config { field: f, .. }) if f == field),
+                "{field}: {:?}",
+                c.validate()
+            );
+        }
     }
 }

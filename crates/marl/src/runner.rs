@@ -86,13 +86,20 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     /// A runner over `envs` on `threads` worker threads (0: one per core).
     ///
     /// # Errors
-    /// [`RunnerError`] if `envs` is empty, if the copies differ in their [`EnvSpec`], if agents
-    /// that share a policy differ, or if the pool cannot be built.
+    /// [`RunnerError`] if `envs` is empty, if the copies differ in their [`EnvSpec`], if the spec
+    /// does not give one policy per agent, or if the pool cannot be built. (Agents that share a policy share its spaces by construction: an
+    /// [`EnvSpec`] has one observation and one action space for all its agents.)
     pub fn new(envs: Vec<E>, threads: usize) -> Result<Self, RunnerError> {
         let first = envs.first().ok_or(RunnerError::NoEnvironments)?;
         let spec = first.spec().clone();
         if let Some(index) = envs.iter().position(|e| e.spec() != &spec) {
             return Err(RunnerError::MismatchedEnvironments { index });
+        }
+        if spec.policies.len() != spec.n_agents() {
+            return Err(RunnerError::PolicyCount {
+                agents: spec.n_agents(),
+                policies: spec.policies.len(),
+            });
         }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -169,7 +176,8 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         &mut self.batches[p]
     }
 
-    /// Resets every copy; copy `k` gets the seed `splitmix(seed + k)`.
+    /// Resets every copy; copy `k` gets the seed [`copy_seed`]`(seed, k)`. The batches then hold
+    /// the new observations, no episode ends, zero rewards and empty infos.
     pub fn reset(&mut self, seed: u64) {
         let d = self.spec.obs_dim() * self.spec.n_agents();
         let envs = &mut self.envs;
@@ -180,11 +188,13 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
                 .enumerate()
                 .for_each(|(k, (env, obs))| env.reset(copy_seed(seed, k), obs));
         });
-        for batch in &mut self.batches {
-            batch.outputs.terminated.fill(false);
-            batch.outputs.truncated.fill(false);
-            batch.outputs.rewards.fill(0.0);
-        }
+        // A reset ends no episode and pays nothing: clear what the last step left, which
+        // `scatter` would otherwise hand over again.
+        let outputs = &mut self.scratch.outputs;
+        outputs.terminated.fill(false);
+        outputs.truncated.fill(false);
+        outputs.rewards.fill(0.0);
+        outputs.infos.fill_with(Info::default);
         self.scatter();
     }
 
@@ -349,7 +359,8 @@ impl EnvActions<'_> {
     }
 }
 
-/// The seed of copy `k`: splitmix64 of `seed + k`, so neighbouring copies are decorrelated.
+/// The seed of copy `k`: splitmix64's finaliser of `seed + k·0x9E3779B97F4A7C15` (its golden-ratio
+/// increment), so neighbouring copies are decorrelated.
 pub fn copy_seed(seed: u64, k: usize) -> u64 {
     let mut z = seed.wrapping_add((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);

@@ -10,6 +10,12 @@
 //! with gradients flowing into the encoder from both models. The intrinsic reward of a
 //! transition is the forward error `r = ½‖f(φ(s), a) − φ(s')‖²`, scaled by the signal's strength in
 //! the trainer: it falls as a transition is seen again and again.
+//!
+//! Differences from ML-Agents' PyTorch `CuriosityRewardProvider`, which caps the reward at
+//! `1 / strength`, pays none before the module's first update, and sets `ignore_done` (its value
+//! head bootstraps through terminal states): here the reward is not capped, is paid from the
+//! first update's rollout on, and the trainer's GAE stops every head at a terminal state
+//! ([`crate::Trainer`]). The racing results were measured this way.
 
 use crate::config::CuriositySettings;
 use crate::heads::{ActionBranches, cross_entropy};

@@ -30,9 +30,11 @@ pub const DEMO_FORMAT: &str = "av-ppo-demonstrations";
 /// The version this crate writes and reads.
 pub const DEMO_VERSION: u32 = 1;
 
-/// A validated set of demonstrations.
+/// A validated set of demonstrations. With the `serde` feature, reading one back (on its own or
+/// inside a checkpoint) validates it as [`Demonstrations::new`] does.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "DemoParts"))]
 pub struct Demonstrations {
     obs_dim: usize,
     branches: ActionBranches,
@@ -40,6 +42,34 @@ pub struct Demonstrations {
     actions: Vec<usize>,
     rewards: Vec<f32>,
     dones: Vec<bool>,
+}
+
+/// What saved [`Demonstrations`] hold, before [`Demonstrations::new`] checks them.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct DemoParts {
+    obs_dim: usize,
+    branches: ActionBranches,
+    observations: Vec<f32>,
+    actions: Vec<usize>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<DemoParts> for Demonstrations {
+    type Error = DemoError;
+
+    fn try_from(p: DemoParts) -> Result<Self, DemoError> {
+        Self::new(
+            p.obs_dim,
+            p.branches,
+            p.observations,
+            p.actions,
+            p.rewards,
+            p.dones,
+        )
+    }
 }
 
 /// What is wrong with a demonstrations file or buffer.
@@ -150,8 +180,10 @@ impl Demonstrations {
                 })
             }
         };
-        shape("observations", steps * obs_dim, observations.len())?;
-        shape("actions", steps * branches.len(), actions.len())?;
+        // A width so large that the product overflows cannot match any buffer.
+        let cells = |width: usize| steps.saturating_mul(width);
+        shape("observations", cells(obs_dim), observations.len())?;
+        shape("actions", cells(branches.len()), actions.len())?;
         shape("dones", steps, dones.len())?;
         let nb = branches.len();
         for step in 0..steps {
@@ -498,6 +530,49 @@ mod tests {
         )
         .unwrap();
         assert_eq!(d, kept);
+    }
+
+    #[test]
+    fn an_observation_width_that_overflows_is_a_wrong_shape() {
+        let e = Demonstrations::new(
+            usize::MAX / 2 + 1,
+            ActionBranches::new(vec![2]).unwrap(),
+            vec![],
+            vec![0, 1],
+            vec![0.0; 2],
+            vec![false; 2],
+        );
+        assert!(
+            matches!(
+                e,
+                Err(DemoError::WrongShape {
+                    field: "observations",
+                    expected: usize::MAX,
+                    found: 0
+                })
+            ),
+            "{e:?}"
+        );
+    }
+
+    #[cfg(feature = "serde")]
+    #[test]
+    fn demonstrations_read_back_directly_are_validated() {
+        let saved = serde_json::to_value(sample()).unwrap();
+        assert_eq!(
+            serde_json::from_value::<Demonstrations>(saved.clone()).unwrap(),
+            sample()
+        );
+        let mut empty = saved.clone();
+        for field in ["observations", "actions", "rewards", "dones"] {
+            empty[field] = serde_json::json!([]);
+        }
+        let e = serde_json::from_value::<Demonstrations>(empty).unwrap_err();
+        assert!(e.to_string().contains("empty"), "{e}");
+        let mut wide = saved;
+        wide["actions"][0] = serde_json::json!(7);
+        let e = serde_json::from_value::<Demonstrations>(wide).unwrap_err();
+        assert!(e.to_string().contains('7'), "{e}");
     }
 
     #[test]

@@ -9,6 +9,13 @@
 //! ML-Agents applies, weight 10), and the agent's reward is `r = −ln(1 − D(x_π))`, scaled by the
 //! signal's strength in the trainer.
 //!
+//! Differences from ML-Agents' PyTorch `GAILRewardProvider`: its reward is
+//! `−ln(1 − D·(1 − 1e-7))`, so at most about 16, while here it is unbounded; its gradient penalty
+//! interpolates element by element (an α per input) the output of the discriminator's state
+//! encoder (with the actions and done flags when actions are used), while here one α per row
+//! interpolates the raw inputs; and it sets `ignore_done` (the GAIL value head bootstraps through
+//! terminal states), while the trainer's GAE here stops every head at a terminal state.
+//!
 //! The penalty's parameter gradient needs a Hessian-vector product. It is computed exactly up to
 //! `O(δ²)` by Pearlmutter's identity `∇_θ (v·∇ₓD) = ∇_θ [D(x̂ + δu) − D(x̂ − δu)]·‖v‖/(2δ)` with
 //! `u = v/‖v‖` held fixed, i.e. two extra ordinary backward passes; the tests check it against

@@ -239,8 +239,10 @@ pub fn clipped_surrogate(
     stats
 }
 
-/// Mean cross-entropy of the policy on expert actions, `L = −mean_i Σ_b log p_b(a_i,b | s_i)` (the
-/// behavioural-cloning loss ML-Agents uses for discrete actions). Writes ∂L/∂logits into `grad`.
+/// Mean cross-entropy of the policy on expert actions, `L = −mean_i Σ_b log p_b(a_i,b | s_i)`,
+/// summed over the branches (as ML-Agents' curiosity inverse loss is; its behavioural-cloning
+/// loss averages over the branches instead, so `bc_loss` here is the branch count times
+/// ML-Agents', and so is its gradient before Adam's normalisation). Writes ∂L/∂logits into `grad`.
 pub fn cross_entropy(
     branches: &ActionBranches,
     logits: &[f32],

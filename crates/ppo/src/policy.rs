@@ -155,6 +155,12 @@ pub enum ShapeError {
         /// Index in the flat buffer.
         index: usize,
     },
+    /// A reward is NaN or infinite.
+    #[error("the reward of agent {agent} is not finite")]
+    NonFiniteReward {
+        /// The agent's row.
+        agent: usize,
+    },
     /// The normaliser's statistics disagree in length or are not finite (a damaged policy
     /// file): which of them.
     #[error("the observation normaliser's {0} is malformed")]

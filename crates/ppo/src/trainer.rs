@@ -140,16 +140,6 @@ pub enum PpoError {
         /// The observation's width.
         obs_dim: usize,
     },
-    /// An action given to the trainer is out of range.
-    #[error("agent {agent}: action {action} out of range for branch {branch}")]
-    InvalidAction {
-        /// The agent.
-        agent: usize,
-        /// The branch.
-        branch: usize,
-        /// The action.
-        action: usize,
-    },
 }
 
 #[derive(Debug, Clone, Default)]
@@ -467,7 +457,7 @@ impl Trainer {
                 return Err(ShapeError::NonFinite { index: i * d + j }.into());
             }
             if !step.rewards[i].is_finite() {
-                return Err(ShapeError::NonFinite { index: i }.into());
+                return Err(ShapeError::NonFiniteReward { agent: i }.into());
             }
         }
         let horizon = self.config.time_horizon;
@@ -1282,6 +1272,34 @@ mod tests {
         }
         assert!((st.policy_loss - (wa * s1.policy_loss + wb * s2.policy_loss)).abs() < 1e-5);
         assert!((vl - (wa * v1 + wb * v2)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn gae_bootstraps_at_the_time_horizon_cut_and_does_not_chain_across_it() {
+        // One agent, three steps of one running episode, cut by the time horizon after step 0.
+        let mut ro = rollout(3, &[false; 3], &[false; 3]);
+        ro.cut[0] = true;
+        let rewards = [1.0, 2.0, 3.0];
+        let values = [0.5, 0.25, 0.75];
+        let next_values = [10.0, 20.0, 30.0];
+        let mut out = [0.0; 3];
+        gae(
+            &rewards,
+            &values,
+            &next_values,
+            0,
+            1,
+            &ro,
+            1,
+            0.9,
+            0.8,
+            &mut out,
+        );
+        let (delta1, delta2) = (2.0 + 0.9 * 20.0 - 0.25, 3.0 + 0.9 * 30.0 - 0.75);
+        assert!((out[2] - delta2).abs() < 1e-4);
+        assert!((out[1] - (delta1 + 0.9 * 0.8 * delta2)).abs() < 1e-4);
+        // Step 0 bootstraps from V(s'_0) alone: nothing of step 1's advantage carries back.
+        assert!((out[0] - (1.0 + 0.9 * 10.0 - 0.5)).abs() < 1e-5, "{out:?}");
     }
 
     #[test]

@@ -1,6 +1,8 @@
 //! The environment contract and the vectorised runner, on the reference environment.
 
-use av_marl::{ActionError, MatchingEnv, ParallelEnv, RunnerError, VecRunner};
+use av_marl::{
+    ActionError, Actions, EnvSpec, MatchingEnv, ParallelEnv, RunnerError, StepOutput, VecRunner,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -78,6 +80,61 @@ fn policies_batch_their_own_agents() {
         &[(0, 0), (0, 2), (1, 0), (1, 2), (2, 0), (2, 2)]
     );
     assert_eq!(runner.policy(1).outputs.observations.len(), 6 * 2);
+}
+
+#[test]
+fn a_reset_after_a_step_that_ended_episodes_reports_no_end() {
+    let envs = (0..2).map(|_| MatchingEnv::new(2, 3, 3)).collect();
+    let mut runner = VecRunner::new(envs, 1).unwrap();
+    runner.reset(0);
+    // Wrong answers: every agent's episode ends (terminated) and reports its stats.
+    let d = runner.policy(0).obs_dim();
+    let obs = runner.policy(0).outputs.observations.clone();
+    for (row, a) in obs
+        .chunks(d)
+        .zip(runner.policy_mut(0).discrete_actions.iter_mut())
+    {
+        *a = (row.iter().position(|&x| x == 1.0).unwrap() + 1) % d;
+    }
+    runner.step().unwrap();
+    let b = &runner.policy(0).outputs;
+    assert!(b.terminated.iter().all(|&t| t));
+    assert!(b.infos.iter().all(|i| i.episode.is_some()));
+    runner.reset(1);
+    let b = &runner.policy(0).outputs;
+    assert!(b.terminated.iter().all(|&t| !t), "{:?}", b.terminated);
+    assert!(b.truncated.iter().all(|&t| !t));
+    assert!(b.rewards.iter().all(|&r| r == 0.0));
+    assert!(b.infos.iter().all(|i| i.episode.is_none()));
+}
+
+/// The reference environment behind a spec that names one policy too few.
+struct ShortSpec(MatchingEnv, EnvSpec);
+
+impl ParallelEnv for ShortSpec {
+    fn spec(&self) -> &EnvSpec {
+        &self.1
+    }
+    fn reset(&mut self, seed: u64, observations: &mut [f32]) {
+        self.0.reset(seed, observations);
+    }
+    fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {
+        self.0.step(actions, out)
+    }
+}
+
+#[test]
+fn a_spec_without_one_policy_per_agent_is_refused() {
+    let env = MatchingEnv::new(2, 3, 3);
+    let mut spec = env.spec().clone();
+    spec.policies.pop();
+    assert_eq!(
+        VecRunner::new(vec![ShortSpec(env, spec)], 1).err(),
+        Some(RunnerError::PolicyCount {
+            agents: 2,
+            policies: 1
+        })
+    );
 }
 
 #[test]

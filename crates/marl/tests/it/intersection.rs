@@ -102,6 +102,22 @@ fn observation_matches_a_hand_built_scene() {
     }
 }
 
+/// Headings either side of east: the IMU reports yaw in [0, 2π), so the peer at −0.1 rad reads
+/// 2π − 0.1, and only the wrap makes its relative yaw −0.2 rather than 2π − 0.2 (the original's
+/// observation defect, PARAMETERS.md).
+#[test]
+fn relative_yaw_is_wrapped_across_the_imus_zero() {
+    let mut env = multi_agent();
+    env.place_car(0, Pose2::new(0.2, -1.0, 0.1));
+    env.place_car(1, Pose2::new(1.0, -0.2, -0.1));
+    env.place_car(2, Pose2::new(-0.6, 1.5, 0.1 - 1.0));
+    let mut row = vec![0.0f32; 14];
+    env.observe(0, &mut row);
+    let yaws = &row[8..11];
+    assert!((f64::from(yaws[0]) + 0.2).abs() < 1e-5, "{yaws:?}");
+    assert!((f64::from(yaws[1]) + 1.0).abs() < 1e-5, "{yaws:?}");
+}
+
 #[test]
 fn reaching_the_goal_pays_one_and_ends_the_episode() {
     let mut env = multi_agent();
