@@ -67,6 +67,28 @@ struct Scratch {
 }
 
 impl Curiosity {
+    /// Checks a deserialised module against the trainer's observation width and branches, and each
+    /// optimiser against its network.
+    #[cfg(feature = "serde")]
+    pub(crate) fn check_consistent(
+        &self,
+        obs_dim: usize,
+        branches: &ActionBranches,
+    ) -> Result<(), String> {
+        if self.obs_dim != obs_dim || &self.branches != branches {
+            return Err("curiosity was built for another observation width or action space".into());
+        }
+        let networks = [&self.encoder, &self.forward_model, &self.inverse_model];
+        if networks
+            .iter()
+            .zip(&self.optimizers)
+            .any(|(net, opt)| !opt.fits(net.params().len()))
+        {
+            return Err("a curiosity optimiser does not fit its network".into());
+        }
+        Ok(())
+    }
+
     /// The three networks, orthogonally initialised.
     ///
     /// # Errors

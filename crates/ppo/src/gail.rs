@@ -78,6 +78,23 @@ fn softplus(x: f32) -> f32 {
 }
 
 impl Gail {
+    /// Checks a deserialised discriminator against the trainer's observation width and branches,
+    /// and its optimiser against its parameters.
+    #[cfg(feature = "serde")]
+    pub(crate) fn check_consistent(
+        &self,
+        obs_dim: usize,
+        branches: &ActionBranches,
+    ) -> Result<(), String> {
+        if self.obs_dim != obs_dim || &self.branches != branches {
+            return Err("GAIL was built for another observation width or action space".into());
+        }
+        if !self.optimizer.fits(self.disc.params().len()) {
+            return Err("GAIL's optimiser does not fit its discriminator".into());
+        }
+        Ok(())
+    }
+
     /// A discriminator of `settings.num_layers × settings.encoding_size` Swish units, seeing the
     /// first [`GailSettings::observed_inputs`] of `obs_dim` observation values (all by default).
     ///

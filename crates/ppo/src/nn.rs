@@ -557,6 +557,11 @@ impl Adam {
         self.m.len()
     }
 
+    /// Whether both moments hold `params` entries (a check of a deserialised optimiser).
+    pub(crate) fn fits(&self, params: usize) -> bool {
+        self.m.len() == params && self.v.len() == params
+    }
+
     /// Whether the state is for zero parameters.
     pub fn is_empty(&self) -> bool {
         self.m.is_empty()

@@ -494,8 +494,9 @@ impl Trainer {
         Ok(None)
     }
 
-    /// Checks the invariants a deserialised trainer must satisfy (buffer lengths, optimiser
-    /// sizes, network widths).
+    /// Checks the invariants a deserialised trainer must satisfy: a valid config, buffer lengths
+    /// and position, the policy's branches, every optimiser's size against its network, GAIL's,
+    /// curiosity's and the demonstrations' widths against the spec.
     #[cfg(feature = "serde")]
     pub(crate) fn check_consistent(&self) -> Result<(), String> {
         let (n_agents, d, nb) = (
@@ -539,8 +540,36 @@ impl Trainer {
                 return Err(format!("{what} has {found} entries, expected {expected}"));
             }
         }
-        if ro.t >= ro.rows.max(1) {
+        if ro.rows == 0 || ro.t >= ro.rows {
             return Err(format!("buffer position {} beyond {} rows", ro.t, ro.rows));
+        }
+        self.config.validate().map_err(|e| e.to_string())?;
+        if self.policy.branches() != &self.spec.branches
+            || self.policy.actor().output_dim() != self.spec.branches.total()
+        {
+            return Err("the policy's action branches differ from the spec's".into());
+        }
+        let actor_params = self.policy.actor().params().len();
+        let optimisers = [
+            ("actor", Some(&self.actor_opt), actor_params),
+            ("critic", Some(&self.critic_opt), self.critic.params().len()),
+            ("behavioural cloning", self.bc_opt.as_ref(), actor_params),
+        ];
+        for (what, opt, params) in optimisers {
+            if opt.is_some_and(|opt| !opt.fits(params)) {
+                return Err(format!("the {what} optimiser does not fit its network"));
+            }
+        }
+        if let Some(gail) = &self.gail {
+            gail.check_consistent(d, &self.spec.branches)?;
+        }
+        if let Some(curiosity) = &self.curiosity {
+            curiosity.check_consistent(d, &self.spec.branches)?;
+        }
+        if let Some(demos) = &self.demos
+            && (demos.obs_dim() != d || demos.branches() != &self.spec.branches)
+        {
+            return Err("the demonstrations differ from the spec".into());
         }
         if ro
             .actions

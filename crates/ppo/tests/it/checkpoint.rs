@@ -153,3 +153,63 @@ fn exported_policy_acts_like_the_trainer() {
     p.act(&obs, &mut b, None, &mut r2).unwrap();
     assert_eq!(a, b);
 }
+
+/// FNV-1a, 64 bits: the checkpoint header's hash of its payload.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// An edit of a checkpoint's JSON payload.
+type Edit = fn(&mut serde_json::Value);
+
+/// A checkpoint edited by hand with its hash made right again still loads only if its contents
+/// hang together: each edit below is refused as corrupted, naming what is wrong.
+#[test]
+fn a_rehashed_checkpoint_with_inconsistent_contents_is_refused() {
+    let (mut t, mut env, mut runner, mut rng) = setup(6);
+    runner.run(&mut t, &mut env, 70, &mut rng).unwrap();
+    let path = tmp("edited.ckpt");
+    t.save_checkpoint(&path, &rng).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    let (header, payload) = text.split_once('\n').unwrap();
+    let kind = header.rsplit_once(' ').unwrap().0.to_string();
+    let saved: serde_json::Value = serde_json::from_str(payload).unwrap();
+    let edits: [(Edit, &str); 4] = [
+        (
+            |v| v["trainer"]["config"]["hyperparameters"]["batch_size"] = 0.into(),
+            "batch_size",
+        ),
+        (
+            |v| {
+                v["trainer"]["actor_opt"]["v"].as_array_mut().unwrap().pop();
+            },
+            "actor optimiser",
+        ),
+        // The buffers no longer fit the row count.
+        (|v| v["trainer"]["rollout"]["rows"] = 0.into(), "expected 0"),
+        (
+            |v| {
+                v["trainer"]["curiosity"]["optimizers"][1]["m"]
+                    .as_array_mut()
+                    .unwrap()
+                    .pop();
+            },
+            "curiosity optimiser",
+        ),
+    ];
+    for (edit, says) in edits {
+        let mut v = saved.clone();
+        edit(&mut v);
+        let payload = serde_json::to_string(&v).unwrap();
+        let file = format!("{kind} {:016x}\n{payload}", fnv1a(payload.as_bytes()));
+        std::fs::write(&path, file).unwrap();
+        match Trainer::load_checkpoint(&path) {
+            Err(CheckpointError::Corrupted { why, .. }) => {
+                assert!(why.contains(says), "{says}: {why}")
+            }
+            other => panic!("{says}: {:?}", other.map(|_| ())),
+        }
+    }
+}
