@@ -174,6 +174,34 @@ pub struct StepOutput<'a> {
     pub infos: &'a mut [Info],
 }
 
+impl StepOutput<'_> {
+    /// Checks that every buffer holds one row per agent of `spec` (observation rows
+    /// [`EnvSpec::obs_dim`] wide), as [`ParallelEnv::step`] does before it changes anything.
+    ///
+    /// # Errors
+    /// [`ActionError::OutputLength`] naming the first buffer of the wrong length.
+    pub fn validate(&self, spec: &EnvSpec) -> Result<(), ActionError> {
+        let (n, d) = (spec.n_agents(), spec.obs_dim());
+        for (buffer, expected, got) in [
+            ("observations", n * d, self.observations.len()),
+            ("rewards", n, self.rewards.len()),
+            ("terminated", n, self.terminated.len()),
+            ("truncated", n, self.truncated.len()),
+            ("final_observations", n * d, self.final_observations.len()),
+            ("infos", n, self.infos.len()),
+        ] {
+            if got != expected {
+                return Err(ActionError::OutputLength {
+                    buffer,
+                    expected,
+                    got,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Owned buffers for stepping one environment: one row per agent, sized from its [`EnvSpec`].
 /// [`StepBuffers::output`] lends them as the [`StepOutput`] that [`ParallelEnv::step`] fills.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -244,13 +272,15 @@ pub trait ParallelEnv {
     /// The agents, their spaces and their policies.
     fn spec(&self) -> &EnvSpec;
 
-    /// Starts new episodes for every agent from `seed` and writes the first observations.
+    /// Starts new episodes for every agent from `seed` and writes the first observations into
+    /// `observations`, which holds one [`EnvSpec::obs_dim`]-wide row per agent (build it with
+    /// [`StepBuffers::new`]; the environments here panic on a buffer of another length).
     fn reset(&mut self, seed: u64, observations: &mut [f32]);
 
     /// Applies one action per agent and writes the outcome.
     ///
     /// # Errors
-    /// [`ActionError`] for a wrong count, an out-of-range index or a NaN; the environment is then
-    /// unchanged.
+    /// [`ActionError`] for a wrong count, an out-of-range index or a NaN, or an output buffer of
+    /// the wrong length ([`StepOutput::validate`]); the environment is then unchanged.
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError>;
 }

@@ -2,7 +2,8 @@
 
 use thiserror::Error;
 
-/// Why a batch of actions was refused. The environment is left unchanged.
+/// Why a step was refused: its actions, or the buffers for its output. The environment is left
+/// unchanged.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum ActionError {
@@ -29,6 +30,17 @@ pub enum ActionError {
         value: usize,
         /// Size of the branch.
         size: usize,
+    },
+    /// A buffer of the step's output does not hold one row per agent.
+    #[error("output buffer `{buffer}` must hold {expected} values, got {got}")]
+    OutputLength {
+        /// Which buffer (`observations`, `rewards`, `terminated`, `truncated`,
+        /// `final_observations`, `infos`).
+        buffer: &'static str,
+        /// Values needed.
+        expected: usize,
+        /// Values given.
+        got: usize,
     },
     /// A continuous action is NaN or infinite.
     #[error("agent {agent}: continuous action component {index} is not finite ({value})")]
@@ -70,6 +82,18 @@ pub enum RunnerError {
         threads: usize,
         /// What rayon said.
         reason: String,
+    },
+    /// A policy batch's action buffer was resized: it must hold one action per row.
+    #[error("policy {policy}: {kind} actions hold {got} values, expected {expected}")]
+    BatchLength {
+        /// The policy.
+        policy: usize,
+        /// `discrete` or `continuous`.
+        kind: &'static str,
+        /// Values needed.
+        expected: usize,
+        /// Values given.
+        got: usize,
     },
     /// An environment refused its actions.
     #[error("environment {env}: {source}")]

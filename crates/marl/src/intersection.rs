@@ -849,6 +849,7 @@ impl ParallelEnv for IntersectionEnv {
 
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {
         actions.validate(&self.spec)?;
+        out.validate(&self.spec)?;
         let n = self.cars.len();
         let dt = self.config.physics_dt;
         for i in 0..n {

@@ -1038,6 +1038,7 @@ impl RacingEnv {
                 }
             }
         }
+        out.validate(&self.spec)?;
         for (slot, c) in self.controls.iter_mut().zip(controls) {
             *slot = [c[0].clamp(-1.0, 1.0), c[1].clamp(-1.0, 1.0)];
         }
@@ -1493,6 +1494,7 @@ impl ParallelEnv for RacingEnv {
 
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {
         actions.validate(&self.spec)?;
+        out.validate(&self.spec)?;
         for (i, c) in self.controls.iter_mut().enumerate() {
             let row = actions.discrete_row(i, 2);
             *c = [THROTTLE_LEVELS[row[0]], STEER_LEVELS[row[1]]];

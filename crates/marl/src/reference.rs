@@ -73,6 +73,7 @@ impl ParallelEnv for MatchingEnv {
 
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {
         actions.validate(&self.spec)?;
+        out.validate(&self.spec)?;
         let d = self.spec.obs_dim();
         for agent in 0..self.spec.n_agents() {
             let right = actions.discrete[agent] == self.cues[agent];

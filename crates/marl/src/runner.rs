@@ -201,9 +201,27 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     /// Steps every copy with the actions in the policy batches.
     ///
     /// # Errors
+    /// [`RunnerError::BatchLength`] if a batch's action buffer was resized, or
     /// [`RunnerError::Action`] naming the first copy whose actions are invalid; no copy is stepped
     /// then.
     pub fn step(&mut self) -> Result<(), RunnerError> {
+        let (dw, cw) = (self.spec.discrete_width(), self.spec.continuous_width());
+        for (policy, batch) in self.batches.iter().enumerate() {
+            let rows = batch.rows.len();
+            for (kind, expected, got) in [
+                ("discrete", rows * dw, batch.discrete_actions.len()),
+                ("continuous", rows * cw, batch.continuous_actions.len()),
+            ] {
+                if got != expected {
+                    return Err(RunnerError::BatchLength {
+                        policy,
+                        kind,
+                        expected,
+                        got,
+                    });
+                }
+            }
+        }
         self.gather_actions();
         let spec = &self.spec;
         let n = spec.n_agents();

@@ -108,6 +108,35 @@ fn a_reset_after_a_step_that_ended_episodes_reports_no_end() {
     assert!(b.infos.iter().all(|i| i.episode.is_none()));
 }
 
+#[test]
+fn output_buffers_and_batches_of_the_wrong_length_are_typed_errors() {
+    let mut env = MatchingEnv::new(2, 3, 3);
+    let mut b = av_marl::StepBuffers::new(env.spec());
+    env.reset(0, &mut b.observations);
+    b.rewards.pop();
+    assert_eq!(
+        env.step(Actions::discrete(&[0, 0]), b.output()),
+        Err(ActionError::OutputLength {
+            buffer: "rewards",
+            expected: 2,
+            got: 1
+        })
+    );
+    let envs = (0..2).map(|_| MatchingEnv::new(2, 3, 3)).collect();
+    let mut runner = VecRunner::new(envs, 1).unwrap();
+    runner.reset(0);
+    runner.policy_mut(0).discrete_actions.push(0);
+    assert_eq!(
+        runner.step(),
+        Err(RunnerError::BatchLength {
+            policy: 0,
+            kind: "discrete",
+            expected: 4,
+            got: 5
+        })
+    );
+}
+
 /// The reference environment behind a spec that names one policy too few.
 struct ShortSpec(MatchingEnv, EnvSpec);
 
