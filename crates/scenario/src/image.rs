@@ -163,7 +163,10 @@ fn decode_pgm(bytes: &[u8], file: &Path) -> Result<DecodedImage, MapError> {
             ((v * 255 + maxval / 2) / maxval) as u8
         }
     };
-    let mut samples = Vec::with_capacity(n);
+    // Room for what the file can hold, not what its header claims: a binary raster is checked
+    // below before any sample is read, and an ASCII sample takes at least two bytes.
+    let ascii_room = (bytes.len().saturating_sub(t.pos) / 2).saturating_add(1);
+    let mut samples = Vec::with_capacity(if binary { 0 } else { n.min(ascii_room) });
     if binary {
         // Exactly one whitespace byte separates maxval from the raster.
         let start = t.pos + 1;
@@ -190,6 +193,7 @@ fn decode_pgm(bytes: &[u8], file: &Path) -> Result<DecodedImage, MapError> {
                 },
             ));
         }
+        samples.reserve_exact(n);
         for i in 0..n {
             let v = if bytes_per == 2 {
                 u64::from(u16::from_be_bytes([raster[2 * i], raster[2 * i + 1]]))
@@ -283,7 +287,23 @@ fn decode_png(bytes: &[u8], file: &Path) -> Result<DecodedImage, MapError> {
     let size = n
         .checked_mul(channels)
         .ok_or_else(|| MapError::new(file, "size", MapProblem::Invalid("too large".into())))?;
-    let mut buf = vec![0u8; reader.output_buffer_size().max(size)];
+    // Deflate expands at most about 1032-fold, and the decoder's expansion of 1-bit palette
+    // indices to RGBA at most 32-fold more: a header that claims more than the file could hold is
+    // refused before the buffer is allocated.
+    const MOST_DECODED_PER_BYTE: usize = 1032 * 32;
+    let room = bytes.len().saturating_mul(MOST_DECODED_PER_BYTE);
+    let wanted = reader.output_buffer_size().max(size);
+    if wanted > room {
+        return Err(MapError::new(
+            file,
+            "IDAT",
+            MapProblem::Truncated {
+                expected: wanted,
+                found: room,
+            },
+        ));
+    }
+    let mut buf = vec![0u8; wanted];
     let frame = reader
         .next_frame(&mut buf)
         .map_err(|e| png_error(file, "IDAT", e))?;

@@ -115,6 +115,48 @@ fn trinary_interpretation_and_row_order() {
     assert!((c.x - (-12.824999 + 0.025)).abs() < 1e-9 && (c.y - (-12.824999 + 0.025)).abs() < 1e-9);
 }
 
+/// CRC-32 (ISO-HDLC), as PNG chunks carry it.
+fn crc32(bytes: &[u8]) -> u32 {
+    !bytes.iter().fold(!0u32, |crc, &b| {
+        (0..8).fold(crc ^ u32::from(b), |c, _| {
+            if c & 1 == 1 {
+                (c >> 1) ^ 0xEDB8_8320
+            } else {
+                c >> 1
+            }
+        })
+    })
+}
+
+fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+    let mut out = (data.len() as u32).to_be_bytes().to_vec();
+    let body: Vec<u8> = kind.iter().chain(data).copied().collect();
+    out.extend(&body);
+    out.extend(crc32(&body).to_be_bytes());
+    out
+}
+
+#[test]
+fn a_png_header_claiming_more_than_the_file_can_hold_is_refused_before_decoding() {
+    // 16000 x 16000 grey pixels (256 MB decoded, under MAX_PIXELS) in a file of 66 bytes.
+    let mut ihdr = 16000u32.to_be_bytes().to_vec();
+    ihdr.extend(16000u32.to_be_bytes());
+    ihdr.extend([8, 0, 0, 0, 0]);
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(chunk(b"IHDR", &ihdr));
+    png.extend(chunk(
+        b"IDAT",
+        &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
+    ));
+    png.extend(chunk(b"IEND", &[]));
+    let e = load(&png).unwrap_err();
+    assert_eq!(e.field, "IDAT", "{e}");
+    assert!(
+        matches!(e.problem, MapProblem::Truncated { expected, .. } if expected >= 16000 * 16000),
+        "{e}"
+    );
+}
+
 #[test]
 fn metadata_built_in_code_is_checked_like_a_yaml_file() {
     let img = b"P5\n2 2\n255\n\x00\xff\x80\xfe";
