@@ -694,7 +694,9 @@ pub struct GridFrame {
     pub height: usize,
     /// Cell size, m.
     pub resolution: f64,
-    /// Pose of the lower-left corner of cell (0, 0): x, m; y, m; yaw, rad.
+    /// Pose of the lower-left corner of cell (0, 0): x, m; y, m; yaw, rad. The frame keeps the
+    /// rotation of the yaw it was built with: to turn a frame, build a new one with
+    /// [`GridFrame::new`] rather than change `origin[2]` in place.
     pub origin: [f64; 3],
     cos: f64,
     sin: f64,

@@ -64,7 +64,7 @@ pub enum ParamsError {
     },
 }
 
-/// Why a step was refused. The state is left unchanged.
+/// Why a step (or a strict reset) was refused. The state is left unchanged.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum StepError {
@@ -86,6 +86,16 @@ pub enum StepError {
         substeps: f64,
         /// The model's longest substep, s.
         max_substep: f64,
+    },
+    /// A reset pose is NaN or infinite ([`VehicleModel::try_reset`](crate::VehicleModel::try_reset)).
+    #[error("reset pose must be finite, got x {x} m, y {y} m, yaw {yaw} rad")]
+    NonFinitePose {
+        /// x, m.
+        x: f64,
+        /// y, m.
+        y: f64,
+        /// Heading, rad.
+        yaw: f64,
     },
     /// An input value is NaN or infinite.
     #[error("input `{field}` of wheel {wheel} must be finite, got {value}")]

@@ -18,8 +18,25 @@ pub trait VehicleModel {
     /// The current state.
     fn state(&self) -> VehicleState;
 
-    /// Puts the vehicle at rest at `pose` on the ground, settled on its suspension.
+    /// Puts the vehicle at rest at `pose` on the ground, settled on its suspension. A pose that is
+    /// not finite gives a state that is not either; [`VehicleModel::try_reset`] refuses one.
     fn reset(&mut self, pose: Pose2);
+
+    /// Like [`VehicleModel::reset`], but refuses a pose that is not finite.
+    ///
+    /// # Errors
+    /// [`StepError::NonFinitePose`]; the state is then unchanged.
+    fn try_reset(&mut self, pose: Pose2) -> Result<(), StepError> {
+        if !(pose.x.is_finite() && pose.y.is_finite() && pose.yaw.is_finite()) {
+            return Err(StepError::NonFinitePose {
+                x: pose.x,
+                y: pose.y,
+                yaw: pose.yaw,
+            });
+        }
+        self.reset(pose);
+        Ok(())
+    }
 }
 
 /// The most internal substeps one [`VehicleModel::step`] takes; a longer step is refused with

@@ -1,7 +1,8 @@
 //! Invariants over random command sequences (proptest).
 
 use av_vehicle_dynamics::{
-    SingleTrack, SingleTrackParams, StepError, Vehicle, VehicleInput, VehicleModel, VehicleParams,
+    Pose2, SingleTrack, SingleTrackParams, StepError, Vehicle, VehicleInput, VehicleModel,
+    VehicleParams,
 };
 use proptest::prelude::*;
 
@@ -133,6 +134,19 @@ fn bad_steps_are_typed_errors() {
         single.step(&VehicleInput::default(), 1e5),
         Err(StepError::TooManySubsteps { .. })
     ));
+    // A non-finite reset pose is refused by the strict reset, for every model.
+    let pose = Pose2::new(1.0, f64::NAN, 0.0);
+    assert!(matches!(
+        car.try_reset(pose),
+        Err(StepError::NonFinitePose { .. })
+    ));
+    assert_eq!(car.state(), before);
+    assert!(
+        single
+            .try_reset(Pose2::new(f64::INFINITY, 0.0, 0.0))
+            .is_err()
+    );
+    assert!(car.try_reset(Pose2::new(1.0, 2.0, 0.5)).is_ok());
     // Nor can the constructor's settling be made to run for ever.
     let mut tiny = params;
     tiny.integrator.max_substep = 1e-9;
