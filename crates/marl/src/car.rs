@@ -92,6 +92,11 @@ pub struct Car {
 /// The rear wheels, which carry the encoders on both twins.
 const ENCODER_WHEELS: [WheelId; 2] = [WheelId::RearLeft, WheelId::RearRight];
 
+/// The longest physics step the environments accept, s. The vehicle refuses a step of more than
+/// [`av_vehicle_dynamics::MAX_SUBSTEPS`] of its substeps (5 ms each for the twins, so 5,000 s),
+/// and [`Car::drive`] cannot report a refusal; a physics step of a second is no simulation anyway.
+pub(crate) const MAX_PHYSICS_DT: f64 = 1.0;
+
 impl Car {
     /// Builds a car at rest at the origin.
     ///
@@ -158,8 +163,8 @@ impl Car {
                 forward_speed: self.vehicle.forward_speed(),
             };
             let input = self.powertrain.step(self.command, dt);
-            // Inputs from the actuators are finite, dt positive and at most 1 s (both environments
-            // check it): the step cannot fail.
+            // Inputs from the actuators are finite, dt positive and at most `MAX_PHYSICS_DT` (both
+            // environments check it): the step cannot fail.
             let _ = self.vehicle.step(&input, dt);
             self.count_ticks(dt, rng);
         }

@@ -10,6 +10,7 @@ use nalgebra::{Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::car::MAX_PHYSICS_DT;
 use crate::{
     ActionError, Actions, Car, CarConfig, EnvSpec, EpisodeStats, Info, ParallelEnv, Space,
     SpeedObservation, StepOutput,
@@ -373,12 +374,11 @@ impl IntersectionEnv {
                 });
             }
         }
-        // The vehicle refuses steps of more than 1e6 of its substeps.
-        if config.physics_dt > 1.0 {
+        if config.physics_dt > MAX_PHYSICS_DT {
             return Err(IntersectionEnvError::Timing {
                 name: "physics_dt",
                 value: config.physics_dt,
-                requirement: "must be at most 1 s",
+                requirement: "must be at most 1 s (`MAX_PHYSICS_DT`)",
             });
         }
         let ratio = config.decision_period / config.physics_dt;

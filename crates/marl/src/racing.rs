@@ -14,6 +14,7 @@ use nalgebra::{Isometry3, Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::car::MAX_PHYSICS_DT;
 use crate::{
     ActionError, Actions, Car, CarConfig, EnvSpec, EpisodeStats, Info, ParallelEnv, Space,
     SpeedObservation, StepOutput,
@@ -295,12 +296,10 @@ impl RacingConfig {
                 ),
             );
         }
-        // The vehicle refuses steps of more than 1e6 of its substeps; a physics step this long is
-        // no simulation anyway.
-        if self.physics_dt > 1.0 {
+        if self.physics_dt > MAX_PHYSICS_DT {
             return bad(
                 "physics_dt",
-                format!("at most 1 s, got {}", self.physics_dt),
+                format!("at most {MAX_PHYSICS_DT} s, got {}", self.physics_dt),
             );
         }
         for (field, value) in [

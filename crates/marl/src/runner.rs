@@ -87,8 +87,9 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     ///
     /// # Errors
     /// [`RunnerError`] if `envs` is empty, if the copies differ in their [`EnvSpec`], if the spec
-    /// does not give one policy per agent, or if the pool cannot be built. (Agents that share a policy share its spaces by construction: an
-    /// [`EnvSpec`] has one observation and one action space for all its agents.)
+    /// does not give one policy per agent, or if the pool cannot be built. (Agents that share a
+    /// policy share its spaces by construction: an [`EnvSpec`] has one observation and one action
+    /// space for all its agents.)
     pub fn new(envs: Vec<E>, threads: usize) -> Result<Self, RunnerError> {
         let first = envs.first().ok_or(RunnerError::NoEnvironments)?;
         let spec = first.spec().clone();
@@ -205,24 +206,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     /// [`RunnerError::Action`] naming the first copy whose actions are invalid; no copy is stepped
     /// then.
     pub fn step(&mut self) -> Result<(), RunnerError> {
-        let (dw, cw) = (self.spec.discrete_width(), self.spec.continuous_width());
-        for (policy, batch) in self.batches.iter().enumerate() {
-            let rows = batch.rows.len();
-            for (kind, expected, got) in [
-                ("discrete", rows * dw, batch.discrete_actions.len()),
-                ("continuous", rows * cw, batch.continuous_actions.len()),
-            ] {
-                if got != expected {
-                    return Err(RunnerError::BatchLength {
-                        policy,
-                        kind,
-                        expected,
-                        got,
-                    });
-                }
-            }
-        }
-        self.gather_actions();
+        self.gather_actions()?;
         let spec = &self.spec;
         let n = spec.n_agents();
         let (d, dw, cw) = (
@@ -313,10 +297,26 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         Ok(())
     }
 
-    fn gather_actions(&mut self) {
+    /// Copies every batch's actions into the environment-major scratch, after checking that each
+    /// batch still holds one action per row (its action buffers are public).
+    fn gather_actions(&mut self) -> Result<(), RunnerError> {
         let n = self.spec.n_agents();
         let (dw, cw) = (self.spec.discrete_width(), self.spec.continuous_width());
-        for batch in &self.batches {
+        for (policy, batch) in self.batches.iter().enumerate() {
+            let rows = batch.rows.len();
+            for (kind, expected, got) in [
+                ("discrete", rows * dw, batch.discrete_actions.len()),
+                ("continuous", rows * cw, batch.continuous_actions.len()),
+            ] {
+                if got != expected {
+                    return Err(RunnerError::BatchLength {
+                        policy,
+                        kind,
+                        expected,
+                        got,
+                    });
+                }
+            }
             for (r, &(env, agent)) in batch.rows.iter().enumerate() {
                 let row = env * n + agent;
                 self.scratch.discrete[row * dw..(row + 1) * dw]
@@ -325,6 +325,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
                     .copy_from_slice(&batch.continuous_actions[r * cw..(r + 1) * cw]);
             }
         }
+        Ok(())
     }
 
     fn scatter(&mut self) {

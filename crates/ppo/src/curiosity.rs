@@ -67,26 +67,16 @@ struct Scratch {
 }
 
 impl Curiosity {
-    /// Checks a deserialised module against the trainer's observation width and branches, and each
-    /// optimiser against its network.
+    /// The observation width and action branches it was built for, and whether each optimiser
+    /// fits its network (the trainer's check of a deserialised module).
     #[cfg(feature = "serde")]
-    pub(crate) fn check_consistent(
-        &self,
-        obs_dim: usize,
-        branches: &ActionBranches,
-    ) -> Result<(), String> {
-        if self.obs_dim != obs_dim || &self.branches != branches {
-            return Err("curiosity was built for another observation width or action space".into());
-        }
+    pub(crate) fn shape(&self) -> (usize, &ActionBranches, bool) {
         let networks = [&self.encoder, &self.forward_model, &self.inverse_model];
-        if networks
+        let fits = networks
             .iter()
             .zip(&self.optimizers)
-            .any(|(net, opt)| !opt.fits(net.params().len()))
-        {
-            return Err("a curiosity optimiser does not fit its network".into());
-        }
-        Ok(())
+            .all(|(net, opt)| opt.fits(net.params().len()));
+        (self.obs_dim, &self.branches, fits)
     }
 
     /// The three networks, orthogonally initialised.

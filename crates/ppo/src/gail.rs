@@ -78,21 +78,12 @@ fn softplus(x: f32) -> f32 {
 }
 
 impl Gail {
-    /// Checks a deserialised discriminator against the trainer's observation width and branches,
-    /// and its optimiser against its parameters.
+    /// The observation width and action branches it was built for, and whether its optimiser fits
+    /// its discriminator (the trainer's check of a deserialised module).
     #[cfg(feature = "serde")]
-    pub(crate) fn check_consistent(
-        &self,
-        obs_dim: usize,
-        branches: &ActionBranches,
-    ) -> Result<(), String> {
-        if self.obs_dim != obs_dim || &self.branches != branches {
-            return Err("GAIL was built for another observation width or action space".into());
-        }
-        if !self.optimizer.fits(self.disc.params().len()) {
-            return Err("GAIL's optimiser does not fit its discriminator".into());
-        }
-        Ok(())
+    pub(crate) fn shape(&self) -> (usize, &ActionBranches, bool) {
+        let fits = self.optimizer.fits(self.disc.params().len());
+        (self.obs_dim, &self.branches, fits)
     }
 
     /// A discriminator of `settings.num_layers × settings.encoding_size` Swish units, seeing the

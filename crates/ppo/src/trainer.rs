@@ -560,16 +560,28 @@ impl Trainer {
                 return Err(format!("the {what} optimiser does not fit its network"));
             }
         }
-        if let Some(gail) = &self.gail {
-            gail.check_consistent(d, &self.spec.branches)?;
-        }
-        if let Some(curiosity) = &self.curiosity {
-            curiosity.check_consistent(d, &self.spec.branches)?;
-        }
-        if let Some(demos) = &self.demos
-            && (demos.obs_dim() != d || demos.branches() != &self.spec.branches)
-        {
-            return Err("the demonstrations differ from the spec".into());
+        let modules = [
+            ("GAIL", self.gail.as_ref().map(Gail::shape)),
+            ("curiosity", self.curiosity.as_ref().map(Curiosity::shape)),
+            (
+                "the demonstrations",
+                self.demos
+                    .as_ref()
+                    .map(|x| (x.obs_dim(), x.branches(), true)),
+            ),
+        ];
+        for (what, shape) in modules {
+            let Some((obs_dim, branches, fits)) = shape else {
+                continue;
+            };
+            if obs_dim != d || branches != &self.spec.branches {
+                return Err(format!(
+                    "{what}: built for another observation width or action space"
+                ));
+            }
+            if !fits {
+                return Err(format!("{what}: an optimiser does not fit its network"));
+            }
         }
         if ro
             .actions
@@ -1205,6 +1217,31 @@ mod tests {
         }
     }
 
+    /// GAE of one agent's rollout with one value head.
+    fn gae_of(
+        ro: &Rollout,
+        rewards: &[f32],
+        values: &[f32],
+        next_values: &[f32],
+        gamma: f32,
+        lambda: f32,
+    ) -> Vec<f32> {
+        let mut out = vec![0.0; ro.rows];
+        gae(
+            rewards,
+            values,
+            next_values,
+            0,
+            1,
+            ro,
+            1,
+            gamma,
+            lambda,
+            &mut out,
+        );
+        out
+    }
+
     #[test]
     fn gae_bootstraps_on_truncation_and_not_on_termination() {
         // One agent, three steps: step 0 truncated, step 1 terminated, step 2 end of buffer.
@@ -1212,19 +1249,7 @@ mod tests {
         let rewards = [1.0, 2.0, 3.0];
         let values = [0.5, 0.25, 0.75];
         let next_values = [10.0, 20.0, 30.0];
-        let mut out = [0.0; 3];
-        gae(
-            &rewards,
-            &values,
-            &next_values,
-            0,
-            1,
-            &ro,
-            1,
-            0.9,
-            0.8,
-            &mut out,
-        );
+        let out = gae_of(&ro, &rewards, &values, &next_values, 0.9, 0.8);
         assert!((out[2] - (3.0 + 0.9 * 30.0 - 0.75)).abs() < 1e-5);
         assert!((out[1] - (2.0 - 0.25)).abs() < 1e-5);
         assert!((out[0] - (1.0 + 0.9 * 10.0 - 0.5)).abs() < 1e-5);
@@ -1311,19 +1336,7 @@ mod tests {
         let rewards = [1.0, 2.0, 3.0];
         let values = [0.5, 0.25, 0.75];
         let next_values = [10.0, 20.0, 30.0];
-        let mut out = [0.0; 3];
-        gae(
-            &rewards,
-            &values,
-            &next_values,
-            0,
-            1,
-            &ro,
-            1,
-            0.9,
-            0.8,
-            &mut out,
-        );
+        let out = gae_of(&ro, &rewards, &values, &next_values, 0.9, 0.8);
         let (delta1, delta2) = (2.0 + 0.9 * 20.0 - 0.25, 3.0 + 0.9 * 30.0 - 0.75);
         assert!((out[2] - delta2).abs() < 1e-4);
         assert!((out[1] - (delta1 + 0.9 * 0.8 * delta2)).abs() < 1e-4);
@@ -1337,19 +1350,7 @@ mod tests {
         let rewards = [1.0, 1.0];
         let values = [0.0, 0.0];
         let next_values = [0.0, 0.0];
-        let mut out = [0.0; 2];
-        gae(
-            &rewards,
-            &values,
-            &next_values,
-            0,
-            1,
-            &ro,
-            1,
-            0.5,
-            0.5,
-            &mut out,
-        );
+        let out = gae_of(&ro, &rewards, &values, &next_values, 0.5, 0.5);
         assert!((out[1] - 1.0).abs() < 1e-6);
         assert!((out[0] - 1.25).abs() < 1e-6);
     }

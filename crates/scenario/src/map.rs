@@ -113,6 +113,28 @@ pub struct LoadOptions {
     pub color: ColorHandling,
 }
 
+/// Checks a grid's placement in the world: a positive, finite cell size and a finite origin
+/// (what both [`MapMetadata::validate`] and [`OccupancyGrid::from_values`] require).
+fn check_placement(file: &Path, resolution: f64, origin: &[f64; 3]) -> Result<(), MapError> {
+    if !(resolution.is_finite() && resolution > 0.0) {
+        return Err(MapError::new(
+            file,
+            "resolution",
+            MapProblem::Invalid(format!(
+                "must be a positive number of metres, got {resolution}"
+            )),
+        ));
+    }
+    if let Some(v) = origin.iter().find(|v| !v.is_finite()) {
+        return Err(MapError::new(
+            file,
+            "origin",
+            MapProblem::Invalid(format!("not finite: `{v}`")),
+        ));
+    }
+    Ok(())
+}
+
 /// The contents of a map_server YAML file.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -340,18 +362,7 @@ impl MapMetadata {
         if self.image.as_os_str().is_empty() {
             return err("image", "empty file name".into());
         }
-        if !(self.resolution.is_finite() && self.resolution > 0.0) {
-            return err(
-                "resolution",
-                format!(
-                    "must be a positive number of metres, got {}",
-                    self.resolution
-                ),
-            );
-        }
-        if let Some(v) = self.origin.iter().find(|v| !v.is_finite()) {
-            return err("origin", format!("not finite: `{v}`"));
-        }
+        check_placement(file, self.resolution, &self.origin)?;
         for (key, v) in [
             ("occupied_thresh", self.occupied_thresh),
             ("free_thresh", self.free_thresh),
@@ -488,7 +499,8 @@ impl OccupancyGrid {
         };
         let bytes = std::fs::read(&image_path)
             .map_err(|e| MapError::new(&image_path, "file", MapProblem::Io(e)))?;
-        Self::from_image_bytes(&meta, &bytes, &image_path, options)
+        // `parse` has checked the metadata.
+        Self::from_checked_image_bytes(&meta, &bytes, &image_path, options)
     }
 
     /// Builds a grid from metadata and the image file's bytes (PGM P5/P2 or PNG, detected by their
@@ -501,6 +513,16 @@ impl OccupancyGrid {
         options: &LoadOptions,
     ) -> Result<Self, MapError> {
         meta.validate(image_file)?;
+        Self::from_checked_image_bytes(meta, bytes, image_file, options)
+    }
+
+    /// [`Self::from_image_bytes`] for metadata already checked (by [`MapMetadata::parse`]).
+    pub(crate) fn from_checked_image_bytes(
+        meta: &MapMetadata,
+        bytes: &[u8],
+        image_file: &Path,
+        options: &LoadOptions,
+    ) -> Result<Self, MapError> {
         let image = decode_image(bytes, image_file)?;
         if image.channels > 1 && options.color == ColorHandling::Reject {
             return Err(MapError::new(
@@ -592,20 +614,7 @@ impl OccupancyGrid {
                 )),
             ));
         }
-        if !(resolution.is_finite() && resolution > 0.0) {
-            return Err(MapError::new(
-                here,
-                "resolution",
-                MapProblem::Invalid(format!("{resolution}")),
-            ));
-        }
-        if origin.iter().any(|v| !v.is_finite()) {
-            return Err(MapError::new(
-                here,
-                "origin",
-                MapProblem::Invalid("not finite".into()),
-            ));
-        }
+        check_placement(here, resolution, &origin)?;
         if let Some(v) = data.iter().find(|&&v| !(-1..=100).contains(&v)) {
             return Err(MapError::new(
                 here,

@@ -381,9 +381,12 @@ mod tests {
         let c = circle(2.0, 16);
         for s in [f64::NAN, -f64::NAN, f64::INFINITY] {
             assert!(c.point_at(s).x.is_nan(), "{s}");
-            assert!(c.tangent_at(s).norm().is_finite(), "{s}");
-            let _ = c.pose_at(s, 0.1);
+            assert!(c.pose_at(s, 0.1).x.is_nan(), "{s}");
         }
+        // A negative NaN sorts before every length: segment 0, whose tangent is the start's (the
+        // old `i - 1` panicked in debug builds and wrapped round to the last segment in release).
+        assert_eq!(c.tangent_at(-f64::NAN), c.tangent_at(0.0));
+        assert_eq!(c.tangent_at(f64::NAN), c.tangent_at(c.length() - 1e-9));
     }
 
     #[test]

@@ -25,7 +25,8 @@ pub enum RegionError {
     /// The region reaches the map's border: no walls close it in, so it is not a track (on maps
     /// whose outside is free too, a seed point off the track or a wrong origin floods it).
     #[error(
-        "the drivable region ({cells} cells) reaches the map's border: is a seed point off the          track, or the map's origin wrong?"
+        "the drivable region ({cells} cells) reaches the map's border: is a seed point off the \
+         track, or the map's origin wrong?"
     )]
     OpenToTheBorder {
         /// Cells in the region.
@@ -237,9 +238,12 @@ mod tests {
         let outside = DrivableRegion::flood_fill(&g, &[Point2::new(0.5, 0.5)]).unwrap();
         assert!(outside.touches_border());
         assert_eq!(r.clone().enclosed(), Ok(r.clone()));
+        let open = outside.clone().enclosed();
+        assert_eq!(open, Err(RegionError::OpenToTheBorder { cells: 24 }));
         assert_eq!(
-            outside.clone().enclosed(),
-            Err(RegionError::OpenToTheBorder { cells: 24 })
+            open.unwrap_err().to_string(),
+            "the drivable region (24 cells) reaches the map's border: is a seed point off the \
+             track, or the map's origin wrong?"
         );
         assert_eq!(
             DrivableRegion::largest_free_component(&g)

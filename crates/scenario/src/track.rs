@@ -112,7 +112,7 @@ impl Track {
     pub fn porto_map() -> Result<OccupancyGrid, MapError> {
         let yaml = Path::new("assets/porto/Porto.yaml");
         let meta = MapMetadata::parse(PORTO_YAML, yaml)?;
-        OccupancyGrid::from_image_bytes(
+        OccupancyGrid::from_checked_image_bytes(
             &meta,
             PORTO_PGM,
             Path::new("assets/porto/Porto.pgm"),

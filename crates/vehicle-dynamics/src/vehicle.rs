@@ -211,7 +211,13 @@ impl<G: Ground> Vehicle<G> {
         settling.place(Pose2::default(), &design);
         let idle = VehicleInput::default();
         let dt = 0.01;
-        let substeps = (dt / params.integrator.max_substep).ceil().max(1.0);
+        // Never refused: `validate` holds `max_substep` to at least 1e-6 s, 1e4 substeps here.
+        let substeps =
+            substeps(dt, params.integrator.max_substep).map_err(|_| ParamsError::Invalid {
+                field: "integrator.max_substep".into(),
+                value: params.integrator.max_substep,
+                requirement: "must be >= 1e-6 s",
+            })?;
         for _ in 0..(SETTLE_TIME / dt) as usize {
             settling.advance(&idle, dt, substeps);
         }

@@ -196,7 +196,7 @@ fn a_rehashed_checkpoint_with_inconsistent_contents_is_refused() {
                     .unwrap()
                     .pop();
             },
-            "curiosity optimiser",
+            "curiosity: an optimiser",
         ),
     ];
     for (edit, says) in edits {

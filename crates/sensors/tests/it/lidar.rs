@@ -376,13 +376,16 @@ proptest! {
         let grid = SegmentGrid::from_polylines([(&outer[..], true), (&inner[..], true)], cell_size)
             .unwrap();
         // The third: 135 beams over 270° (enough to be swept, unlike the 27 of `racing_27`, which
-        // `scan_grid_into` casts ray by ray) with its first beam 1e6 rad round, the same angle as
-        // −3π/4 modulo 2π.
+        // `scan_grid_into` casts ray by ray) whose first beam is given as about 1e6 rad, the same
+        // angle as −3π/4 modulo 2π: the sweep's wrap of it must pick the same beams.
         let turns = (1e6 / TAU).round();
+        let fan = LidarConfig::evenly_spaced(
+            -0.75 * PI, 0.75 * PI, 135, 0.06, 10.0, 40.0, Isometry3::identity(),
+        )
+        .unwrap();
         let far = LidarConfig {
             angle_min: -0.75 * PI + turns * TAU,
-            ..LidarConfig::evenly_spaced(-0.75 * PI, 0.75 * PI, 135, 0.06, 10.0, 40.0, Isometry3::identity())
-                .unwrap()
+            ..fan
         };
         let config = [LidarConfig::f1tenth(), LidarConfig::nigel(), far][preset];
         assert!(config.beam_count >= SWEEP_MIN_BEAMS);

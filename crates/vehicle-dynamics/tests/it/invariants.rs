@@ -134,7 +134,8 @@ fn bad_steps_are_typed_errors() {
         single.step(&VehicleInput::default(), 1e5),
         Err(StepError::TooManySubsteps { .. })
     ));
-    // A non-finite reset pose is refused by the strict reset, for every model.
+    // A non-finite reset pose is refused by the strict reset (a provided method, the same code
+    // for every model).
     let pose = Pose2::new(1.0, f64::NAN, 0.0);
     assert!(matches!(
         car.try_reset(pose),
