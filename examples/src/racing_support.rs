@@ -25,8 +25,18 @@ use serde_json::json;
 use crate::CliError;
 use crate::selection::Score;
 
-/// Deadband on the pure-pursuit steer below which the discretised driver steers straight.
+/// Deadband on the normalised pure-pursuit steer below which the demonstration driver and the
+/// scripted traffic steer straight (the racing action steers at full lock or not at all).
 pub const STEER_DEADBAND: f64 = 0.1;
+
+/// The deadband of the discretised reference driver ([`discretised_driver_config`]), wider than
+/// the demonstrator's [`STEER_DEADBAND`]: with 0.1 its full-lock pulses build up a yaw oscillation
+/// that puts it into the wall after gate I (4 times in 10 laps), and at 0.2 it laps Porto cleanly
+/// with any of friction {0.27, 0.3} × speed preview {0.2, 0.3} s × shortest lookahead
+/// {1.3, 1.5} m (measured with the vehicle model's whole-car yaw inertia; before that fix, with
+/// 37 % more, 0.1 was clean). The demonstrator keeps 0.1: at 0.2 it laps 0.2 s slower, and the
+/// demonstrations set the policies' pace; its laps that end in a wall are driven again.
+pub const REFERENCE_STEER_DEADBAND: f64 = 0.2;
 
 /// The track named by `--track`: `porto` (or nothing) for the embedded Porto map; a folder holding
 /// `NAME_map.yaml` and `NAME_centerline.csv` (an f1tenth_racetracks track); a folder or a `.yaml`
@@ -135,10 +145,11 @@ pub const DEMO_FRICTION: f64 = 0.33;
 /// late), and a speed profile for friction 0.33 (the tire's peak is 1.0; the tuned baseline runs
 /// 0.45) held with the bang-bang throttle of
 /// [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) and a 0.2 s speed preview, as
-/// a human pressing and releasing the throttle key would. It laps Porto in 11.1–11.5 s, slower
+/// a human pressing and releasing the throttle key would. It laps Porto in 11.2–11.4 s, slower
 /// than the baseline (10.98 s), the discretised driver of [`discretised_driver_config`]
-/// (10.74 s) and the tuned baseline (9.6 s); its steer noise puts it into a wall about once in 7
-/// laps, and [`record_demonstrations`] drives such a lap again.
+/// (11.04 s over its 3 laps) and the tuned baseline (9.6 s); its steer noise puts it into a wall
+/// about once in 4 laps (11 times in seeds 0–3's 40 laps; once in 7 before the vehicle model's
+/// yaw-inertia fix), and [`record_demonstrations`] drives such a lap again.
 ///
 /// The demonstrations set the policies' pace: behavioural cloning starts them there and PPO
 /// improves on it only a little within 1M steps. Earlier versions were slower and held the
@@ -162,7 +173,7 @@ pub fn demo_driver_config() -> PurePursuitConfig {
 /// a 0.2 s speed preview, through the racing action space with the bang-bang throttle of
 /// [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) on the car's true speed: what a
 /// scripted driver achieves with the policy's actions (without the preview it brakes too late for
-/// Porto's tight bends).
+/// Porto's tight bends), steering straight below [`REFERENCE_STEER_DEADBAND`].
 pub fn discretised_driver_config() -> PurePursuitConfig {
     PurePursuitConfig {
         speed_preview: 0.2,
@@ -710,7 +721,7 @@ pub fn pursuit_baseline(
         let (command, speed) =
             pursue::<rand_chacha::ChaCha8Rng>(&mut driver, &env, 0, observed, None);
         if discretized {
-            let action = command.discretize_on_speed(speed, STEER_DEADBAND);
+            let action = command.discretize_on_speed(speed, REFERENCE_STEER_DEADBAND);
             env.step(Actions::discrete(&action), b.out())
         } else {
             env.step_controls(&[[command.throttle, command.steer]], b.out())

@@ -412,10 +412,10 @@ fn train_records_its_own_demonstrations() {
     assert_eq!(identity["demo_friction"], serde_json::json!([0.33, 0.35]));
     assert_eq!(train["demo_friction"], serde_json::json!([0.33, 0.35]));
     let recorded = json_file(&dir.join("demos/demos.json"));
-    // A golden value: seed 1's driver crashes once in car 0's session (noise on the steering),
-    // measured with this driver and vehicle model. That lap is driven again and the crash is not
-    // in the recording.
-    assert_eq!(recorded["cars"][0]["collisions"], 1);
+    // A golden value: seed 1's driver crashes twice in car 0's session (noise on the steering),
+    // measured with this driver and vehicle model. Those laps are driven again and the crashes
+    // are not in the recording.
+    assert_eq!(recorded["cars"][0]["collisions"], 2);
     assert!(recorded["cars"][0]["discarded_steps"].as_u64().unwrap() > 0);
     for car in 0..2 {
         assert_eq!(recorded["cars"][car]["friction"], [0.33, 0.35][car]);

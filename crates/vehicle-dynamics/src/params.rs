@@ -94,7 +94,7 @@ pub struct VehicleParams {
     pub sprung_masses: [SprungMass; 4],
     /// Principal moments of inertia of the sprung body about its centre of mass, along the
     /// vehicle axes (roll, pitch, yaw), kg·m² (each > 0). The wheels add their own yaw inertia as
-    /// point masses at their hardpoints.
+    /// point masses at their hardpoints ([`VehicleParams::yaw_inertia`] is the sum).
     pub inertia: Vector3<f64>,
     /// The wheels in [`WheelId`](crate::WheelId) order.
     pub wheels: [WheelParams; 4],
@@ -169,8 +169,8 @@ impl VehicleParams {
     /// | spring 500 N/m, damper 100 N·s/m | guide |
     /// | longitudinal curve extremum (0.15, 0.72), asymptote (0.25, 0.464) | guide |
     /// | lateral curve extremum (0.01, 1.00), asymptote (0.10, 0.50) | guide |
-    /// | yaw inertia 0.04712 kg·m² | f1tenth_gym's identified `I` (whole car), given to the sprung body; the model adds the wheels' own `m·(x² + y²)` about the COM (0.0175), so the car turns with 0.0646 kg·m², 37 % above f1tenth_gym's. A known excess, kept because every measured result used it |
-    /// | roll and pitch inertia 0.0121, 0.0379 kg·m² | yaw inertia scaled by a 0.50 × 0.27 × 0.10 m box's ratios (assumed) |
+    /// | yaw inertia 0.04712 kg·m² (whole car, [`VehicleParams::yaw_inertia`]) | f1tenth_gym's identified `I`; the sprung body gets it less the wheels' `m·(x² + y²)` about the COM (0.0175), so 0.0296 |
+    /// | roll and pitch inertia 0.0121, 0.0379 kg·m² | the whole-car yaw inertia scaled by a 0.50 × 0.27 × 0.10 m box's ratios (assumed) |
     /// | ride length 0.04 m, travel 0.02–`rest_length` m | assumed (not published) |
     /// | drags 0.05 1/s | Unity's default `angularDrag` (assumed for both) |
     pub fn f1tenth() -> Self {
@@ -188,10 +188,11 @@ impl VehicleParams {
             lateral: FrictionCurve::new(0.01, 1.00, 0.10, 0.50, 1.0)
                 .expect("the F1TENTH lateral curve is valid"),
         };
-        Self::twin(&geometry, 0.0590, 0.436 / 4.0, (500.0, 100.0), tire, {
-            let (box_x, box_y, box_z) = (0.50f64, 0.27f64, 0.10f64);
-            box_ratios(0.04712, box_x, box_y, box_z)
-        })
+        let body = InertiaBox {
+            whole_car_yaw: 0.04712,
+            size: Vector3::new(0.50, 0.27, 0.10),
+        };
+        Self::twin(&geometry, 0.0590, 0.436 / 4.0, (500.0, 100.0), tire, &body)
     }
 
     /// The Nigel digital twin (1:14 scale; AutoDRIVE scripts and system identification,
@@ -199,7 +200,7 @@ impl VehicleParams {
     ///
     /// | value | source |
     /// |---|---|
-    /// | total mass 2.68 kg, l_f 0.06226 m, l_r 0.07929 m, yaw inertia 0.01944 kg·m² | sys-id (whole car, given to the sprung body: with the wheels' 0.0022 the model's total is 0.0216, 11 % more, as for the F1TENTH) |
+    /// | total mass 2.68 kg, l_f 0.06226 m, l_r 0.07929 m, yaw inertia 0.01944 kg·m² (whole car) | sys-id; the sprung body gets the yaw inertia less the wheels' 0.0022, so 0.0173 |
     /// | wheelbase 0.1415 m, track 0.153 m, wheel radius 0.0325 m | AutoDRIVE scripts |
     /// | μ 0.4 (curve peaks), cornering stiffness 22.48 N/rad per axle | sys-id |
     /// | lateral extremum slip 0.35: `F'(0) = 1.5·F_e/S_e` equals 22.48 N/rad over the static axle load 13.1 N | derived |
@@ -229,7 +230,10 @@ impl VehicleParams {
             unsprung,
             (360.0, 72.0),
             tire,
-            box_ratios(0.01944, 0.31847, 0.175, 0.10),
+            &InertiaBox {
+                whole_car_yaw: 0.01944,
+                size: Vector3::new(0.31847, 0.175, 0.10),
+            },
         )
     }
 
@@ -239,7 +243,7 @@ impl VehicleParams {
         wheel_mass: f64,
         (stiffness, damping): (f64, f64),
         tire: SplineTire,
-        inertia: Vector3<f64>,
+        body: &InertiaBox,
     ) -> Self {
         let sprung_masses = geometry.sprung_masses();
         let hardpoints = corner_positions(geometry.wheelbase, geometry.track, geometry.ride_length);
@@ -259,15 +263,39 @@ impl VehicleParams {
             },
             tire,
         });
-        Self {
+        let mut params = Self {
             sprung_masses,
-            inertia,
+            inertia: Vector3::zeros(),
             wheels,
             linear_drag: 0.05,
             angular_drag: 0.05,
             gravity: geometry.gravity,
             integrator: IntegratorParams::default(),
-        }
+        };
+        // The identified yaw inertia is the whole car's, wheels included; the model adds the
+        // wheels' share itself, so the sprung body carries the rest.
+        params.inertia = body.sprung_inertia(params.wheel_yaw_inertia());
+        params
+    }
+
+    /// The wheels' yaw inertia about the sprung centre of mass, as point masses at their
+    /// hardpoints: `Σ ^im·(x_i² + y_i²)`, with `(x_i, y_i)` measured from `X_COM`, kg·m².
+    pub fn wheel_yaw_inertia(&self) -> f64 {
+        let com = self.center_of_mass();
+        self.wheels
+            .iter()
+            .map(|w| {
+                let d = w.hardpoint - com;
+                w.mass * (d.x * d.x + d.y * d.y)
+            })
+            .sum()
+    }
+
+    /// The yaw inertia the car turns with: the sprung body's `inertia.z` plus
+    /// [`wheel_yaw_inertia`](Self::wheel_yaw_inertia), kg·m². For the presets this is the
+    /// identified whole-car value (0.04712 for the F1TENTH, 0.01944 for Nigel).
+    pub fn yaw_inertia(&self) -> f64 {
+        self.inertia.z + self.wheel_yaw_inertia()
     }
 
     /// Total sprung mass `M = Σ ^iM`, kg.
@@ -417,11 +445,27 @@ impl VehicleParams {
     }
 }
 
-/// Roll, pitch and yaw inertia with a given yaw inertia and the ratios of a uniform box.
-fn box_ratios(yaw: f64, length: f64, width: f64, height: f64) -> Vector3<f64> {
-    let (l2, w2, h2) = (length * length, width * width, height * height);
-    let scale = yaw / (l2 + w2);
-    Vector3::new(scale * (w2 + h2), scale * (l2 + h2), yaw)
+/// A preset's inertia: the identified whole-car yaw inertia and the size of the uniform box whose
+/// ratios give the sprung body's roll and pitch.
+struct InertiaBox {
+    /// Yaw inertia of the whole car, wheels included, kg·m².
+    whole_car_yaw: f64,
+    /// Box length, width and height, m.
+    size: Vector3<f64>,
+}
+
+impl InertiaBox {
+    /// The sprung body's roll, pitch and yaw inertia: roll and pitch those of a uniform box with
+    /// the whole car's yaw inertia, yaw the whole car's less the wheels' share.
+    fn sprung_inertia(&self, wheel_yaw: f64) -> Vector3<f64> {
+        let [l2, w2, h2] = [0, 1, 2].map(|k| self.size[k] * self.size[k]);
+        let scale = self.whole_car_yaw / (l2 + w2);
+        Vector3::new(
+            scale * (w2 + h2),
+            scale * (l2 + h2),
+            self.whole_car_yaw - wheel_yaw,
+        )
+    }
 }
 
 #[cfg(test)]
@@ -444,6 +488,34 @@ mod tests {
         n.validate().unwrap();
         assert_relative_eq!(n.total_mass(), 2.68, epsilon = 1e-12);
         assert_relative_eq!(n.center_of_mass().x, 0.07929, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn presets_turn_with_the_identified_whole_car_yaw_inertia() {
+        // f1tenth_gym's I and the Nigel sys-id's are the whole car's (PARAMETERS.md).
+        for (params, identified) in [
+            (VehicleParams::f1tenth(), 0.04712),
+            (VehicleParams::nigel(), 0.01944),
+        ] {
+            assert_relative_eq!(params.yaw_inertia(), identified, epsilon = 1e-12);
+            assert!(params.wheel_yaw_inertia() > 0.0);
+            assert!(params.inertia.z < identified);
+        }
+        let f = VehicleParams::f1tenth();
+        assert_relative_eq!(f.wheel_yaw_inertia(), 0.0175, epsilon = 1e-4);
+        // Roll and pitch are a 0.50 × 0.27 × 0.10 m box's with the whole car's yaw inertia:
+        // yaw · (w² + h²) / (l² + w²) and yaw · (l² + h²) / (l² + w²).
+        let (l2, w2, h2) = (0.25, 0.0729, 0.01);
+        assert_relative_eq!(
+            f.inertia.x,
+            0.04712 * (w2 + h2) / (l2 + w2),
+            epsilon = 1e-12
+        );
+        assert_relative_eq!(
+            f.inertia.y,
+            0.04712 * (l2 + h2) / (l2 + w2),
+            epsilon = 1e-12
+        );
     }
 
     #[test]

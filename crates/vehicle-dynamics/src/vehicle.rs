@@ -63,17 +63,8 @@ impl Derived {
     fn new(p: &VehicleParams) -> Self {
         let com = p.center_of_mass();
         let hardpoints = std::array::from_fn(|i| p.wheels[i].hardpoint - com);
-        let wheel_yaw: f64 = p
-            .wheels
-            .iter()
-            .zip(&hardpoints)
-            .map(|(w, h): (_, &Vector3<f64>)| w.mass * (h.x * h.x + h.y * h.y))
-            .sum();
-        let inertia = Matrix3::from_diagonal(&Vector3::new(
-            p.inertia.x,
-            p.inertia.y,
-            p.inertia.z + wheel_yaw,
-        ));
+        let inertia =
+            Matrix3::from_diagonal(&Vector3::new(p.inertia.x, p.inertia.y, p.yaw_inertia()));
         Self {
             planar_mass: p.total_mass(),
             sprung_mass: p.sprung_mass(),

@@ -1113,7 +1113,7 @@ fn race(args: &Args) -> Result<(), CliError> {
             "lap_times_s": ms_all(&record.lap_times),
         })),
         "discretised": {
-            "driver": "the default settings with a 0.2 s speed preview through the racing action space, bang-bang throttle {0.1, 0.5} on the true speed",
+            "driver": "the default settings with a 0.2 s speed preview through the racing action space, bang-bang throttle {0.1, 0.5} on the true speed, steering straight below 0.2 of full lock",
             "best_lap_s": reference_discrete.map(ms),
             "lap_times_s": ms_all(&baseline_discrete.lap_times),
             "collisions": baseline_discrete.collisions(),

@@ -697,7 +697,9 @@ fn bang_bang_throttle_laps_porto_faster_than_nearest_level_rounding() {
             let pose = Pose2::new(p.x, p.y, p.yaw);
             let a = if bang_bang {
                 let v = car.state().forward_speed();
-                driver.control(&pose, v).discretize_on_speed(v, 0.1)
+                // A deadband of 0.1 builds up a yaw oscillation from the full-lock pulses
+                // that ends in the wall after Porto's gate I; 0.2 laps cleanly.
+                driver.control(&pose, v).discretize_on_speed(v, 0.2)
             } else {
                 driver.control(&pose, car.readings().speed).discretize(0.1)
             };

@@ -83,11 +83,12 @@ proptest! {
         }
     }
 
-    /// With no drive and no brake, mechanical energy never increases, whatever the steering does,
-    /// beyond 1e-6 of its value in one step: each substep freezes the suspension and contact
-    /// geometry over its length, which was measured to add at most 3.8e-7 J to 1.55 J (4,000
-    /// random runs, a Nigel steering hard at 0.1 m/s), while the dampers and tires take far more
-    /// out over any stretch of steps.
+    /// With no drive and no brake, mechanical energy never rises above its starting value,
+    /// whatever the steering does, and rises by at most 1e-5 of it in any one step. Each substep
+    /// freezes the suspension and contact geometry over its length, so energy can slosh back by
+    /// a little within a run: at most 5.1e-6 J on 1.55 J in one step, a Nigel steering hard at
+    /// 0.1 m/s, over 3,000 random runs of this shape; in none of them did it pass its start,
+    /// since the dampers and tires take far more out over any stretch of steps.
     #[test]
     fn energy_never_increases_without_drive(
         speed in 0.0f64..8.0,
@@ -97,13 +98,15 @@ proptest! {
         let params = if nigel { VehicleParams::nigel() } else { VehicleParams::f1tenth() };
         let mut car = Vehicle::new(params.clone()).unwrap();
         car.set_forward_speed(speed);
-        let mut energy = car.mechanical_energy();
-        let scale = energy.abs().max(1.0);
+        let start = car.mechanical_energy();
+        let scale = start.abs().max(1.0);
+        let mut energy = start;
         for (steer, hold) in steers {
             for _ in 0..hold {
                 car.step(&input(&params, 0.0, 0.0, steer * STEER_LIMIT), 0.01).unwrap();
                 let next = car.mechanical_energy();
-                prop_assert!(next <= energy + 1e-6 * scale, "energy rose from {energy} to {next} J");
+                prop_assert!(next <= energy + 1e-5 * scale, "energy rose from {energy} to {next} J in a step");
+                prop_assert!(next <= start + 1e-9 * scale, "energy rose from {start} J at the start to {next} J");
                 energy = next;
             }
         }
