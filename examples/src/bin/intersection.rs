@@ -199,11 +199,12 @@ fn train(args: &Args) -> Result<(), CliError> {
     };
     let copies: usize = args.parsed("--envs", default_copies)?;
     let threads: usize = args.parsed("--threads", 0)?;
-    let default_selection = if tuned_multi_agent(args, mode) {
-        25_000
-    } else {
-        0
-    };
+    // Best-policy selection in both modes: without it, single-agent seeds 1 and 2 end on greedy
+    // policies that leave their lane in 11 % of episodes although they pass through ones that
+    // arrive every time. The paper's multi-agent setting (`--paper`), which no policy solves,
+    // trains as the original did.
+    let paper_multi_agent = mode == IntersectionMode::MultiAgent && !tuned_multi_agent(args, mode);
+    let default_selection = if paper_multi_agent { 0 } else { 25_000 };
     let select_every: u64 = args.parsed("--select-every", default_selection)?;
     let out = out_dir(args, "runs/intersection")?;
 

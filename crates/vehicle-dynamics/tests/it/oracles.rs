@@ -228,3 +228,58 @@ fn locked_wheel_stop_is_limited_by_tire_grip() {
         }
     }
 }
+
+/// The F1TENTH's path and steady yaw rate in a 3 s step steer (2 m/s, 0.2 rad at 0.5 s, speed
+/// held) at substep `max_substep`, s.
+fn step_steer_at_substep(max_substep: f64) -> (Vec<(f64, f64)>, f64) {
+    let mut params = VehicleParams::f1tenth();
+    params.integrator.max_substep = max_substep;
+    let torque_per_speed_error = 4.0 * params.total_mass() * params.wheels[0].radius;
+    let mut car = Vehicle::new(params.clone()).unwrap();
+    car.set_forward_speed(2.0);
+    let mut path = Vec::new();
+    for k in 0..350 {
+        let steer = if k >= 50 { 0.2 } else { 0.0 };
+        let speed_error = 2.0 - car.state().forward_speed();
+        let command = input(&params, speed_error * torque_per_speed_error, 0.0, steer);
+        car.step(&command, 0.01).unwrap();
+        let p = car.state().pose.translation.vector;
+        path.push((p.x, p.y));
+    }
+    (path, car.state().angular_velocity.z)
+}
+
+/// The integrator converges at first order in the substep: against a 0.5 ms reference, the
+/// largest position error of a step steer roughly doubles with the substep, and the default
+/// 5 ms stays within 5 cm of path and 0.5 % of steady yaw rate. Prints the table of the crate
+/// README (`--nocapture`).
+#[test]
+fn step_steer_error_is_first_order_in_the_substep() {
+    let (reference, reference_yaw_rate) = step_steer_at_substep(0.0005);
+    let substeps = [0.001, 0.0025, 0.005, 0.01];
+    let errors = substeps.map(|max_substep| {
+        let (path, yaw_rate) = step_steer_at_substep(max_substep);
+        let position = path
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a.0 - b.0).hypot(a.1 - b.1))
+            .fold(0.0, f64::max);
+        let yaw = (yaw_rate - reference_yaw_rate).abs() / reference_yaw_rate.abs();
+        println!(
+            "substep {:.1} ms: max position error {:.1} mm, steady yaw-rate error {:.2} %",
+            max_substep * 1e3,
+            position * 1e3,
+            yaw * 100.0
+        );
+        (position, yaw)
+    });
+    for k in 1..substeps.len() {
+        let ratio = errors[k].0 / errors[k - 1].0;
+        let step_ratio = substeps[k] / substeps[k - 1];
+        assert!(
+            ratio > 0.6 * step_ratio && ratio < 1.6 * step_ratio,
+            "error ratio {ratio:.2} for a substep ratio {step_ratio}: {errors:?}"
+        );
+    }
+    assert!(errors[2].0 < 0.05 && errors[2].1 < 0.005, "{errors:?}");
+}
