@@ -34,8 +34,9 @@ pub const STEER_DEADBAND: f64 = 0.1;
 /// that puts it into the wall after gate I (4 times in 10 laps), and at 0.2 it laps Porto cleanly
 /// with any of friction {0.27, 0.3} × speed preview {0.2, 0.3} s × shortest lookahead
 /// {1.3, 1.5} m (measured with the vehicle model's whole-car yaw inertia; before that fix, with
-/// 37 % more, 0.1 was clean). The demonstrator keeps 0.1: at 0.2 it laps 0.2 s slower, and the
-/// demonstrations set the policies' pace; its laps that end in a wall are driven again.
+/// 37 % more, 0.1 was clean). The demonstrator keeps 0.1: at 0.2 it laps in 11.4–11.8 s instead
+/// of 11.2–11.4 s, and the demonstrations set the policies' pace (with 0.2, one car of four
+/// trained lapped 1.065× the baseline); its laps that end in a wall are driven again.
 pub const REFERENCE_STEER_DEADBAND: f64 = 0.2;
 
 /// The track named by `--track`: `porto` (or nothing) for the embedded Porto map; a folder holding
@@ -148,8 +149,8 @@ pub const DEMO_FRICTION: f64 = 0.33;
 /// a human pressing and releasing the throttle key would. It laps Porto in 11.2–11.4 s, slower
 /// than the baseline (10.98 s), the discretised driver of [`discretised_driver_config`]
 /// (11.04 s over its 3 laps) and the tuned baseline (9.6 s); its steer noise puts it into a wall
-/// about once in 4 laps (11 times in seeds 0–3's 40 laps; once in 7 before the vehicle model's
-/// yaw-inertia fix), and [`record_demonstrations`] drives such a lap again.
+/// about once in 3.6 laps (23 times in the 12 sessions of seeds 0–5; once in 7 laps before the
+/// vehicle model's yaw-inertia fix), and [`record_demonstrations`] drives such a lap again.
 ///
 /// The demonstrations set the policies' pace: behavioural cloning starts them there and PPO
 /// improves on it only a little within 1M steps. Earlier versions were slower and held the

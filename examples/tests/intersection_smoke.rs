@@ -40,9 +40,12 @@ fn train_resume_eval_and_figures_run_end_to_end() {
     let out = dir.to_str().unwrap();
     let trained = intersection(&["train", "--steps", "3000", "--out", out, "--envs", "4"]);
     succeeded(&trained);
+    // Single-agent training keeps its best validated policy by default (validated at the end).
     for file in [
         "metrics.csv",
         "policy.json",
+        "best_policy.json",
+        "best_policy_score.json",
         "checkpoint.ckpt",
         "train.json",
         "training.png",

@@ -170,7 +170,7 @@ impl VehicleParams {
     /// | longitudinal curve extremum (0.15, 0.72), asymptote (0.25, 0.464) | guide |
     /// | lateral curve extremum (0.01, 1.00), asymptote (0.10, 0.50) | guide |
     /// | yaw inertia 0.04712 kg·m² (whole car, [`VehicleParams::yaw_inertia`]) | f1tenth_gym's identified `I`; the sprung body gets it less the wheels' `m·(x² + y²)` about the COM (0.0175), so 0.0296 |
-    /// | roll and pitch inertia 0.0121, 0.0379 kg·m² | the whole-car yaw inertia scaled by a 0.50 × 0.27 × 0.10 m box's ratios (assumed) |
+    /// | roll and pitch inertia 0.0121, 0.0379 kg·m² | the whole-car yaw inertia scaled by a 0.50 × 0.27 × 0.10 m box's ratios (assumed; kept when the yaw inertia was fixed, so the sprung pitch now exceeds the sprung yaw, which no flat box's would) |
     /// | ride length 0.04 m, travel 0.02–`rest_length` m | assumed (not published) |
     /// | drags 0.05 1/s | Unity's default `angularDrag` (assumed for both) |
     pub fn f1tenth() -> Self {

@@ -21,8 +21,10 @@
 //! `train` uses the original's PPO settings (batch 64, buffer 1024, 3 epochs, 3 × 128 policy,
 //! 1M steps) unless `--config` gives an ML-Agents-style TOML or JSON trainer config. It writes to
 //! the output folder `metrics.csv` (one row per update), TensorBoard event files, `policy.json`
-//! (the policy alone), `checkpoint.ckpt` (the whole training state), `training.png` (the paper's
-//! Fig. 3 charts for this run) and `train.json` (wall clock and throughput). Ctrl-C saves the
+//! (the final policy alone), `best_policy.json` and `best_policy_score.json` (the best greedy
+//! policy of the validations every `--select-every` steps, 25k by default, off for
+//! `--mode multi --paper`), `checkpoint.ckpt` (the whole training state), `training.png` (the
+//! paper's Fig. 3 charts for this run) and `train.json` (wall clock and throughput). Ctrl-C saves the
 //! checkpoint and exits cleanly; `--resume` continues from it (the trainer exactly, the
 //! environments from fresh episodes). `eval` runs the greedy policy (or, with `--sample`, actions
 //! sampled from it, as ML-Agents' inference does by default) for N episodes and prints a JSON
@@ -118,8 +120,8 @@ fn env_config(args: &Args) -> Result<IntersectionEnvConfig, CliError> {
     })
 }
 
-/// Whether the run uses this toolkit's multi-agent setting (environment, trainer, best-policy
-/// selection) rather than the paper's: `--mode multi` without `--paper`.
+/// Whether the run uses this toolkit's multi-agent setting (environment and trainer) rather than
+/// the paper's: `--mode multi` without `--paper`.
 fn tuned_multi_agent(args: &Args, mode: IntersectionMode) -> bool {
     mode == IntersectionMode::MultiAgent && !args.has("--paper")
 }
@@ -203,7 +205,7 @@ fn train(args: &Args) -> Result<(), CliError> {
     // policies that leave their lane in 11 % of episodes although they pass through ones that
     // arrive every time. The paper's multi-agent setting (`--paper`), which no policy solves,
     // trains as the original did.
-    let paper_multi_agent = mode == IntersectionMode::MultiAgent && !tuned_multi_agent(args, mode);
+    let paper_multi_agent = mode == IntersectionMode::MultiAgent && args.has("--paper");
     let default_selection = if paper_multi_agent { 0 } else { 25_000 };
     let select_every: u64 = args.parsed("--select-every", default_selection)?;
     let out = out_dir(args, "runs/intersection")?;

@@ -680,6 +680,9 @@ fn bang_bang_throttle_laps_porto_faster_than_nearest_level_rounding() {
     // everywhere on Porto (the drive's throttle is about the no-load speed / 22.88 m/s), so that
     // driver crawls at about 2.3 m/s; holding the profile's speed with a bang-bang throttle
     // {0.1, 0.5} on the true speed and a 0.2 s speed preview laps cleanly and much faster.
+    // Both steer straight below 0.2 of full lock: with 0.1 the bang-bang driver's full-lock
+    // pulses build up a yaw oscillation that ends in the wall after Porto's gate I.
+    const STEER_DEADBAND: f64 = 0.2;
     let track = Arc::new(Track::porto().unwrap());
     let lap = |bang_bang: bool| {
         let mut env = env_on(&track, 1);
@@ -697,11 +700,13 @@ fn bang_bang_throttle_laps_porto_faster_than_nearest_level_rounding() {
             let pose = Pose2::new(p.x, p.y, p.yaw);
             let a = if bang_bang {
                 let v = car.state().forward_speed();
-                // A deadband of 0.1 builds up a yaw oscillation from the full-lock pulses
-                // that ends in the wall after Porto's gate I; 0.2 laps cleanly.
-                driver.control(&pose, v).discretize_on_speed(v, 0.2)
+                driver
+                    .control(&pose, v)
+                    .discretize_on_speed(v, STEER_DEADBAND)
             } else {
-                driver.control(&pose, car.readings().speed).discretize(0.1)
+                driver
+                    .control(&pose, car.readings().speed)
+                    .discretize(STEER_DEADBAND)
             };
             env.step(Actions::discrete(&a), b.output()).unwrap();
             collisions += usize::from(b.terminated[0]);

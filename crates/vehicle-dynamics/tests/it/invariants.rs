@@ -105,8 +105,14 @@ proptest! {
             for _ in 0..hold {
                 car.step(&input(&params, 0.0, 0.0, steer * STEER_LIMIT), 0.01).unwrap();
                 let next = car.mechanical_energy();
-                prop_assert!(next <= energy + 1e-5 * scale, "energy rose from {energy} to {next} J in a step");
-                prop_assert!(next <= start + 1e-9 * scale, "energy rose from {start} J at the start to {next} J");
+                prop_assert!(
+                    next <= energy + 1e-5 * scale,
+                    "energy rose from {energy} to {next} J in a step"
+                );
+                prop_assert!(
+                    next <= start + 1e-9 * scale,
+                    "energy rose from {start} J at the start to {next} J"
+                );
                 energy = next;
             }
         }

@@ -249,13 +249,15 @@ fn step_steer_at_substep(max_substep: f64) -> (Vec<(f64, f64)>, f64) {
     (path, car.state().angular_velocity.z)
 }
 
-/// The integrator converges at first order in the substep: against a 0.5 ms reference, the
-/// largest position error of a step steer roughly doubles with the substep, and the default
-/// 5 ms stays within 5 cm of path and 0.5 % of steady yaw rate. Prints the table of the crate
+/// The integrator converges at first order in the substep `h`: against a 0.5 ms reference, the
+/// largest position error of a step steer grows in proportion to `h − 0.5 ms` (first-order
+/// errors of the run and of the reference), and the default 5 ms stays within 5 cm of path and
+/// 0.5 % of steady yaw rate. Prints the table of the crate
 /// README (`--nocapture`).
 #[test]
 fn step_steer_error_is_first_order_in_the_substep() {
-    let (reference, reference_yaw_rate) = step_steer_at_substep(0.0005);
+    let reference_substep = 0.0005;
+    let (reference, reference_yaw_rate) = step_steer_at_substep(reference_substep);
     let substeps = [0.001, 0.0025, 0.005, 0.01];
     let errors = substeps.map(|max_substep| {
         let (path, yaw_rate) = step_steer_at_substep(max_substep);
@@ -275,7 +277,7 @@ fn step_steer_error_is_first_order_in_the_substep() {
     });
     for k in 1..substeps.len() {
         let ratio = errors[k].0 / errors[k - 1].0;
-        let step_ratio = substeps[k] / substeps[k - 1];
+        let step_ratio = (substeps[k] - reference_substep) / (substeps[k - 1] - reference_substep);
         assert!(
             ratio > 0.6 * step_ratio && ratio < 1.6 * step_ratio,
             "error ratio {ratio:.2} for a substep ratio {step_ratio}: {errors:?}"
