@@ -100,11 +100,11 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use av_examples::racing_support::{
-    CLOSE_GAP_M, DEMO_FRICTION, DeployOptions, LapRecord, RaceResult, Traffic, Validation,
-    best_policy_path, best_policy_score_path, check_policy, demo_driver_config, demo_path, deploy,
-    discretised_driver_config, load_track, meets_race_target, ms, ms_all, policy_path,
-    pursuit_baseline, record_demonstrations, solo_config, track_source, tuned_baseline,
-    validate_alone,
+    CLOSE_GAP_M, DEMO_FRICTION, DeployOptions, LapRecord, REFERENCE_STEER_DEADBAND, RaceResult,
+    Traffic, Validation, best_policy_path, best_policy_score_path, check_policy,
+    demo_driver_config, demo_path, deploy, discretised_driver_config, load_track,
+    meets_race_target, ms, ms_all, policy_path, pursuit_baseline, record_demonstrations,
+    solo_config, track_source, tuned_baseline, validate_alone,
 };
 use av_examples::selection::{BestPolicy, Score};
 use av_examples::tensorboard::EventWriter;
@@ -1084,7 +1084,8 @@ fn race(args: &Args) -> Result<(), CliError> {
         policies.push(policy);
     }
     let baseline = pursuit_baseline(&track, &race, 3, PurePursuitConfig::default(), false)?;
-    let baseline_discrete = pursuit_baseline(&track, &race, 3, discretised_driver_config(), true)?;
+    let discretised = discretised_driver_config();
+    let baseline_discrete = pursuit_baseline(&track, &race, 3, discretised, true)?;
     let tuned = tuned_baseline(&track, &race, 3)?;
     let reference = baseline.best_lap();
     let reference_discrete = baseline_discrete.best_lap();
@@ -1113,7 +1114,12 @@ fn race(args: &Args) -> Result<(), CliError> {
             "lap_times_s": ms_all(&record.lap_times),
         })),
         "discretised": {
-            "driver": "the default settings with a 0.2 s speed preview through the racing action space, bang-bang throttle {0.1, 0.5} on the true speed, steering straight below 0.2 of full lock",
+            "driver": format!(
+                "the default settings with a {} s speed preview through the racing action space, \
+                 bang-bang throttle {{0.1, 0.5}} on the true speed, steering straight below {} of \
+                 full lock",
+                discretised.speed_preview, REFERENCE_STEER_DEADBAND
+            ),
             "best_lap_s": reference_discrete.map(ms),
             "lap_times_s": ms_all(&baseline_discrete.lap_times),
             "collisions": baseline_discrete.collisions(),
