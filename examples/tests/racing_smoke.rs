@@ -102,7 +102,7 @@ fn record_train_race_and_solo_end_to_end() {
     for car in 0..2 {
         let file = demos.join(format!("demos_car{car}.json"));
         let d = Demonstrations::load(&file).unwrap();
-        assert_eq!(d.obs_dim(), 28);
+        assert_eq!(d.obs_dim(), 30);
         assert_eq!(d.branches().sizes(), [3, 3]);
         assert_eq!(summary["cars"][car]["laps"], 1);
         assert_eq!(summary["cars"][car]["steps"], d.len());
@@ -160,8 +160,8 @@ fn record_train_race_and_solo_end_to_end() {
         assert!(run.join(format!("best_policy_car{car}.json")).is_file());
     }
     // Car 1's kept policy as ONNX, into a folder of its own: the interface names the run's
-    // observation width (the true speed and 27 beams) and the two three-way branches (av-ppo's
-    // tests run such models in an ONNX runtime).
+    // observation width (the true speed, 27 beams, the steering feedback and the yaw rate) and
+    // the two three-way branches (av-ppo's tests run such models in an ONNX runtime).
     let onnx_dir = run.join("onnx");
     let exported = ok(&racing(&[
         "export",
@@ -172,7 +172,7 @@ fn record_train_race_and_solo_end_to_end() {
     ]));
     let model = onnx_dir.join("best_policy_car1.onnx");
     assert_eq!(exported["onnx"], s(&model));
-    assert_eq!(exported["input"]["shape"][1], 28, "{exported}");
+    assert_eq!(exported["input"]["shape"][1], 30, "{exported}");
     assert_eq!(exported["action_branches"], serde_json::json!([3, 3]));
     // An ONNX ModelProto opens with its IR version (field 1, varint 7).
     assert_eq!(std::fs::read(&model).unwrap()[..2], [0x08, 7]);
@@ -198,6 +198,9 @@ fn record_train_race_and_solo_end_to_end() {
     ] {
         assert!(identity.get(key).is_none(), "{key}: {identity}");
     }
+    // The steering feedback and the yaw rate are observed by default, and the run says so.
+    assert_eq!(identity["feedback_observation"], true);
+    assert_eq!(train["feedback_observation"], true);
     assert!(train["traffic_friction"].is_null(), "{train}");
     assert_eq!(train["lidar_beams"], 27);
     assert_eq!(train["start_practice"], 0);
@@ -205,7 +208,7 @@ fn record_train_race_and_solo_end_to_end() {
     assert_eq!(json_file(&run.join("train.json")), train);
     for car in 0..2 {
         let policy = Policy::load(run.join(format!("policy_car{car}.json"))).unwrap();
-        assert_eq!(policy.obs_dim(), 28);
+        assert_eq!(policy.obs_dim(), 30);
         let csv = std::fs::read_to_string(run.join(format!("metrics_car{car}.csv"))).unwrap();
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines[0], av_examples::CSV_HEADER);
@@ -446,9 +449,9 @@ fn train_records_its_own_demonstrations() {
 }
 
 /// Training with scripted traffic of two paces in its copies, start practice in one of them, a
-/// finer LIDAR and the opponent observation, which GAIL does not see: `race` reads the LIDAR and
-/// the observation back from the run (the policies' inputs would not fit otherwise) and races two
-/// cars, without the traffic.
+/// finer LIDAR, the feedback observation and the opponent observation, which GAIL does not see:
+/// `race` reads the LIDAR and the observations back from the run (the policies' inputs would not
+/// fit otherwise) and races two cars, without the traffic.
 #[test]
 fn train_with_traffic_and_more_beams_then_race() {
     let dir = temp_dir("traffic");
@@ -481,11 +484,14 @@ fn train_with_traffic_and_more_beams_then_race() {
     assert_eq!(identity["start_practice"], 1);
     assert_eq!(identity["opponent_observation"], true);
     assert_eq!(train["opponent_observation"], true);
+    assert_eq!(identity["feedback_observation"], true);
+    assert_eq!(train["feedback_observation"], true);
     let policy = Policy::load(dir.join("policy_car0.json")).unwrap();
-    assert_eq!(policy.obs_dim(), 1 + 9 + 4);
-    // The demonstrations are driven alone: GAIL's discriminator must not see the opponent inputs.
+    assert_eq!(policy.obs_dim(), 1 + 9 + 2 + 4);
+    // The demonstrations are driven alone: GAIL's discriminator must not see the opponent inputs,
+    // but it sees the steering feedback and the yaw rate, which the demonstrations record.
     let (trainer, _) = Trainer::load_checkpoint(dir.join("checkpoint_car1.ckpt")).unwrap();
-    assert_eq!(trainer.gail().unwrap().observed_inputs(), 1 + 9);
+    assert_eq!(trainer.gail().unwrap().observed_inputs(), 1 + 9 + 2);
     // With the paper's 27 beams, or without the opponent's four inputs, the policies would be
     // refused.
     let race = race_in(&dir, "1", &[]);
@@ -503,7 +509,7 @@ fn train_with_traffic_and_more_beams_then_race() {
     slots.sort_unstable();
     assert_eq!(slots, [0, 1], "{race}");
     // The run resumes (a no-op: it is finished) with every setting its identity recorded: the
-    // checkpoints hold 14-input policies for copies of three cars.
+    // checkpoints hold 16-input policies for copies of three cars.
     let resumed = resume_in(&dir, "2");
     assert_eq!(resumed["resumed_at"], 1024);
     for key in [
@@ -511,6 +517,7 @@ fn train_with_traffic_and_more_beams_then_race() {
         "lidar_beams",
         "start_practice",
         "opponent_observation",
+        "feedback_observation",
         "respawn_ahead",
     ] {
         assert_eq!(resumed[key], train[key], "{key}");
@@ -581,7 +588,7 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         &["train", "--top-speed-range", "6,3", "--out", s(&out)],
         "top_speed_range: needs 0 < low <= high",
     );
-    // Demonstrations seen through the paper's 28 inputs do not fit policies with more.
+    // Demonstrations seen through the default 30 inputs do not fit policies with more.
     let demos = dir.join("demos");
     ok(&racing(&[
         "record-demos",
@@ -591,8 +598,8 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         s(&demos),
     ]));
     for (flags, inputs) in [
-        (&["--lidar-beams", "81"][..], 1 + 81),
-        (&["--opponent-observation"][..], 1 + 27 + 4),
+        (&["--lidar-beams", "81"][..], 1 + 81 + 2),
+        (&["--opponent-observation"][..], 1 + 27 + 2 + 4),
     ] {
         let mut args = vec![
             "train",
@@ -607,12 +614,46 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         fails_cleanly(
             &args,
             &format!(
-                "demonstrations have obs_dim 28 and branches [3, 3], the trainer {inputs} and \
-                 [3, 3] (`--lidar-beams` and `--opponent-observation` change the policies' \
-                 inputs: drop `--demos`"
+                "demonstrations have obs_dim 30 and branches [3, 3], the trainer {inputs} and \
+                 [3, 3] (`--lidar-beams`, `--opponent-observation` and \
+                 `--feedback-observation` change the policies' inputs: drop `--demos`"
             ),
         );
     }
+    // Demonstrations read through other observations of the same width are refused too: the
+    // encoders' speed (what `record-demos` recorded before it followed `train`'s defaults), or
+    // the paper's observation without the feedback inputs.
+    for flags in [
+        &["--speed-observation", "encoder"][..],
+        &["--feedback-observation", "false"][..],
+    ] {
+        let mut args = vec!["train", "--demos", s(&demos), "--out", s(&out)];
+        args.extend_from_slice(flags);
+        fails_cleanly(&args, "were recorded observing");
+    }
+    let encoder_demos = dir.join("encoder_demos");
+    ok(&racing(&[
+        "record-demos",
+        "--laps",
+        "1",
+        "--speed-observation",
+        "encoder",
+        "--feedback-observation",
+        "false",
+        "--out",
+        s(&encoder_demos),
+    ]));
+    let recorded = json_file(&encoder_demos.join("demos.json"));
+    assert_eq!(recorded["speed_observation"], "encoder");
+    assert_eq!(recorded["feedback_observation"], false);
+    fails_cleanly(
+        &["train", "--demos", s(&encoder_demos), "--out", s(&out)],
+        "were recorded observing",
+    );
+    fails_cleanly(
+        &["train", "--feedback-observation", "yes", "--out", s(&out)],
+        "`--feedback-observation` takes `true` or `false`, got `yes`",
+    );
     fails_cleanly(
         &["train", "--start-practice", "9", "--out", s(&out)],
         "more copies than the 8 of `--envs`",

@@ -70,6 +70,9 @@ pub struct CarReadings {
     pub position: [f64; 3],
     /// IMU yaw in the IMU's yaw range, rad.
     pub yaw: f64,
+    /// IMU yaw rate (angular velocity about the IMU's z axis, up), rad/s, positive
+    /// counter-clockwise.
+    pub yaw_rate: f64,
     /// Speed estimate from the rear encoders (5-sample moving average of Δticks/Δt, mean of both
     /// wheels), m/s.
     pub speed: f64,
@@ -184,6 +187,7 @@ impl Car {
         }
         if let Some(r) = self.imu.update(dt, &body, rng) {
             self.readings.yaw = r.euler.yaw;
+            self.readings.yaw_rate = r.angular_velocity.z;
         }
     }
 
@@ -226,6 +230,14 @@ impl Car {
     /// What the sensors last reported.
     pub fn readings(&self) -> &CarReadings {
         &self.readings
+    }
+
+    /// The steering feedback: the steered angle the actuator holds, as a fraction of its limit
+    /// (in [−1, 1], positive left). The steering slews at a limited rate, so after a change of
+    /// command this lags the command ([`command`](Self::command)'s `steer`).
+    pub fn steering_feedback(&self) -> f64 {
+        let steering = &self.powertrain.steering;
+        steering.angle() / steering.params().max_angle
     }
 
     /// The command last applied.

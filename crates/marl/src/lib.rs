@@ -70,8 +70,8 @@ pub use intersection::{
 };
 pub use pursuit::{PurePursuit, PurePursuitConfig, PursuitCommand, PursuitError};
 pub use racing::{
-    OPPONENT_INPUTS, RaceCar, RacingConfig, RacingEnv, RacingError, RacingRewards, STEER_LEVELS,
-    THROTTLE_LEVELS, TrackSource, wall_grid,
+    FEEDBACK_INPUTS, OPPONENT_INPUTS, RaceCar, RacingConfig, RacingEnv, RacingError, RacingRewards,
+    STEER_LEVELS, THROTTLE_LEVELS, TrackSource, wall_grid,
 };
 pub use reference::MatchingEnv;
 pub use runner::{PolicyBatch, VecRunner, copy_seed};

@@ -28,6 +28,9 @@ pub const STEER_LEVELS: [f64; 3] = [-1.0, 0.0, 1.0];
 /// How many inputs [`RacingConfig::opponent_observation`] adds at the end of the observation.
 pub const OPPONENT_INPUTS: usize = 4;
 
+/// How many inputs [`RacingConfig::feedback_observation`] adds after the LIDAR's.
+pub const FEEDBACK_INPUTS: usize = 2;
+
 /// Where the track comes from.
 #[derive(Debug, Clone, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -199,6 +202,13 @@ pub struct RacingConfig {
     /// are 10.4° apart, so beyond about 1.5 m a car's 0.27 m width can fall between two of them.
     /// A blind car ([`RacingEnv::set_blind`]) reads four zeros. Off (the default, and the paper).
     pub opponent_observation: bool,
+    /// Extension: two more observations, after the LIDAR's and before the opponent's: the
+    /// steering feedback ([`Car::steering_feedback`]: the steered angle as a fraction of the
+    /// limit, positive left) and the IMU's yaw rate, rad/s (positive counter-clockwise). The
+    /// paper's observation has neither, so a policy choosing full lock or straight ahead cannot
+    /// tell where the rate-limited steering is (it takes 0.16 s to slew from centre to lock) nor
+    /// how fast the car is already turning. Off (the default, and the paper).
+    pub feedback_observation: bool,
 }
 
 impl Default for RacingConfig {
@@ -226,6 +236,7 @@ impl Default for RacingConfig {
             restart_together: false,
             respawn_ahead: None,
             opponent_observation: false,
+            feedback_observation: false,
         }
     }
 }
@@ -565,7 +576,11 @@ impl RayCast2d for LidarView<'_> {
 /// it fires at t = 0, 0.03, 0.05, 0.08, 0.10, …) and the observation holds its last scan between
 /// scans; a car that restarts scans at once.
 ///
-/// With [`RacingConfig::opponent_observation`] four more inputs follow the ranges (R^{5 + beams}):
+/// With [`RacingConfig::feedback_observation`] two more inputs follow the ranges: the steering
+/// feedback (the steered angle over its limit, positive left) and the IMU's yaw rate, rad/s.
+///
+/// With [`RacingConfig::opponent_observation`] four more inputs follow (R^{5 + beams} without the
+/// feedback inputs):
 /// whether another car's rear axle is within the LIDAR's range of this car's (1 or 0), the
 /// nearest one's rear-axle position in the car's frame (x forward, y left, m) and its forward
 /// speed projected on the car's x minus the car's own true forward speed (m/s), computed when
@@ -793,6 +808,10 @@ impl RacingEnv {
         low[0] = f32::NEG_INFINITY;
         let mut high = vec![config.lidar_range as f32; 1 + beams];
         high[0] = f32::INFINITY;
+        if config.feedback_observation {
+            low.extend([-1.0, f32::NEG_INFINITY]);
+            high.extend([1.0, f32::INFINITY]);
+        }
         if config.opponent_observation {
             let range = config.lidar_range as f32;
             low.extend([0.0, -range, -range, f32::NEG_INFINITY]);
@@ -968,9 +987,14 @@ impl RacingEnv {
         for (o, &r) in row[1..].iter_mut().zip(&car.ranges) {
             *o = r.min(range) as f32;
         }
+        let mut next = 1 + car.ranges.len();
+        if self.config.feedback_observation {
+            row[next] = car.car.steering_feedback() as f32;
+            row[next + 1] = car.car.readings().yaw_rate as f32;
+            next += FEEDBACK_INPUTS;
+        }
         if self.config.opponent_observation {
-            let beams = car.ranges.len();
-            row[1 + beams..1 + beams + OPPONENT_INPUTS].copy_from_slice(&self.nearest_car(i));
+            row[next..next + OPPONENT_INPUTS].copy_from_slice(&self.nearest_car(i));
         }
     }
 

@@ -3,13 +3,14 @@
 //!
 //! ```text
 //! racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR] [--demo-friction F|F0,F1]
+//!                     [--speed-observation true|encoder] [--feedback-observation true|false]
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                     [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
 //!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
 //!                     [--select-every N] [--overtake-reward R] [--shuffle-grid]
 //!                     [--top-speed-range LOW,HIGH] [--restart-together] [--respawn-ahead LOW,HIGH]
 //!                     [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
-//!                     [--opponent-observation] [--resume]
+//!                     [--opponent-observation] [--feedback-observation true|false] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //!                     [--sample] [--snapshots] [--final] [--pole C]
 //! racing export       --policy FILE [--out DIR]
@@ -23,15 +24,22 @@
 //! `--demo-friction` sets the friction of the driver's speed profile (0.33 by default; one value
 //! for both cars, or one per car, so that the two drivers differ in pace). The original recorded
 //! 5 laps of **manual** driving per car; the noisy scripted driver stands in for the human here.
+//! The demonstrations observe what `train`'s policies observe by default (the true speed, the
+//! steering feedback and the yaw rate); `--speed-observation` and `--feedback-observation` match
+//! them to a `train` run with other settings. `demos.json` records both, and `train --demos`
+//! refuses demonstrations recorded with other observations than its own.
 //!
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
 //! epochs, 3 × 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config`
-//! gives an ML-Agents-style TOML or JSON trainer config. Three defaults deviate from the original,
+//! gives an ML-Agents-style TOML or JSON trainer config. Four defaults deviate from the original,
 //! each measured in examples/README.md and one flag away from it: the collision reward is −20
 //! (`--collision-penalty 1` for the paper's −1, see `DEFAULT_COLLISION_PENALTY`), the policies
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
-//! `DEFAULT_SPEED_OBSERVATION`), behavioural cloning fades out linearly over the run
+//! `DEFAULT_SPEED_OBSERVATION`) and, after the LIDAR's ranges, the steering feedback (where the
+//! rate-limited steering is, as a fraction of full lock) and the IMU's yaw rate
+//! (`--feedback-observation false` for the paper's observation without them, see
+//! `DEFAULT_FEEDBACK_OBSERVATION`), behavioural cloning fades out linearly over the run
 //! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
 //! `behavioral_cloning.steps` is kept). Ten extensions were measured and are off by default
 //! (examples/README.md has what each did):
@@ -126,12 +134,13 @@ use serde_json::json;
 
 const USAGE: &str = "usage:
   racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR] [--demo-friction F|F0,F1]
+                      [--speed-observation true|encoder] [--feedback-observation true|false]
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
                       [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
                       [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together]
                       [--respawn-ahead LOW,HIGH] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
-                      [--opponent-observation] [--resume]
+                      [--opponent-observation] [--feedback-observation true|false] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
                       [--snapshots] [--final] [--pole C]
   racing export       --policy FILE [--out DIR]";
@@ -153,6 +162,17 @@ const START_PRACTICE_S: f64 = 15.0;
 /// 14 s), and the validation's eight sampled sessions, 12 of 12 were clean and 3 of 6 series met
 /// it (examples/README.md).
 const DEFAULT_COLLISION_PENALTY: f64 = 20.0;
+
+/// Whether `train`'s policies observe the steering feedback and the yaw rate
+/// (`RacingConfig::feedback_observation`) unless `--feedback-observation false` says otherwise:
+/// they do. The paper's observation has neither, and a policy that steers at full lock or straight
+/// ahead cannot tell where the rate-limited steering is (0.16 s from centre to lock) nor how fast
+/// the car already turns. Measured over seeds 0–5 with the vehicle model's whole-car yaw inertia
+/// (examples/README.md): with them all 12 cars lap alone cleanly and the series of 20 sampled
+/// races run at 0.0075–0.06 collisions per lap (seed 1's meets the head-to-head target);
+/// without them 10 of 12 cars are clean alone, the series run at 0.0075–0.1175 and none meets
+/// it.
+const DEFAULT_FEEDBACK_OBSERVATION: bool = true;
 
 /// The speed observation `train` uses unless `--speed-observation` says otherwise: the true speed.
 /// On this drive model the rear encoders read about the commanded throttle level's wheel speed
@@ -208,8 +228,9 @@ fn saved_run(dir: &Path) -> Option<serde_json::Value> {
 
 /// Sets in `race` what a run's policies observe, from its `run.json`: the speed
 /// (`speed_observation`, in [`SpeedObservation`]'s serde names; the encoders' if absent), the
-/// LIDAR beams (`lidar_beams`; the paper's 27 if absent) and the nearest other car
-/// (`opponent_observation`; not if absent).
+/// LIDAR beams (`lidar_beams`; the paper's 27 if absent), the nearest other car
+/// (`opponent_observation`; not if absent) and the steering feedback with the yaw rate
+/// (`feedback_observation`; not if absent).
 fn observe_as_run(race: &mut RacingConfig, run: &serde_json::Value) {
     let paper = RacingConfig::default();
     race.speed_observation =
@@ -218,6 +239,68 @@ fn observe_as_run(race: &mut RacingConfig, run: &serde_json::Value) {
         .as_u64()
         .map_or(paper.lidar_beams, |n| n as usize);
     race.opponent_observation = run["opponent_observation"].as_bool().unwrap_or(false);
+    race.feedback_observation = run["feedback_observation"].as_bool().unwrap_or(false);
+}
+
+/// Sets in `race` the speed and feedback observations `--speed-observation` and
+/// `--feedback-observation` ask for (`train`'s defaults otherwise), as `train` and `record-demos`
+/// read them.
+fn observe_as_asked(args: &Args, race: &mut RacingConfig) -> Result<(), CliError> {
+    race.speed_observation = match args.value("--speed-observation")? {
+        None => DEFAULT_SPEED_OBSERVATION,
+        Some(name) => SpeedObservation::deserialize(json!(name)).map_err(|_| {
+            CliError(format!(
+                "`--speed-observation` takes `true` or `encoder`, got `{name}`"
+            ))
+        })?,
+    };
+    race.feedback_observation = match args.value("--feedback-observation")? {
+        None => DEFAULT_FEEDBACK_OBSERVATION,
+        Some(value) => value.parse().map_err(|_| {
+            CliError(format!(
+                "`--feedback-observation` takes `true` or `false`, got `{value}`"
+            ))
+        })?,
+    };
+    Ok(())
+}
+
+/// What the demonstrations' observations read, as `demos.json` records it.
+fn demo_observation(race: &RacingConfig) -> serde_json::Value {
+    json!({
+        "speed_observation": race.speed_observation,
+        "feedback_observation": race.feedback_observation,
+    })
+}
+
+/// Refuses demonstrations in `dir` recorded with another speed or feedback observation than
+/// `race`'s, as their `demos.json` says (one without the keys was recorded, before they were
+/// written, with the rear encoders' speed and no feedback): their inputs have the same width
+/// either way, and the policies would imitate other readings than their own.
+fn check_demo_observation(dir: &Path, race: &RacingConfig) -> Result<(), CliError> {
+    let Ok(text) = std::fs::read_to_string(dir.join("demos.json")) else {
+        return Ok(());
+    };
+    let Ok(summary) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return Ok(());
+    };
+    let recorded = RacingConfig {
+        speed_observation: SpeedObservation::deserialize(&summary["speed_observation"])
+            .unwrap_or(SpeedObservation::Encoder),
+        feedback_observation: summary["feedback_observation"].as_bool().unwrap_or(false),
+        ..race.clone()
+    };
+    if demo_observation(&recorded) == demo_observation(race) {
+        return Ok(());
+    }
+    Err(CliError(format!(
+        "the demonstrations in {} were recorded observing {}, and this run observes {}: record \
+         them again with the same `--speed-observation` and `--feedback-observation`, or drop \
+         `--demos` and `train` records its own",
+        dir.display(),
+        demo_observation(&recorded),
+        demo_observation(race)
+    )))
 }
 
 /// A non-negative reward setting of `train`: the saved run's `key` (`missing` if the run has
@@ -309,6 +392,12 @@ fn record_into(
         "seed": seed,
         "cars": cars,
     });
+    let mut summary = summary;
+    if let (Some(summary), serde_json::Value::Object(observation)) =
+        (summary.as_object_mut(), demo_observation(race))
+    {
+        summary.extend(observation);
+    }
     Ok((all, summary))
 }
 
@@ -338,7 +427,15 @@ fn demo_frictions(args: &Args) -> Result<Vec<f64>, CliError> {
 }
 
 fn record_demos(args: &Args) -> Result<(), CliError> {
-    args.only(&["--track", "--laps", "--seed", "--out", "--demo-friction"])?;
+    args.only(&[
+        "--track",
+        "--laps",
+        "--seed",
+        "--out",
+        "--demo-friction",
+        "--speed-observation",
+        "--feedback-observation",
+    ])?;
     let (source, track) = track(args)?;
     let laps: usize = args.parsed("--laps", 5)?;
     if laps == 0 {
@@ -346,7 +443,8 @@ fn record_demos(args: &Args) -> Result<(), CliError> {
     }
     let seed: u64 = args.parsed("--seed", 0)?;
     let out = out_dir(args, "runs/racing/demos")?;
-    let race = race_config(&source);
+    let mut race = race_config(&source);
+    observe_as_asked(args, &mut race)?;
     let frictions = demo_frictions(args)?;
     let (_, mut summary) = record_into(&out, &track, &race, laps, seed, &frictions)?;
     summary["track"] = track_label(&source, &track);
@@ -490,6 +588,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "--lidar-beams",
         "--start-practice",
         "--opponent-observation",
+        "--feedback-observation",
         "--demo-friction",
     ])?;
     let resume = args.has("--resume");
@@ -517,6 +616,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             "--lidar-beams",
             "--start-practice",
             "--opponent-observation",
+            "--feedback-observation",
             "--demo-friction",
         ]
         .iter()
@@ -527,7 +627,8 @@ fn train(args: &Args) -> Result<(), CliError> {
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
              `--bc-steps`, `--overtake-reward`, `--shuffle-grid`, `--top-speed-range`, \
              `--restart-together`, `--respawn-ahead`, `--traffic`, `--lidar-beams`, \
-             `--start-practice`, `--opponent-observation` and `--demo-friction`"
+             `--start-practice`, `--opponent-observation`, `--feedback-observation` and \
+             `--demo-friction`"
                 .into(),
         ));
     }
@@ -592,14 +693,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         None => {
             race.lidar_beams = args.parsed("--lidar-beams", race.lidar_beams)?;
             race.opponent_observation = args.has("--opponent-observation");
-            race.speed_observation = match args.value("--speed-observation")? {
-                None => DEFAULT_SPEED_OBSERVATION,
-                Some(name) => SpeedObservation::deserialize(json!(name)).map_err(|_| {
-                    CliError(format!(
-                        "`--speed-observation` takes `true` or `encoder`, got `{name}`"
-                    ))
-                })?,
-            };
+            observe_as_asked(args, &mut race)?;
         }
     }
     let start_practice: usize = match &saved {
@@ -676,6 +770,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     if race.opponent_observation {
         run["opponent_observation"] = json!(true);
     }
+    if race.feedback_observation {
+        run["feedback_observation"] = json!(true);
+    }
     if frictions.iter().any(|&f| f != DEMO_FRICTION) {
         run["demo_friction"] = json!(frictions);
     }
@@ -745,7 +842,10 @@ fn train(args: &Args) -> Result<(), CliError> {
         None
     } else {
         let (demos, dir) = match args.value("--demos")? {
-            Some(dir) => (load_demos(Path::new(dir))?, PathBuf::from(dir)),
+            Some(dir) => {
+                check_demo_observation(Path::new(dir), &race)?;
+                (load_demos(Path::new(dir))?, PathBuf::from(dir))
+            }
             None => {
                 let dir = out.join("demos");
                 av_examples::outln!("recording demonstrations into {}", dir.display());
@@ -770,8 +870,9 @@ fn train(args: &Args) -> Result<(), CliError> {
             let trainer = Trainer::new(config, spec, Some(demos), &mut rng).map_err(|e| {
                 let hint = match e {
                     PpoError::Demo(DemoError::Mismatch { .. }) => {
-                        " (`--lidar-beams` and `--opponent-observation` change the policies' \
-                         inputs: drop `--demos` and `train` records its own)"
+                        " (`--lidar-beams`, `--opponent-observation` and \
+                         `--feedback-observation` change the policies' inputs: drop `--demos` \
+                         and `train` records its own)"
                     }
                     _ => "",
                 };
@@ -925,6 +1026,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "traffic_friction": &run["traffic_friction"],
         "lidar_beams": race.lidar_beams,
         "opponent_observation": race.opponent_observation,
+        "feedback_observation": race.feedback_observation,
         "start_practice": start_practice,
         "speed_observation": race.speed_observation,
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),

@@ -1352,3 +1352,59 @@ fn the_opponent_observation_reports_the_nearest_car_in_the_cars_frame() {
     env.write_observation(0, &mut row);
     assert_eq!(row[28..], [0.0; 4]);
 }
+
+#[test]
+fn the_feedback_observation_reports_the_slewing_steering_and_the_yaw_rate() {
+    let config = RacingConfig {
+        feedback_observation: true,
+        opponent_observation: true,
+        ..RacingConfig::default()
+    };
+    let (mut env, mut b) = scene(config);
+    // Speed, 27 ranges, the two feedback inputs, then the opponent's four.
+    assert_eq!(env.spec().obs_dim(), 1 + 27 + 2 + 4);
+    env.place_car(0, Pose2::new(10.0, 1.0, 0.0), 2.0, LapCounter::new());
+    env.place_car(1, Pose2::new(13.0, 1.0, 0.0), 0.0, LapCounter::new());
+    let mut row = vec![0.0f32; 34];
+    env.write_observation(0, &mut row);
+    assert_eq!(row[28..30], [0.0, 0.0], "wheels straight, not turning");
+    // Full left for three decisions (0.06 s): the wheels slew at 3.2 rad/s, to 0.192 rad of the
+    // limit (30°), and the car turns left.
+    for _ in 0..3 {
+        env.step_controls(&[[0.1, 1.0], [0.0, 0.0]], b.output())
+            .unwrap();
+    }
+    env.write_observation(0, &mut row);
+    let limit = av_actuators::SteeringParams::f1tenth().max_angle;
+    let slewed = 3.2 * 0.06 / limit;
+    assert!(
+        (f64::from(row[28]) - slewed).abs() < 1e-5,
+        "{} vs {slewed}",
+        row[28]
+    );
+    let yaw_rate = env.cars()[0].car().state().angular_velocity.z;
+    assert!(yaw_rate > 0.1, "{yaw_rate}");
+    assert!(
+        (f64::from(row[29]) - yaw_rate).abs() < 0.01 * yaw_rate,
+        "{} vs {yaw_rate}",
+        row[29]
+    );
+    // The opponent's inputs follow: car 1 seen about 3 m ahead.
+    assert_eq!(row[30], 1.0);
+    assert!(row[31] > 2.5 && row[31] < 3.0, "{}", row[31]);
+    // Held long enough, the feedback reaches full lock and stays there; steering right brings
+    // it back through zero.
+    for _ in 0..10 {
+        env.step_controls(&[[0.1, 1.0], [0.0, 0.0]], b.output())
+            .unwrap();
+    }
+    env.write_observation(0, &mut row);
+    assert_eq!(row[28], 1.0);
+    for _ in 0..5 {
+        env.step_controls(&[[0.1, -1.0], [0.0, 0.0]], b.output())
+            .unwrap();
+    }
+    env.write_observation(0, &mut row);
+    let back = 1.0 - 3.2 * 0.1 / limit;
+    assert!((f64::from(row[28]) - back).abs() < 1e-5, "{}", row[28]);
+}
