@@ -449,9 +449,9 @@ fn train_records_its_own_demonstrations() {
 }
 
 /// Training with scripted traffic of two paces in its copies, start practice in one of them, a
-/// finer LIDAR, the feedback observation and the opponent observation, which GAIL does not see:
-/// `race` reads the LIDAR and the observations back from the run (the policies' inputs would not
-/// fit otherwise) and races two cars, without the traffic.
+/// finer LIDAR, the opponent observation, which GAIL does not see, and no feedback inputs: `race`
+/// and `--resume` read the LIDAR and the observations back from the run (the policies' inputs
+/// would not fit otherwise) and `race` races two cars, without the traffic.
 #[test]
 fn train_with_traffic_and_more_beams_then_race() {
     let dir = temp_dir("traffic");
@@ -472,6 +472,8 @@ fn train_with_traffic_and_more_beams_then_race() {
         "--start-practice",
         "1",
         "--opponent-observation",
+        "--feedback-observation",
+        "false",
         "--out",
         s(&dir),
     ]));
@@ -484,14 +486,15 @@ fn train_with_traffic_and_more_beams_then_race() {
     assert_eq!(identity["start_practice"], 1);
     assert_eq!(identity["opponent_observation"], true);
     assert_eq!(train["opponent_observation"], true);
-    assert_eq!(identity["feedback_observation"], true);
-    assert_eq!(train["feedback_observation"], true);
+    // The paper's observation without the feedback inputs: absent from the identity, which is
+    // how a run from before them reads back.
+    assert!(identity.get("feedback_observation").is_none(), "{identity}");
+    assert_eq!(train["feedback_observation"], false);
     let policy = Policy::load(dir.join("policy_car0.json")).unwrap();
-    assert_eq!(policy.obs_dim(), 1 + 9 + 2 + 4);
-    // The demonstrations are driven alone: GAIL's discriminator must not see the opponent inputs,
-    // but it sees the steering feedback and the yaw rate, which the demonstrations record.
+    assert_eq!(policy.obs_dim(), 1 + 9 + 4);
+    // The demonstrations are driven alone: GAIL's discriminator must not see the opponent inputs.
     let (trainer, _) = Trainer::load_checkpoint(dir.join("checkpoint_car1.ckpt")).unwrap();
-    assert_eq!(trainer.gail().unwrap().observed_inputs(), 1 + 9 + 2);
+    assert_eq!(trainer.gail().unwrap().observed_inputs(), 1 + 9);
     // With the paper's 27 beams, or without the opponent's four inputs, the policies would be
     // refused.
     let race = race_in(&dir, "1", &[]);
@@ -509,7 +512,8 @@ fn train_with_traffic_and_more_beams_then_race() {
     slots.sort_unstable();
     assert_eq!(slots, [0, 1], "{race}");
     // The run resumes (a no-op: it is finished) with every setting its identity recorded: the
-    // checkpoints hold 16-input policies for copies of three cars.
+    // checkpoints hold 14-input policies for copies of three cars, without the feedback inputs
+    // that `train` observes by default.
     let resumed = resume_in(&dir, "2");
     assert_eq!(resumed["resumed_at"], 1024);
     for key in [
@@ -649,6 +653,36 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--demos", s(&encoder_demos), "--out", s(&out)],
         "were recorded observing",
+    );
+    // With the observations they were recorded with, they train.
+    let matched = dir.join("matched");
+    let trained = ok(&racing(&[
+        "train",
+        "--demos",
+        s(&encoder_demos),
+        "--speed-observation",
+        "encoder",
+        "--feedback-observation",
+        "false",
+        "--steps",
+        "1024",
+        "--envs",
+        "2",
+        "--select-every",
+        "0",
+        "--out",
+        s(&matched),
+    ]));
+    assert_eq!(trained["feedback_observation"], false);
+    assert_eq!(trained["speed_observation"], "encoder");
+    // A `demos.json` from before the observations were recorded is not checked.
+    let mut old = recorded.clone();
+    old.as_object_mut().unwrap().remove("speed_observation");
+    old.as_object_mut().unwrap().remove("feedback_observation");
+    std::fs::write(encoder_demos.join("demos.json"), old.to_string()).unwrap();
+    fails_cleanly(
+        &["train", "--demos", s(&encoder_demos), "--out", s(&out)],
+        "demonstrations have obs_dim 28",
     );
     fails_cleanly(
         &["train", "--feedback-observation", "yes", "--out", s(&out)],

@@ -193,7 +193,8 @@ pub struct RacingConfig {
     /// same step they line up on the grid. `high` must be below half a lap (building the
     /// environment checks). `None` (the default, and the paper): the grid.
     pub respawn_ahead: Option<[f64; 2]>,
-    /// Extension: four more observations, after the LIDAR's, of the nearest other car whose rear
+    /// Extension: four more observations, after the LIDAR's (and the feedback inputs of
+    /// [`feedback_observation`](Self::feedback_observation) when on), of the nearest other car whose rear
     /// axle is within `lidar_range` of this car's: 1 (0 if there is none, and then the other three
     /// are 0 too); its rear axle's position in this car's frame, m (x forward, y left); and its
     /// forward speed projected on this car's x minus this car's forward speed, m/s (negative for

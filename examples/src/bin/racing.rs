@@ -12,7 +12,7 @@
 //!                     [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
 //!                     [--opponent-observation] [--feedback-observation true|false] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
-//!                     [--sample] [--snapshots] [--final] [--pole C]
+//!                     [--sample] [--races N] [--snapshots] [--final] [--pole C]
 //! racing export       --policy FILE [--out DIR]
 //! ```
 //!
@@ -274,9 +274,11 @@ fn demo_observation(race: &RacingConfig) -> serde_json::Value {
 }
 
 /// Refuses demonstrations in `dir` recorded with another speed or feedback observation than
-/// `race`'s, as their `demos.json` says (one without the keys was recorded, before they were
-/// written, with the rear encoders' speed and no feedback): their inputs have the same width
-/// either way, and the policies would imitate other readings than their own.
+/// `race`'s, as their `demos.json` says: their inputs have the same width either way, and the
+/// policies would imitate other readings than their own. A `demos.json` without the keys, written
+/// before they were, is not checked: `record-demos` then recorded the rear encoders' speed, but
+/// `train` recorded its own demonstrations with its own speed observation, and the file does not
+/// say which wrote it.
 fn check_demo_observation(dir: &Path, race: &RacingConfig) -> Result<(), CliError> {
     let Ok(text) = std::fs::read_to_string(dir.join("demos.json")) else {
         return Ok(());
@@ -284,10 +286,15 @@ fn check_demo_observation(dir: &Path, race: &RacingConfig) -> Result<(), CliErro
     let Ok(summary) = serde_json::from_str::<serde_json::Value>(&text) else {
         return Ok(());
     };
+    let (Ok(speed_observation), Some(feedback_observation)) = (
+        SpeedObservation::deserialize(&summary["speed_observation"]),
+        summary["feedback_observation"].as_bool(),
+    ) else {
+        return Ok(());
+    };
     let recorded = RacingConfig {
-        speed_observation: SpeedObservation::deserialize(&summary["speed_observation"])
-            .unwrap_or(SpeedObservation::Encoder),
-        feedback_observation: summary["feedback_observation"].as_bool().unwrap_or(false),
+        speed_observation,
+        feedback_observation,
         ..race.clone()
     };
     if demo_observation(&recorded) == demo_observation(race) {

@@ -1363,6 +1363,11 @@ fn the_feedback_observation_reports_the_slewing_steering_and_the_yaw_rate() {
     let (mut env, mut b) = scene(config);
     // Speed, 27 ranges, the two feedback inputs, then the opponent's four.
     assert_eq!(env.spec().obs_dim(), 1 + 27 + 2 + 4);
+    let av_marl::Space::Box { low, high } = &env.spec().observation_space else {
+        panic!("a box observation space")
+    };
+    assert_eq!(low[28..31], [-1.0, f32::NEG_INFINITY, 0.0]);
+    assert_eq!(high[28..31], [1.0, f32::INFINITY, 1.0]);
     env.place_car(0, Pose2::new(10.0, 1.0, 0.0), 2.0, LapCounter::new());
     env.place_car(1, Pose2::new(13.0, 1.0, 0.0), 0.0, LapCounter::new());
     let mut row = vec![0.0f32; 34];
