@@ -676,7 +676,7 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     assert_eq!(trained["feedback_observation"], false);
     assert_eq!(trained["speed_observation"], "encoder");
     // A `demos.json` from before the observations were recorded is not checked.
-    let mut old = recorded.clone();
+    let mut old = recorded;
     old.as_object_mut().unwrap().remove("speed_observation");
     old.as_object_mut().unwrap().remove("feedback_observation");
     std::fs::write(encoder_demos.join("demos.json"), old.to_string()).unwrap();

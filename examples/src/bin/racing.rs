@@ -286,27 +286,25 @@ fn check_demo_observation(dir: &Path, race: &RacingConfig) -> Result<(), CliErro
     let Ok(summary) = serde_json::from_str::<serde_json::Value>(&text) else {
         return Ok(());
     };
-    let (Ok(speed_observation), Some(feedback_observation)) = (
-        SpeedObservation::deserialize(&summary["speed_observation"]),
-        summary["feedback_observation"].as_bool(),
-    ) else {
-        return Ok(());
-    };
-    let recorded = RacingConfig {
-        speed_observation,
-        feedback_observation,
-        ..race.clone()
-    };
-    if demo_observation(&recorded) == demo_observation(race) {
+    let own = demo_observation(race);
+    let mut recorded = own.clone();
+    for (key, value) in recorded.as_object_mut().into_iter().flatten() {
+        *value = summary[key.as_str()].clone();
+    }
+    if recorded == own
+        || recorded
+            .as_object()
+            .into_iter()
+            .flatten()
+            .any(|(_, v)| v.is_null())
+    {
         return Ok(());
     }
     Err(CliError(format!(
-        "the demonstrations in {} were recorded observing {}, and this run observes {}: record \
-         them again with the same `--speed-observation` and `--feedback-observation`, or drop \
-         `--demos` and `train` records its own",
+        "the demonstrations in {} were recorded observing {recorded}, and this run observes \
+         {own}: record them again with the same `--speed-observation` and \
+         `--feedback-observation`, or drop `--demos` and `train` records its own",
         dir.display(),
-        demo_observation(&recorded),
-        demo_observation(race)
     )))
 }
 
@@ -386,25 +384,15 @@ fn record_into(
         all.push(session.demos);
     }
     let driver = demo_driver_config();
-    let summary = json!({
-        "driver": format!(
-            "pure pursuit of the centerline with steer noise {}, corner offset {} m, apex delay {} m, \
-             a speed profile for each car's friction, bang-bang throttle {{0.1, 0.5}} on the speed \
-             with a {} s preview (stands in for the original's manual driving)",
-            driver.steer_noise,
-            driver.corner_offset,
-            driver.apex_delay,
-            driver.speed_preview
-        ),
-        "seed": seed,
-        "cars": cars,
-    });
-    let mut summary = summary;
-    if let (Some(summary), serde_json::Value::Object(observation)) =
-        (summary.as_object_mut(), demo_observation(race))
-    {
-        summary.extend(observation);
-    }
+    let mut summary = demo_observation(race);
+    summary["driver"] = json!(format!(
+        "pure pursuit of the centerline with steer noise {}, corner offset {} m, apex delay {} m, \
+         a speed profile for each car's friction, bang-bang throttle {{0.1, 0.5}} on the speed \
+         with a {} s preview (stands in for the original's manual driving)",
+        driver.steer_noise, driver.corner_offset, driver.apex_delay, driver.speed_preview
+    ));
+    summary["seed"] = json!(seed);
+    summary["cars"] = json!(cars);
     Ok((all, summary))
 }
 
