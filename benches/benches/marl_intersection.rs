@@ -18,7 +18,7 @@ fn runner(mode: IntersectionMode, copies: usize, threads: usize) -> VecRunner<In
         .map(|_| IntersectionEnv::new(config.clone()).unwrap())
         .collect();
     let mut runner = VecRunner::new(envs, threads).unwrap();
-    runner.reset(0);
+    runner.reset(0).unwrap();
     runner
 }
 

@@ -49,7 +49,7 @@ fn racing(c: &mut Criterion) {
     group.throughput(Throughput::Elements(2));
     let mut env = RacingEnv::with_track(config.clone(), track.clone()).unwrap();
     let mut b = StepBuffers::new(env.spec());
-    env.reset(7, &mut b.observations);
+    env.reset(7, &mut b.observations).unwrap();
     let mut k = 0;
     group.bench_function("step_random", |bench| {
         bench.iter(|| {
@@ -61,7 +61,7 @@ fn racing(c: &mut Criterion) {
     });
 
     let mut env = RacingEnv::with_track(config.clone(), track.clone()).unwrap();
-    env.reset(7, &mut b.observations);
+    env.reset(7, &mut b.observations).unwrap();
     let mut drivers: Vec<PurePursuit> = (0..2)
         .map(|_| PurePursuit::new(track.centerline(), PurePursuitConfig::default()).unwrap())
         .collect();
@@ -91,7 +91,7 @@ fn racing(c: &mut Criterion) {
             .map(|_| RacingEnv::with_track(config.clone(), track.clone()).unwrap())
             .collect();
         let mut runner = VecRunner::new(envs, threads).unwrap();
-        runner.reset(3);
+        runner.reset(3).unwrap();
         let mut k = 0;
         group.bench_with_input(
             BenchmarkId::new("vec_random", format!("{threads}threads")),

@@ -388,7 +388,7 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
     let d = env.spec().obs_dim();
     let mut recorder = DemoRecorder::new(d, branches);
     let mut b = Buffers::new(&env);
-    env.reset(seed, &mut b.obs);
+    env.reset(seed, &mut b.obs).map_err(CliError::new)?;
     let mut obs = vec![0.0f32; d];
     let mut collisions = 0;
     let mut discarded_steps = 0;
@@ -711,7 +711,7 @@ pub fn pursuit_baseline(
     let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
     let mut driver = PurePursuit::new(track.centerline(), driver).map_err(CliError::new)?;
     let mut b = Buffers::new(&env);
-    env.reset(0, &mut b.obs);
+    env.reset(0, &mut b.obs).map_err(CliError::new)?;
     let mut record = LapRecord::default();
     while env.cars()[0].lap_times().len() < laps && env.time() < max_time {
         let observed = if discretized {
@@ -949,7 +949,7 @@ pub fn deploy(
     options: DeployOptions,
 ) -> Result<RaceResult, CliError> {
     let mut observations = vec![0.0; env.spec().n_agents() * env.spec().obs_dim()];
-    env.reset(seed, &mut observations);
+    env.reset(seed, &mut observations).map_err(CliError::new)?;
     deploy_from_current_state(env, policies, laps, max_time_s, seed, options)
 }
 
@@ -1195,7 +1195,7 @@ mod tests {
         let mut env = RacingEnv::new(RacingConfig::default()).unwrap();
         let d = env.spec().obs_dim();
         let mut observations = vec![0.0; 2 * d];
-        env.reset(0, &mut observations);
+        env.reset(0, &mut observations).unwrap();
         let (length, gap_m) = (env.track().lap_length(), 0.535);
         let at = |env: &RacingEnv, s: f64| {
             let pose = env.track().centerline().pose_at(s, 0.0);
@@ -1291,7 +1291,7 @@ mod tests {
         let mut env = RacingEnv::new(RacingConfig::default()).unwrap();
         let d = env.spec().obs_dim();
         let mut observations = vec![0.0; 2 * d];
-        env.reset(0, &mut observations);
+        env.reset(0, &mut observations).unwrap();
         for (i, s) in [(0, 0.5), (1, 3.0)] {
             let pose = env.track().centerline().pose_at(s, 0.0);
             let counter = av_scenario::LapCounter::at_progress(env.track().checkpoints(), s);

@@ -17,7 +17,7 @@ fn runner(seed: u64) -> VecRunner<IntersectionEnv> {
         .map(|_| IntersectionEnv::new(config.clone()).unwrap())
         .collect();
     let mut runner = VecRunner::new(envs, 0).unwrap();
-    runner.reset(seed);
+    runner.reset(seed).unwrap();
     runner
 }
 

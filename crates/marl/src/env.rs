@@ -46,6 +46,24 @@ impl EnvSpec {
     pub fn n_policies(&self) -> usize {
         self.policies.iter().map(|p| p + 1).max().unwrap_or(0)
     }
+
+    /// Checks that `observations` holds one [`EnvSpec::obs_dim`]-wide row per agent, as
+    /// [`ParallelEnv::reset`] does before it changes anything.
+    ///
+    /// # Errors
+    /// [`ActionError::OutputLength`] for the `observations` buffer.
+    pub fn validate_observations(&self, observations: &[f32]) -> Result<(), ActionError> {
+        let expected = self.n_agents() * self.obs_dim();
+        if observations.len() == expected {
+            Ok(())
+        } else {
+            Err(ActionError::OutputLength {
+                buffer: "observations",
+                expected,
+                got: observations.len(),
+            })
+        }
+    }
 }
 
 /// One action per agent, as flat rows: `discrete` holds `n_agents × discrete_width` branch indices,
@@ -274,8 +292,12 @@ pub trait ParallelEnv {
 
     /// Starts new episodes for every agent from `seed` and writes the first observations into
     /// `observations`, which holds one [`EnvSpec::obs_dim`]-wide row per agent (build it with
-    /// [`StepBuffers::new`]; the environments here panic on a buffer of another length).
-    fn reset(&mut self, seed: u64, observations: &mut [f32]);
+    /// [`StepBuffers::new`]).
+    ///
+    /// # Errors
+    /// [`ActionError::OutputLength`] if `observations` has another length
+    /// ([`EnvSpec::validate_observations`]); the environment is then unchanged.
+    fn reset(&mut self, seed: u64, observations: &mut [f32]) -> Result<(), ActionError>;
 
     /// Applies one action per agent and writes the outcome.
     ///

@@ -2,8 +2,8 @@
 
 use thiserror::Error;
 
-/// Why a step was refused: its actions, or the buffers for its output. The environment is left
-/// unchanged.
+/// Why a step or a reset was refused: the step's actions, or the buffers for the output. The
+/// environment is left unchanged.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum ActionError {
@@ -95,7 +95,7 @@ pub enum RunnerError {
         /// Values given.
         got: usize,
     },
-    /// An environment refused its actions.
+    /// An environment refused its actions or its buffers, in a step or a reset.
     #[error("environment {env}: {source}")]
     Action {
         /// Index of the environment.

@@ -836,7 +836,8 @@ impl ParallelEnv for IntersectionEnv {
         &self.spec
     }
 
-    fn reset(&mut self, seed: u64, observations: &mut [f32]) {
+    fn reset(&mut self, seed: u64, observations: &mut [f32]) -> Result<(), ActionError> {
+        self.spec.validate_observations(observations)?;
         self.rng = ChaCha8Rng::seed_from_u64(seed);
         for i in 0..self.cars.len() {
             self.respawn(i);
@@ -845,6 +846,7 @@ impl ParallelEnv for IntersectionEnv {
         for agent in 0..self.spec.n_agents() {
             self.observe(agent, &mut observations[agent * d..(agent + 1) * d]);
         }
+        Ok(())
     }
 
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {

@@ -11,7 +11,7 @@
 //!     .map(|_| IntersectionEnv::new(IntersectionEnvConfig::default()))
 //!     .collect::<Result<Vec<_>, _>>()?;
 //! let mut runner = VecRunner::new(envs, 2)?;
-//! runner.reset(7);
+//! runner.reset(7)?;
 //! let batch = runner.policy(0);
 //! assert_eq!((batch.len(), batch.obs_dim()), (16, 14)); // o = [g, p̃, ψ̃, ṽ] ∈ R^14
 //! // Steer straight (index 1 of {−1, 0, 1}) for one decision.
@@ -26,7 +26,8 @@
 //! * [`ParallelEnv`] (three methods: `spec`, `reset`, `step`) is the core trait. Agents are fixed
 //!   rows of flat buffers; an agent whose episode ends restarts at once, and the observation its
 //!   episode ended in is written to `final_observations` for bootstrapping (see the trait's
-//!   documentation for the exact rule). Bad actions are typed [`ActionError`]s.
+//!   documentation for the exact rule). Bad actions and buffers of the wrong length are typed
+//!   [`ActionError`]s, in `reset` as in `step`.
 //! * [`VecRunner`] steps `M` copies in parallel on a rayon pool and scatters the results into one
 //!   [`PolicyBatch`] per policy, so a trainer reads its agents' rows without copying. Each copy owns
 //!   its generator, seeded from the runner's seed and its index: results are identical for any

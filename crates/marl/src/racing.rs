@@ -666,9 +666,11 @@ impl RayCast2d for LidarView<'_> {
 /// let mut env = RacingEnv::new(RacingConfig::default())?;
 /// assert_eq!(env.spec().obs_dim(), 28);
 /// let mut obs = vec![0.0; 2 * 28];
-/// env.reset(1, &mut obs);
+/// env.reset(1, &mut obs)?;
 /// assert!(obs[1..28].iter().all(|&r| r > 0.0 && r <= 10.0));
-/// # Ok::<(), av_marl::RacingError>(())
+/// // A buffer of another length is refused, and the environment is left as it was.
+/// assert!(env.reset(1, &mut obs[..28]).is_err());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 #[derive(Debug, Clone)]
 pub struct RacingEnv {
@@ -1508,12 +1510,14 @@ impl ParallelEnv for RacingEnv {
         &self.spec
     }
 
-    fn reset(&mut self, seed: u64, observations: &mut [f32]) {
+    fn reset(&mut self, seed: u64, observations: &mut [f32]) -> Result<(), ActionError> {
+        self.spec.validate_observations(observations)?;
         self.restart_all(seed);
         let d = self.spec.obs_dim();
         for i in 0..self.cars.len() {
             self.write_observation(i, &mut observations[i * d..(i + 1) * d]);
         }
+        Ok(())
     }
 
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {

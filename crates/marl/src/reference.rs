@@ -62,13 +62,15 @@ impl ParallelEnv for MatchingEnv {
         &self.spec
     }
 
-    fn reset(&mut self, seed: u64, observations: &mut [f32]) {
+    fn reset(&mut self, seed: u64, observations: &mut [f32]) -> Result<(), ActionError> {
+        self.spec.validate_observations(observations)?;
         self.rng = ChaCha8Rng::seed_from_u64(seed);
         let d = self.spec.obs_dim();
         for agent in 0..self.spec.n_agents() {
             self.restart(agent);
             self.write(agent, &mut observations[agent * d..(agent + 1) * d]);
         }
+        Ok(())
     }
 
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {

@@ -4,7 +4,9 @@ use std::sync::Mutex;
 
 use rayon::prelude::*;
 
-use crate::{Actions, EnvSpec, Info, ParallelEnv, RunnerError, StepBuffers, StepOutput};
+use crate::{
+    ActionError, Actions, EnvSpec, Info, ParallelEnv, RunnerError, StepBuffers, StepOutput,
+};
 
 /// The rows of one policy: every agent, in every environment copy, that the policy controls.
 ///
@@ -65,7 +67,7 @@ struct EnvMajor {
 ///
 /// let envs = (0..4).map(|_| MatchingEnv::new(2, 3, 5)).collect();
 /// let mut runner = VecRunner::new(envs, 2)?;
-/// runner.reset(42);
+/// runner.reset(42)?;
 /// let batch = runner.policy_mut(0);
 /// assert_eq!(batch.len(), 8); // 4 copies × 2 agents
 /// batch.discrete_actions.fill(0);
@@ -179,16 +181,29 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
 
     /// Resets every copy; copy `k` gets the seed [`copy_seed`]`(seed, k)`. The batches then hold
     /// the new observations, no episode ends, zero rewards and empty infos.
-    pub fn reset(&mut self, seed: u64) {
+    ///
+    /// # Errors
+    /// [`RunnerError::Action`] naming the first copy that refused its reset (the environments
+    /// here refuse only buffers of the wrong length, and the runner sizes its buffers from the
+    /// spec); the batches are then left as they were, though other copies may have been reset.
+    pub fn reset(&mut self, seed: u64) -> Result<(), RunnerError> {
         let d = self.spec.obs_dim() * self.spec.n_agents();
         let envs = &mut self.envs;
         let observations = &mut self.scratch.outputs.observations;
+        let failure: Mutex<Option<(usize, ActionError)>> = Mutex::new(None);
         self.pool.install(|| {
             envs.par_iter_mut()
                 .zip(observations.par_chunks_mut(d.max(1)))
                 .enumerate()
-                .for_each(|(k, (env, obs))| env.reset(copy_seed(seed, k), obs));
+                .for_each(|(k, (env, obs))| {
+                    if let Err(e) = env.reset(copy_seed(seed, k), obs) {
+                        keep_first_failure(&failure, k, e);
+                    }
+                });
         });
+        if let Some((env, source)) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            return Err(RunnerError::Action { env, source });
+        }
         // A reset ends no episode and pays nothing: clear what the last step left, which
         // `scatter` would otherwise hand over again.
         let outputs = &mut self.scratch.outputs;
@@ -197,6 +212,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         outputs.rewards.fill(0.0);
         outputs.infos.fill_with(Info::default);
         self.scatter();
+        Ok(())
     }
 
     /// Steps every copy with the actions in the policy batches.
@@ -223,7 +239,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
             .validate(spec)
             .map_err(|source| RunnerError::Action { env, source })?;
         }
-        let failure: Mutex<Option<(usize, crate::ActionError)>> = Mutex::new(None);
+        let failure: Mutex<Option<(usize, ActionError)>> = Mutex::new(None);
         let EnvMajor {
             outputs:
                 StepBuffers {
@@ -254,10 +270,7 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
                 infos,
             };
             if let Err(e) = env.step(actions, out) {
-                let mut slot = failure.lock().unwrap_or_else(|p| p.into_inner());
-                if slot.as_ref().is_none_or(|(j, _)| k < *j) {
-                    *slot = Some((k, e));
-                }
+                keep_first_failure(&failure, k, e);
             }
         };
         if self.pool.current_num_threads() == 1 {
@@ -385,4 +398,13 @@ pub fn copy_seed(seed: u64, k: usize) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// Records copy `k`'s error in `failure` unless a copy of a lower index failed too, so that the
+/// error reported does not depend on the order in which the workers finish.
+fn keep_first_failure(failure: &Mutex<Option<(usize, ActionError)>>, k: usize, e: ActionError) {
+    let mut slot = failure.lock().unwrap_or_else(|p| p.into_inner());
+    if slot.as_ref().is_none_or(|(j, _)| k < *j) {
+        *slot = Some((k, e));
+    }
 }

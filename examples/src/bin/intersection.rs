@@ -256,7 +256,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut csv = CsvLog::create(&out.join("metrics.csv"), resume)?;
     let mut events = EventWriter::create(&out).map_err(CliError::new)?;
     // A resumed run restarts the environments' episodes; the trainer continues exactly.
-    runner.reset(av_marl::copy_seed(seed, trainer.updates() as usize));
+    runner
+        .reset(av_marl::copy_seed(seed, trainer.updates() as usize))
+        .map_err(CliError::new)?;
     let first_step = trainer.steps();
     let mut progress = Progress::starting_at(first_step, steps);
     let mut window = EpisodeWindow::default();
@@ -458,7 +460,9 @@ fn evaluate(
     let rounds_mode = mode == IntersectionMode::MultiAgent;
     let cars = runner.spec().n_agents();
     let mut round = 0u64;
-    runner.reset(copy_round_seed(seed, round));
+    runner
+        .reset(copy_round_seed(seed, round))
+        .map_err(CliError::new)?;
     let mut finished = vec![false; runner.policy(0).len()];
     let mut succeeded = vec![false; finished.len()];
     let (mut rounds, mut all_succeeded) = (0usize, 0usize);
@@ -494,7 +498,9 @@ fn evaluate(
                 all_succeeded += usize::from(s.iter().all(|&s| s));
             }
             round += 1;
-            runner.reset(copy_round_seed(seed, round));
+            runner
+                .reset(copy_round_seed(seed, round))
+                .map_err(CliError::new)?;
             finished.fill(false);
             succeeded.fill(false);
         }
@@ -566,7 +572,8 @@ fn snapshots(
 ) -> Result<Vec<String>, CliError> {
     let mut env = IntersectionEnv::new(config.clone()).map_err(CliError::new)?;
     let mut buffers = StepBuffers::new(env.spec());
-    env.reset(seed, &mut buffers.observations);
+    env.reset(seed, &mut buffers.observations)
+        .map_err(CliError::new)?;
     let poses = |env: &IntersectionEnv| -> Vec<av_scenario::Pose2> {
         env.cars()
             .map(|c| {

@@ -907,7 +907,9 @@ fn train(args: &Args) -> Result<(), CliError> {
         .map(|car| EventWriter::create(&out.join(format!("car{car}"))).map_err(CliError::new))
         .collect::<Result<Vec<_>, _>>()?;
     // A resumed run restarts the races; the trainers continue exactly.
-    runner.reset(av_marl::copy_seed(seed, trainers[0].updates() as usize));
+    runner
+        .reset(av_marl::copy_seed(seed, trainers[0].updates() as usize))
+        .map_err(CliError::new)?;
     let first_step = trainers[0].steps();
     let mut progress = Progress::starting_at(first_step, steps);
     let mut windows = vec![EpisodeWindow::default(); CARS];

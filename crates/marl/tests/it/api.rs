@@ -26,7 +26,7 @@ fn trajectory(threads: usize, seed: u64) -> Vec<StepRecord> {
         .map(|_| MatchingEnv::with_policies(vec![0, 1, 0], 4, 6))
         .collect();
     let mut runner = VecRunner::new(envs, threads).unwrap();
-    runner.reset(seed);
+    runner.reset(seed).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut out = Vec::new();
     for _ in 0..200 {
@@ -72,7 +72,7 @@ fn policies_batch_their_own_agents() {
         .map(|_| MatchingEnv::with_policies(vec![1, 0, 1], 2, 4))
         .collect();
     let mut runner = VecRunner::new(envs, 1).unwrap();
-    runner.reset(0);
+    runner.reset(0).unwrap();
     assert_eq!(runner.n_policies(), 2);
     assert_eq!(runner.policy(0).rows(), &[(0, 1), (1, 1), (2, 1)]);
     assert_eq!(
@@ -86,7 +86,7 @@ fn policies_batch_their_own_agents() {
 fn a_reset_after_a_step_that_ended_episodes_reports_no_end() {
     let envs = (0..2).map(|_| MatchingEnv::new(2, 3, 3)).collect();
     let mut runner = VecRunner::new(envs, 1).unwrap();
-    runner.reset(0);
+    runner.reset(0).unwrap();
     // Wrong answers: every agent's episode ends (terminated) and reports its stats.
     let d = runner.policy(0).obs_dim();
     let obs = runner.policy(0).outputs.observations.clone();
@@ -100,7 +100,7 @@ fn a_reset_after_a_step_that_ended_episodes_reports_no_end() {
     let b = &runner.policy(0).outputs;
     assert!(b.terminated.iter().all(|&t| t));
     assert!(b.infos.iter().all(|i| i.episode.is_some()));
-    runner.reset(1);
+    runner.reset(1).unwrap();
     let b = &runner.policy(0).outputs;
     assert!(b.terminated.iter().all(|&t| !t), "{:?}", b.terminated);
     assert!(b.truncated.iter().all(|&t| !t));
@@ -112,7 +112,7 @@ fn a_reset_after_a_step_that_ended_episodes_reports_no_end() {
 fn output_buffers_and_batches_of_the_wrong_length_are_typed_errors() {
     let mut env = MatchingEnv::new(2, 3, 3);
     let mut b = av_marl::StepBuffers::new(env.spec());
-    env.reset(0, &mut b.observations);
+    env.reset(0, &mut b.observations).unwrap();
     b.rewards.pop();
     assert_eq!(
         env.step(Actions::discrete(&[0, 0]), b.output()),
@@ -124,7 +124,7 @@ fn output_buffers_and_batches_of_the_wrong_length_are_typed_errors() {
     );
     let envs = (0..2).map(|_| MatchingEnv::new(2, 3, 3)).collect();
     let mut runner = VecRunner::new(envs, 1).unwrap();
-    runner.reset(0);
+    runner.reset(0).unwrap();
     runner.policy_mut(0).discrete_actions.push(0);
     assert_eq!(
         runner.step(),
@@ -144,8 +144,8 @@ impl ParallelEnv for ShortSpec {
     fn spec(&self) -> &EnvSpec {
         &self.1
     }
-    fn reset(&mut self, seed: u64, observations: &mut [f32]) {
-        self.0.reset(seed, observations);
+    fn reset(&mut self, seed: u64, observations: &mut [f32]) -> Result<(), ActionError> {
+        self.0.reset(seed, observations)
     }
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {
         self.0.step(actions, out)
@@ -171,7 +171,7 @@ fn auto_reset_keeps_the_final_observation() {
     let mut env = MatchingEnv::new(2, 3, 3);
     let d = env.spec().obs_dim();
     let mut obs = vec![0.0; 2 * d];
-    env.reset(5, &mut obs);
+    env.reset(5, &mut obs).unwrap();
     let (mut rewards, mut term, mut trunc) = (vec![0.0; 2], vec![false; 2], vec![false; 2]);
     let mut fin = vec![-1.0; 2 * d];
     let mut infos = vec![av_marl::Info::default(); 2];
@@ -216,7 +216,7 @@ fn bad_actions_are_typed_errors() {
     let mut env = MatchingEnv::new(2, 3, 3);
     let d = env.spec().obs_dim();
     let mut obs = vec![0.0; 2 * d];
-    env.reset(0, &mut obs);
+    env.reset(0, &mut obs).unwrap();
     let mut bufs = (
         vec![0.0; 2],
         vec![false; 2],
@@ -256,7 +256,7 @@ fn bad_actions_are_typed_errors() {
     ));
     let envs = (0..2).map(|_| MatchingEnv::new(1, 2, 2)).collect();
     let mut runner = VecRunner::new(envs, 1).unwrap();
-    runner.reset(0);
+    runner.reset(0).unwrap();
     runner.policy_mut(0).discrete_actions[1] = 9;
     let err = runner.step().unwrap_err();
     assert!(matches!(err, RunnerError::Action { env: 1, .. }), "{err}");
@@ -264,4 +264,103 @@ fn bad_actions_are_typed_errors() {
         VecRunner::<MatchingEnv>::new(vec![], 1),
         Err(RunnerError::NoEnvironments)
     ));
+}
+
+/// Resets `env` into a buffer one value short and checks that the reset is refused with the
+/// buffer's lengths and that it changed nothing: the environment then steps as an untouched copy,
+/// through the end of an episode and the restart that draws from its generator.
+fn refuses_a_short_reset<E: ParallelEnv + Clone>(mut env: E, actions: &[usize]) {
+    let mut b = av_marl::StepBuffers::new(env.spec());
+    env.reset(3, &mut b.observations).unwrap();
+    // Mid-episode, so that a reset would show even where starts are not drawn at random.
+    for _ in 0..3 {
+        env.step(Actions::discrete(actions), b.output()).unwrap();
+    }
+    let mut untouched = env.clone();
+    let expected = b.observations.len();
+    assert_eq!(
+        env.reset(9, &mut b.observations[1..]),
+        Err(ActionError::OutputLength {
+            buffer: "observations",
+            expected,
+            got: expected - 1
+        })
+    );
+    let mut reference = b.clone();
+    let mut steps_after_an_end = None;
+    for _ in 0..5000 {
+        env.step(Actions::discrete(actions), b.output()).unwrap();
+        untouched
+            .step(Actions::discrete(actions), reference.output())
+            .unwrap();
+        assert_eq!(b, reference);
+        if b.infos.iter().any(|i| i.episode.is_some()) {
+            steps_after_an_end.get_or_insert(0);
+        }
+        if let Some(steps) = steps_after_an_end.as_mut() {
+            *steps += 1;
+            if *steps > 5 {
+                return;
+            }
+        }
+    }
+    panic!("no episode ended in 5000 steps");
+}
+
+#[test]
+fn a_reset_into_a_buffer_of_the_wrong_length_is_refused_and_changes_nothing() {
+    refuses_a_short_reset(MatchingEnv::new(2, 3, 5), &[0, 1]);
+    let intersection =
+        av_marl::IntersectionEnv::new(av_marl::IntersectionEnvConfig::default()).unwrap();
+    refuses_a_short_reset(intersection, &[1; 4]);
+    let racing = av_marl::RacingEnv::new(av_marl::RacingConfig::default()).unwrap();
+    refuses_a_short_reset(racing, &[1, 2, 1, 2]);
+}
+
+/// The reference environment, refusing every reset when `refuse` is set.
+#[derive(Clone)]
+struct RefusingReset {
+    env: MatchingEnv,
+    refuse: bool,
+}
+
+impl ParallelEnv for RefusingReset {
+    fn spec(&self) -> &EnvSpec {
+        self.env.spec()
+    }
+    fn reset(&mut self, seed: u64, observations: &mut [f32]) -> Result<(), ActionError> {
+        if self.refuse {
+            self.env.reset(seed, &mut observations[1..])
+        } else {
+            self.env.reset(seed, observations)
+        }
+    }
+    fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {
+        self.env.step(actions, out)
+    }
+}
+
+#[test]
+fn the_runner_reports_the_first_copy_that_refuses_its_reset() {
+    let envs = [false, false, true, true]
+        .into_iter()
+        .map(|refuse| RefusingReset {
+            env: MatchingEnv::new(2, 3, 3),
+            refuse,
+        })
+        .collect();
+    for threads in [1, 2] {
+        let mut runner = VecRunner::new(Vec::clone(&envs), threads).unwrap();
+        assert_eq!(
+            runner.reset(0),
+            Err(RunnerError::Action {
+                env: 2,
+                source: ActionError::OutputLength {
+                    buffer: "observations",
+                    expected: 6,
+                    got: 5
+                }
+            })
+        );
+    }
 }

@@ -58,7 +58,7 @@ fn follow_route(env: &IntersectionEnv, i: usize) -> usize {
 fn multi_agent() -> IntersectionEnv {
     let mut env = IntersectionEnv::new(IntersectionEnvConfig::default()).unwrap();
     let mut obs = vec![0.0; 4 * 14];
-    env.reset(3, &mut obs);
+    env.reset(3, &mut obs).unwrap();
     env
 }
 
@@ -186,7 +186,7 @@ fn the_time_limit_truncates_without_reward_and_shaping_adds() {
     };
     let mut env = IntersectionEnv::new(config).unwrap();
     let mut b = StepBuffers::new(env.spec());
-    env.reset(0, &mut b.observations);
+    env.reset(0, &mut b.observations).unwrap();
     step(&mut env, &mut b, &[1, 1, 1, 1]);
     assert!(
         b.rewards.iter().all(|&r| r > 0.0),
@@ -226,7 +226,7 @@ fn same_seed_same_trajectories_for_one_and_two_threads() {
             .map(|_| IntersectionEnv::new(IntersectionEnvConfig::default()).unwrap())
             .collect();
         let mut runner = VecRunner::new(envs, threads).unwrap();
-        runner.reset(11);
+        runner.reset(11).unwrap();
         let mut trace = Vec::new();
         for step in 0..150 {
             let batch = runner.policy_mut(0);
@@ -257,7 +257,7 @@ fn single_agent_scripted_ego_arrives() {
     let mut env = IntersectionEnv::new(config).unwrap();
     assert_eq!(env.spec().n_agents(), 1);
     let mut b = StepBuffers::new(env.spec());
-    env.reset(5, &mut b.observations);
+    env.reset(5, &mut b.observations).unwrap();
     let (mut episodes, mut successes) = (0, 0);
     while episodes < 20 {
         let action = follow_route(&env, 0);
@@ -286,7 +286,7 @@ fn spawn_jitter_moves_spawns_along_their_lane() {
     };
     let mut env = IntersectionEnv::new(config.clone()).unwrap();
     let mut b = StepBuffers::new(env.spec());
-    env.reset(9, &mut b.observations);
+    env.reset(9, &mut b.observations).unwrap();
     for i in 0..4 {
         let spawn = env.route(i).spawn;
         let now = env.cars().nth(i).unwrap().pose();
@@ -317,7 +317,7 @@ fn ego_features_give_speed_and_offset_from_the_route() {
     let d = env.spec().obs_dim();
     assert_eq!(d, 17);
     let mut b = StepBuffers::new(env.spec());
-    env.reset(3, &mut b.observations);
+    env.reset(3, &mut b.observations).unwrap();
     for i in 0..4 {
         let own = &b.observations[i * d + 14..(i + 1) * d];
         assert!(own.iter().all(|v| v.abs() < 0.02), "car {i}: {own:?}");
@@ -354,7 +354,7 @@ fn throttle_choice_maps_levels_and_rejects_bad_ones() {
     };
     let mut env = IntersectionEnv::new(config.clone()).unwrap();
     let mut b = StepBuffers::new(env.spec());
-    env.reset(1, &mut b.observations);
+    env.reset(1, &mut b.observations).unwrap();
     // Cars 0 and 1 wait (level 0), cars 2 and 3 go (level 1), all steering straight.
     let actions = [0, 1, 0, 1, 1, 1, 1, 1];
     for _ in 0..25 {
@@ -389,7 +389,7 @@ fn speed_observation_reads_encoders_or_true_speeds() {
         let mut env = IntersectionEnv::new(config).unwrap();
         let d = env.spec().obs_dim();
         let mut b = StepBuffers::new(env.spec());
-        env.reset(3, &mut b.observations);
+        env.reset(3, &mut b.observations).unwrap();
         // Full throttle, straight, for three decisions: the launch.
         for _ in 0..3 {
             step(&mut env, &mut b, &[1, 1, 1, 1, 1, 1, 1, 1]);

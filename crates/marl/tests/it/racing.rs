@@ -123,7 +123,7 @@ fn observation_matches_a_hand_built_scene() {
     let track = rectangle_track();
     let mut env = env_on(&track, 2);
     let mut obs = vec![0.0; 56];
-    env.reset(3, &mut obs);
+    env.reset(3, &mut obs).unwrap();
     // Ego on the lower straight facing +x, 0.7 m above the lower wall; the opponent 4 m ahead in
     // the same lane, so the beam straight ahead hits its rear bumper.
     let ego = Pose2::new(10.0, 0.7, 0.0);
@@ -173,7 +173,7 @@ fn observation_matches_a_hand_built_scene() {
 
     // Placed the other way round, the ego (placed first) still sees the opponent where it was
     // put: placing a car scans every car again.
-    env.reset(3, &mut obs);
+    env.reset(3, &mut obs).unwrap();
     env.place_car(0, ego, 2.5, LapCounter::new());
     env.place_car(1, opponent, 0.0, LapCounter::new());
     env.write_observation(0, &mut row);
@@ -204,7 +204,7 @@ fn pursuit_laps(
     .unwrap();
     let mut driver = PurePursuit::new(line, config).unwrap();
     let mut b = StepBuffers::new(env.spec());
-    env.reset(0, &mut b.observations);
+    env.reset(0, &mut b.observations).unwrap();
     let mut collisions = 0;
     while env.time() < max_s && env.cars()[0].lap_times().len() < laps {
         let car = env.cars()[0].car();
@@ -298,7 +298,7 @@ fn pure_pursuit_laps_the_shared_tracks_without_collision() {
 fn scene(config: RacingConfig) -> (RacingEnv, StepBuffers) {
     let mut env = RacingEnv::with_track(config, rectangle_track()).unwrap();
     let mut b = StepBuffers::new(env.spec());
-    env.reset(11, &mut b.observations);
+    env.reset(11, &mut b.observations).unwrap();
     env.place_car(
         1,
         Pose2::new(15.0, 11.0, std::f64::consts::PI),
@@ -339,7 +339,7 @@ fn the_top_speed_governor_holds_each_car_to_the_limit_it_drew() {
             rectangle_track(),
         )
         .unwrap();
-        env.reset(seed, &mut b.observations);
+        env.reset(seed, &mut b.observations).unwrap();
         let limit = env.cars()[0].top_speed().unwrap();
         assert!((range[0]..=range[1]).contains(&limit), "{limit}");
         limits.push(limit);
@@ -578,7 +578,7 @@ fn rollout(threads: usize, copies: usize, steps: usize) -> (Vec<u32>, usize) {
         .map(|_| RacingEnv::with_track(RacingConfig::default(), track.clone()).unwrap())
         .collect();
     let mut runner = VecRunner::new(envs, threads).unwrap();
-    runner.reset(2024);
+    runner.reset(2024).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut trace = Vec::new();
     let mut ended = 0;
@@ -625,7 +625,7 @@ fn same_seed_same_trajectories_with_one_and_two_threads() {
     assert_eq!(env.spec().policies, vec![0, 1]);
     let mut b = StepBuffers::new(env.spec());
     let mut env = env;
-    env.reset(0, &mut b.observations);
+    env.reset(0, &mut b.observations).unwrap();
     assert!(
         env.step(Actions::discrete(&[3, 0, 0, 0]), b.output())
             .is_err()
@@ -655,7 +655,7 @@ fn discretised_pure_pursuit_laps_porto_through_the_action_space() {
         .map(|_| PurePursuit::new(track.centerline(), PurePursuitConfig::default()).unwrap())
         .collect();
     let mut b = StepBuffers::new(env.spec());
-    env.reset(1, &mut b.observations);
+    env.reset(1, &mut b.observations).unwrap();
     let mut actions = [0usize; 4];
     let mut ended = 0;
     for _ in 0..2000 {
@@ -692,7 +692,7 @@ fn bang_bang_throttle_laps_porto_faster_than_nearest_level_rounding() {
         };
         let mut driver = PurePursuit::new(track.centerline(), config).unwrap();
         let mut b = StepBuffers::new(env.spec());
-        env.reset(1, &mut b.observations);
+        env.reset(1, &mut b.observations).unwrap();
         let mut collisions = 0;
         while env.cars()[0].lap_times().len() < 3 && env.time() < 60.0 {
             let car = env.cars()[0].car();
@@ -747,7 +747,7 @@ fn noisy_sub_optimal_demonstration_laps_are_slower_but_clean() {
         let mut driver = PurePursuit::new(track.centerline(), config).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut b = StepBuffers::new(env.spec());
-        env.reset(seed, &mut b.observations);
+        env.reset(seed, &mut b.observations).unwrap();
         let mut actions = Vec::new();
         let mut collisions = 0;
         while env.cars()[0].lap_times().len() < 2 && env.time() < 60.0 {
@@ -880,8 +880,8 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
     let mut on_pole = [0usize; 2];
     let mut reversed_seed = None;
     for seed in 0..40 {
-        env.reset(seed, &mut b.observations);
-        fixed.reset(seed, &mut b.observations);
+        env.reset(seed, &mut b.observations).unwrap();
+        fixed.reset(seed, &mut b.observations).unwrap();
         assert_eq!((fixed.grid_slot(0), fixed.grid_slot(1)), (0, 1));
         let grid = [env.grid_slot(0), env.grid_slot(1)];
         assert!(grid == [0, 1] || grid == [1, 0], "{grid:?}");
@@ -908,7 +908,7 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
         rectangle_track(),
     )
     .unwrap();
-    short.reset(3, &mut b.observations);
+    short.reset(3, &mut b.observations).unwrap();
     let mut orders = std::collections::BTreeSet::new();
     for _ in 0..40 {
         short
@@ -923,7 +923,8 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
     }
     assert_eq!(orders.len(), 2, "{orders:?}");
     // Car 0 starts behind, crashes, and restarts in its own (second) slot.
-    env.reset(reversed_seed.unwrap(), &mut b.observations);
+    env.reset(reversed_seed.unwrap(), &mut b.observations)
+        .unwrap();
     drive_car_0_into_the_lower_wall(&mut env, &mut b);
     assert!(b.terminated[0]);
     assert!(in_slot(&env, 0, 1));
@@ -955,7 +956,7 @@ fn the_pole_car_starts_in_slot_0_and_restarts_in_its_own_slot() {
     };
     let mut env = RacingEnv::with_track(config.clone(), rectangle_track()).unwrap();
     let mut b = StepBuffers::new(env.spec());
-    env.reset(5, &mut b.observations);
+    env.reset(5, &mut b.observations).unwrap();
     assert_eq!((env.grid_slot(0), env.grid_slot(1)), (1, 0));
     assert!(in_slot(&env, 1, 0) && in_slot(&env, 0, 1));
     assert_eq!((env.position(0), env.position(1)), (2, 1));
@@ -1113,7 +1114,7 @@ fn respawn_ahead(low: f64, high: f64) -> RacingConfig {
 fn with_respawn_ahead_a_crashed_car_restarts_just_ahead_of_the_running_one() {
     for seed in 0..8 {
         let (mut env, mut b) = scene(respawn_ahead(2.0, 3.0));
-        env.reset(seed, &mut b.observations);
+        env.reset(seed, &mut b.observations).unwrap();
         // Car 1 parked on the upper straight, heading −x, at s = 38.
         park_car_1_at_38(&mut env);
         drive_car_0_into_the_lower_wall(&mut env, &mut b);
@@ -1180,7 +1181,7 @@ fn with_respawn_ahead_cars_restarting_together_line_up_on_the_grid() {
         time_limit_s: 0.1,
         ..respawn_ahead(2.0, 3.0)
     });
-    env.reset(3, &mut b.observations);
+    env.reset(3, &mut b.observations).unwrap();
     for _ in 0..5 {
         env.step_controls(&[[0.0, 0.0], [0.0, 0.0]], b.output())
             .unwrap();
@@ -1308,7 +1309,7 @@ fn the_opponent_observation_reports_the_nearest_car_in_the_cars_frame() {
     let mut env = RacingEnv::with_track(config, rectangle_track()).unwrap();
     assert_eq!(env.spec().obs_dim(), 1 + 27 + 4);
     let mut obs = vec![0.0; 3 * 32];
-    env.reset(5, &mut obs);
+    env.reset(5, &mut obs).unwrap();
     // Car 1 2 m ahead and 0.5 m to the left of car 0, turned 0.3 rad left, at 1 m/s; car 2
     // farther ahead on the same straight.
     env.place_car(0, Pose2::new(10.0, 0.7, 0.0), 2.5, LapCounter::new());
