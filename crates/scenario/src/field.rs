@@ -159,7 +159,7 @@ impl DistanceField {
     /// The field of a drivable region (two exact EDTs, O(cells)).
     pub fn new(region: &DrivableRegion) -> Self {
         let frame = *region.frame();
-        let (w, h) = (frame.width, frame.height);
+        let (w, h) = (frame.width(), frame.height());
         let (pw, ph) = (w + 2, h + 2);
         let mut inside = vec![false; pw * ph];
         for r in 0..h {
@@ -170,7 +170,7 @@ impl DistanceField {
         let outside: Vec<bool> = inside.iter().map(|&m| !m).collect();
         let to_outside = squared_edt_of_grid(&outside, pw, ph);
         let to_inside = squared_edt_of_grid(&inside, pw, ph);
-        let res = frame.resolution;
+        let res = frame.resolution();
         let sdf = inside
             .iter()
             .zip(to_outside.iter().zip(&to_inside))
@@ -266,7 +266,7 @@ impl RayCast2d for DistanceField {
             return None;
         }
         let (gx, gy) = self.frame.world_to_grid(origin);
-        let dir = self.frame.world_dir_to_grid(direction) / self.frame.resolution;
+        let dir = self.frame.world_dir_to_grid(direction) / self.frame.resolution();
         let at = |t: f64| self.sample_grid(gx + dir.x * t, gy + dir.y * t);
         let d0 = at(0.0);
         if d0 <= 0.0 || d0.is_nan() {

@@ -694,25 +694,56 @@ pub(crate) fn state_of(v: i8) -> CellState {
 }
 
 /// Where a grid lies in the world: size, resolution and origin pose.
+///
+/// The fields are read through accessors, so that the rotation cached from the origin's yaw
+/// cannot go stale: to move or turn a frame, build a new one with [`GridFrame::new`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(from = "FrameRecord", into = "FrameRecord")
+)]
 pub struct GridFrame {
-    /// Columns.
-    pub width: usize,
-    /// Rows (row 0 = bottom, min local y).
-    pub height: usize,
-    /// Cell size, m.
-    pub resolution: f64,
-    /// Pose of the lower-left corner of cell (0, 0): x, m; y, m; yaw, rad. The frame keeps the
-    /// rotation of the yaw it was built with: to turn a frame, build a new one with
-    /// [`GridFrame::new`] rather than change `origin[2]` in place.
-    pub origin: [f64; 3],
+    width: usize,
+    height: usize,
+    resolution: f64,
+    origin: [f64; 3],
     cos: f64,
     sin: f64,
 }
 
+/// A [`GridFrame`] as serialised: what it was built from, without the cached rotation.
+#[cfg(feature = "serde")]
+#[derive(serde::Serialize, serde::Deserialize)]
+struct FrameRecord {
+    width: usize,
+    height: usize,
+    resolution: f64,
+    origin: [f64; 3],
+}
+
+#[cfg(feature = "serde")]
+impl From<FrameRecord> for GridFrame {
+    fn from(r: FrameRecord) -> Self {
+        Self::new(r.width, r.height, r.resolution, r.origin)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl From<GridFrame> for FrameRecord {
+    fn from(f: GridFrame) -> Self {
+        Self {
+            width: f.width,
+            height: f.height,
+            resolution: f.resolution,
+            origin: f.origin,
+        }
+    }
+}
+
 impl GridFrame {
-    /// A frame from the grid's size, cell size, m, and origin pose.
+    /// A frame from the grid's size, cell size, m, and origin pose: the lower-left corner of cell
+    /// (0, 0) at x, m; y, m; yaw, rad.
     pub fn new(width: usize, height: usize, resolution: f64, origin: [f64; 3]) -> Self {
         Self {
             width,
@@ -722,6 +753,26 @@ impl GridFrame {
             cos: origin[2].cos(),
             sin: origin[2].sin(),
         }
+    }
+
+    /// Columns.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Rows (row 0 = bottom, min local y).
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Cell size, m.
+    pub fn resolution(&self) -> f64 {
+        self.resolution
+    }
+
+    /// Pose of the lower-left corner of cell (0, 0): x, m; y, m; yaw, rad.
+    pub fn origin(&self) -> [f64; 3] {
+        self.origin
     }
 
     /// World point of local grid coordinates in cell units (cell (i, j)'s centre is (i+0.5, j+0.5)).

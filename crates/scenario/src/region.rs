@@ -140,7 +140,7 @@ impl DrivableRegion {
     /// A region from a mask over a frame (row 0 = bottom); `None` if the sizes disagree or the
     /// frame has no cell.
     pub fn from_mask(frame: GridFrame, mask: Vec<bool>) -> Option<Self> {
-        let cells = frame.width.checked_mul(frame.height);
+        let cells = frame.width().checked_mul(frame.height());
         (cells.is_some_and(|n| n > 0) && cells == Some(mask.len())).then(|| {
             let cells = mask.iter().filter(|&&m| m).count();
             Self { frame, mask, cells }
@@ -164,14 +164,14 @@ impl DrivableRegion {
 
     /// Drivable area, m².
     pub fn area(&self) -> f64 {
-        self.cells as f64 * self.frame.resolution * self.frame.resolution
+        self.cells as f64 * self.frame.resolution() * self.frame.resolution()
     }
 
     /// True if the cell containing `p` is drivable.
     pub fn contains(&self, p: Point2<f64>) -> bool {
         self.frame
             .cell_of(p)
-            .is_some_and(|(c, r)| self.mask[r * self.frame.width + c])
+            .is_some_and(|(c, r)| self.mask[r * self.frame.width() + c])
     }
 
     /// The region, if no drivable cell lies on the grid's border; else
@@ -186,7 +186,7 @@ impl DrivableRegion {
 
     /// True if a drivable cell lies on the grid's border: the walls do not close the region in.
     pub fn touches_border(&self) -> bool {
-        let (w, h) = (self.frame.width, self.frame.height);
+        let (w, h) = (self.frame.width(), self.frame.height());
         (0..w).any(|c| self.mask[c] || self.mask[(h - 1) * w + c])
             || (0..h).any(|r| self.mask[r * w] || self.mask[r * w + w - 1])
     }

@@ -427,7 +427,7 @@ impl Canvas {
         );
         for (k, &m) in mask.iter().enumerate() {
             if m {
-                let p = frame.cell_center(k % frame.width, k / frame.width);
+                let p = frame.cell_center(k % frame.width(), k / frame.width());
                 lo = lo.inf(&p);
                 hi = hi.sup(&p);
             }
@@ -455,7 +455,7 @@ impl Canvas {
                 let Some((c, r)) = frame.cell_of(p) else {
                     continue;
                 };
-                let color = if mask[r * frame.width + c] {
+                let color = if mask[r * frame.width() + c] {
                     Rgb::WHITE
                 } else {
                     match track.grid().state(c, r) {

@@ -74,7 +74,7 @@ impl std::fmt::Debug for Walls {
 impl Walls {
     /// Traces and simplifies the contours of the field's drivable region.
     pub fn trace(field: &DistanceField, options: &WallOptions) -> Result<Self, WallError> {
-        let tolerance = options.tolerance_cells * field.frame().resolution;
+        let tolerance = options.tolerance_cells * field.frame().resolution();
         if !(tolerance.is_finite() && tolerance > 0.0) {
             return Err(WallError::BadTolerance(tolerance));
         }

@@ -60,3 +60,23 @@ fn saved_grids_and_gates_are_checked_as_they_are_read_back() {
     let e = serde_json::from_value::<av_scenario::Checkpoints>(gates).unwrap_err();
     assert!(e.to_string().contains("lap_length"), "{e}");
 }
+
+#[test]
+fn a_saved_grid_frame_keeps_what_it_was_built_from_and_rebuilds_its_rotation() {
+    let frame = av_scenario::GridFrame::new(40, 30, 0.05, [-1.0, 2.0, 0.5]);
+    let saved = serde_json::to_value(frame).unwrap();
+    assert_eq!(
+        saved,
+        serde_json::json!({"width": 40, "height": 30, "resolution": 0.05, "origin": [-1.0, 2.0, 0.5]})
+    );
+    // A frame saved with another yaw turns as that yaw says, not as the yaw it was first built with.
+    let mut turned = saved;
+    turned["origin"][2] = serde_json::json!(std::f64::consts::FRAC_PI_2);
+    let back: av_scenario::GridFrame = serde_json::from_value(turned).unwrap();
+    let corner = back.grid_to_world(1.0, 0.0);
+    assert!(
+        (corner.x - -1.0).abs() < 1e-12 && (corner.y - 2.05).abs() < 1e-12,
+        "{corner}"
+    );
+    assert_eq!(back.origin(), [-1.0, 2.0, std::f64::consts::FRAC_PI_2]);
+}
