@@ -529,4 +529,61 @@ mod tests {
         assert!(worst < ATAN2_APPROX_ERROR, "{worst}");
         assert_eq!(atan2_approx(0.0, 0.0), 0.0);
     }
+
+    /// A wall across the first beam's direction subtends an arc that starts just before the fan
+    /// does, so its offset from the first beam comes out just under 2π: the beams it covers at the
+    /// start of the fan are reached only through the wrap-around pass.
+    #[test]
+    fn a_wall_across_the_first_beam_is_seen_by_the_first_beams() {
+        use std::f64::consts::{FRAC_PI_4, PI, TAU};
+        let origin = Point2::new(0.3, -0.2);
+        // A 270° scan (the F1TENTH's), and full circles starting behind and just left of behind.
+        let fans = [
+            (-3.0 * FRAC_PI_4, 1.5 * PI / 1080.0, 1081),
+            (-PI, TAU / 720.0, 720),
+            (PI - 0.05, TAU / 360.0, 360),
+        ];
+        for (angle_min, angle_increment, beams) in fans {
+            let directions: Vec<Vector2<f64>> = (0..beams)
+                .map(|i| {
+                    let a = angle_min + i as f64 * angle_increment;
+                    Vector2::new(a.cos(), a.sin())
+                })
+                .collect();
+            for heading in [0.0, 0.7, -2.0] {
+                // A wall 2 m out, square to the first beam and 1.2 m long either side of it.
+                let first = heading + angle_min;
+                let along = Vector2::new(-first.sin(), first.cos());
+                let centre = origin + 2.0 * Vector2::new(first.cos(), first.sin());
+                let wall = (centre - 1.2 * along, centre + 1.2 * along);
+                let grid = SegmentGrid::new([wall], 0.5).unwrap();
+                let fan = Fan {
+                    origin,
+                    heading,
+                    angle_min,
+                    angle_increment,
+                    beams: &directions,
+                    max_range: 10.0,
+                };
+                let mut ranges = vec![0.0; beams];
+                grid.sweep(&fan, &mut ranges);
+                let mut seen_at_the_start = 0;
+                for (i, &range) in ranges.iter().enumerate() {
+                    let a = heading + angle_min + i as f64 * angle_increment;
+                    let expected = grid
+                        .cast_ray(origin, Vector2::new(a.cos(), a.sin()), 10.0)
+                        .unwrap_or(f64::INFINITY);
+                    assert!(
+                        range == expected || (range - expected).abs() < 1e-12,
+                        "fan from {angle_min}, heading {heading}: beam {i} reads {range}, \
+                         a ray {expected}"
+                    );
+                    if i < beams / 8 && range.is_finite() {
+                        seen_at_the_start += 1;
+                    }
+                }
+                assert!(seen_at_the_start > 10, "{seen_at_the_start}");
+            }
+        }
+    }
 }
