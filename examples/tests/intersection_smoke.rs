@@ -171,6 +171,13 @@ fn train_resume_eval_and_figures_run_end_to_end() {
     ]);
     succeeded(&trained);
     let summary = json(&multi_dir.join("train.json"));
+    assert_eq!(summary["select_every"], 1024);
+    // The interval is part of the run's identity: resuming on another schedule is refused.
+    let rescheduled = intersection(&[
+        "train", "--mode", "multi", "--envs", "1", "--resume", "--out", multi_out,
+    ]);
+    assert_eq!(rescheduled.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&rescheduled.stderr).contains("cannot resume"));
     let best = &summary["best_policy"];
     assert!(best["steps"].as_u64().is_some_and(|s| s >= 1024), "{best}");
     assert!(

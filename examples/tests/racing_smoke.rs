@@ -233,10 +233,17 @@ fn record_train_race_and_solo_end_to_end() {
     // A finished run resumes as a no-op with the same copies, and refuses other settings.
     let resumed = resume_in(&run, "2");
     assert_eq!(resumed["resumed_at"], 2048);
+    // The validation interval is the run's, not the default.
+    assert_eq!(train["select_every"], 1024);
+    assert_eq!(resumed["select_every"], 1024);
     fails_cleanly(&["train", "--resume", "--out", s(&run)], "cannot resume");
     fails_cleanly(
         &["train", "--resume", "--steps", "5", "--out", s(&run)],
         "drop `--steps`",
+    );
+    fails_cleanly(
+        &["train", "--resume", "--select-every", "5", "--out", s(&run)],
+        "`--select-every`",
     );
 
     let race = race_in(&run, "2", &["--snapshots"]);

@@ -26,7 +26,8 @@
 //! `--mode multi --paper`), `checkpoint.ckpt` (the whole training state), `training.png` (the
 //! paper's Fig. 3 charts for this run) and `train.json` (wall clock and throughput). Ctrl-C saves the
 //! checkpoint and exits cleanly; `--resume` continues from it (the trainer exactly, the
-//! environments from fresh episodes). `eval` runs the greedy policy (or, with `--sample`, actions
+//! environments from fresh episodes), given the same mode, environment options, `--envs` and
+//! `--select-every` as the run it continues. `eval` runs the greedy policy (or, with `--sample`, actions
 //! sampled from it, as ML-Agents' inference does by default) for N episodes and prints a JSON
 //! summary (also written to `eval.json`); `--snapshots` adds three top-down frames of one
 //! episode (the paper's Fig. 4) as `snapshot_{1,2,3}.png` and the whole episode as
@@ -213,12 +214,17 @@ fn train(args: &Args) -> Result<(), CliError> {
     let mut runner = runner(&env, copies, threads)?;
     let spec = policy_spec(&runner, 0)?;
     let checkpoint = out.join("checkpoint.ckpt");
-    let run = serde_json::json!({
+    let mut run = serde_json::json!({
         "study": "intersection",
         "mode": format!("{mode:?}"),
         "env_copies": copies,
         "environment": format!("{env:?}"),
     });
+    // Recorded only away from the mode's default, so that earlier runs keep their identity: a
+    // resumed run validates on the schedule it started with.
+    if select_every != default_selection {
+        run["select_every"] = serde_json::json!(select_every);
+    }
     if resume {
         check_run(&out, &run)?;
     }
@@ -348,6 +354,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "resumed_at": resume.then_some(first_step),
         "seed": seed,
         "env_copies": copies,
+        "select_every": select_every,
         "best_policy": selection.best().map(|best| best.to_json()),
         "validations": selection.history().iter().map(Score::to_json).collect::<Vec<_>>(),
     });

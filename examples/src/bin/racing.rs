@@ -602,6 +602,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             "--collision-penalty",
             "--speed-observation",
             "--bc-steps",
+            "--select-every",
             "--overtake-reward",
             "--shuffle-grid",
             "--top-speed-range",
@@ -620,7 +621,8 @@ fn train(args: &Args) -> Result<(), CliError> {
         return Err(CliError(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
-             `--bc-steps`, `--overtake-reward`, `--shuffle-grid`, `--top-speed-range`, \
+             `--bc-steps`, `--select-every`, `--overtake-reward`, `--shuffle-grid`, \
+             `--top-speed-range`, \
              `--restart-together`, `--respawn-ahead`, `--traffic`, `--lidar-beams`, \
              `--start-practice`, `--opponent-observation`, `--feedback-observation` and \
              `--demo-friction`"
@@ -645,11 +647,14 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     let copies: usize = args.parsed("--envs", 8)?;
     let threads: usize = args.parsed("--threads", 0)?;
-    let select_every: u64 = args.parsed("--select-every", DEFAULT_SELECT_EVERY)?;
     let out = out_dir(args, "runs/racing")?;
     let mut race = race_config(&source);
     // A resumed run keeps the penalty and observation it was started with.
     let saved = if resume { saved_run(&out) } else { None };
+    let select_every: u64 = match &saved {
+        Some(run) => run["select_every"].as_u64().unwrap_or(DEFAULT_SELECT_EVERY),
+        None => args.parsed("--select-every", DEFAULT_SELECT_EVERY)?,
+    };
     // (A run without the key was trained with the paper's reward.)
     let paper = -av_marl::RacingRewards::default().collision;
     let penalty = reward_setting(
@@ -758,6 +763,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     if start_practice > 0 {
         run["start_practice"] = json!(start_practice);
+    }
+    if select_every != DEFAULT_SELECT_EVERY {
+        run["select_every"] = json!(select_every);
     }
     if race.lidar_beams != RacingConfig::default().lidar_beams {
         run["lidar_beams"] = json!(race.lidar_beams);
@@ -1025,6 +1033,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "opponent_observation": race.opponent_observation,
         "feedback_observation": race.feedback_observation,
         "start_practice": start_practice,
+        "select_every": select_every,
         "speed_observation": race.speed_observation,
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
         // Both null on a resumed run, as the demonstrations were made before it.
