@@ -2,6 +2,7 @@
 //! environment.
 
 use crate::heads::ActionBranches;
+use crate::policy::ShapeError;
 use crate::trainer::{EnvSpec, PpoError, StepResult, Trainer, UpdateMetrics};
 use rand::Rng;
 
@@ -15,10 +16,49 @@ pub trait VecEnv {
     fn spec(&self) -> EnvSpec;
 
     /// Resets every agent and writes the first observations (`n_agents × obs_dim`).
-    fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R);
+    ///
+    /// # Errors
+    /// [`ShapeError::Length`] if `obs` has another length ([`check_observations`]); the
+    /// environment is then unchanged.
+    fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R) -> Result<(), ShapeError>;
 
     /// Applies one action row per agent and fills `out`.
-    fn step<R: Rng + ?Sized>(&mut self, actions: &[usize], out: &mut StepBuffers, rng: &mut R);
+    ///
+    /// # Errors
+    /// [`ShapeError::Length`] if `actions` or a buffer of `out` does not hold one row per agent
+    /// ([`StepBuffers::validate`]); the environment is then unchanged.
+    fn step<R: Rng + ?Sized>(
+        &mut self,
+        actions: &[usize],
+        out: &mut StepBuffers,
+        rng: &mut R,
+    ) -> Result<(), ShapeError>;
+}
+
+/// Checks that `obs` holds one `obs_dim`-wide row per agent of `spec`, as a [`VecEnv::reset`]
+/// does before it changes anything.
+///
+/// # Errors
+/// [`ShapeError::Length`] naming the observations.
+pub fn check_observations(spec: &EnvSpec, obs: &[f32]) -> Result<(), ShapeError> {
+    check_length("observations", obs.len(), spec.n_agents * spec.obs_dim)
+}
+
+/// [`ShapeError::Length`] unless `found == expected`.
+pub(crate) fn check_length(
+    what: &'static str,
+    found: usize,
+    expected: usize,
+) -> Result<(), ShapeError> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(ShapeError::Length {
+            what,
+            expected,
+            found,
+        })
+    }
 }
 
 /// Preallocated per-step output buffers of a [`VecEnv`].
@@ -49,6 +89,21 @@ impl StepBuffers {
         }
     }
 
+    /// Checks that `actions` holds one action row per agent of `spec` and every buffer one row
+    /// per agent, as a [`VecEnv::step`] does before it changes anything.
+    ///
+    /// # Errors
+    /// [`ShapeError::Length`] naming the first buffer of the wrong length.
+    pub fn validate(&self, spec: &EnvSpec, actions: &[usize]) -> Result<(), ShapeError> {
+        let (n, d) = (spec.n_agents, spec.obs_dim);
+        check_length("actions", actions.len(), n * spec.branches.len())?;
+        check_length("observations", self.obs.len(), n * d)?;
+        check_length("rewards", self.rewards.len(), n)?;
+        check_length("terminated", self.terminated.len(), n)?;
+        check_length("truncated", self.truncated.len(), n)?;
+        check_length("final observations", self.final_obs.len(), n * d)
+    }
+
     /// A view for [`Trainer::record`].
     pub fn as_step_result(&self) -> StepResult<'_> {
         StepResult {
@@ -74,17 +129,20 @@ pub struct Runner {
 
 impl Runner {
     /// Resets `env` and prepares the buffers.
-    pub fn new<E: VecEnv, R: Rng + ?Sized>(env: &mut E, rng: &mut R) -> Self {
+    ///
+    /// # Errors
+    /// What the environment's [`VecEnv::reset`] returns.
+    pub fn new<E: VecEnv, R: Rng + ?Sized>(env: &mut E, rng: &mut R) -> Result<Self, ShapeError> {
         let spec = env.spec();
         let mut obs = vec![0.0; spec.n_agents * spec.obs_dim];
-        env.reset(&mut obs, rng);
-        Runner {
+        env.reset(&mut obs, rng)?;
+        Ok(Runner {
             obs,
             actions: vec![0; spec.n_agents * spec.branches.len()],
             buffers: StepBuffers::new(&spec),
             running_return: vec![0.0; spec.n_agents],
             episode_returns: Vec::new(),
-        }
+        })
     }
 
     /// Returns of the episodes finished so far, in order of completion.
@@ -96,7 +154,8 @@ impl Runner {
     /// with `trainer`; returns the metrics of the updates that happened.
     ///
     /// # Errors
-    /// [`PpoError`] if the trainer rejects the environment's buffers.
+    /// [`PpoError`] if the trainer rejects the environment's buffers or the environment the
+    /// trainer's actions (an environment whose spec changed since [`Runner::new`]).
     pub fn run<E: VecEnv, R: Rng + ?Sized>(
         &mut self,
         trainer: &mut Trainer,
@@ -107,7 +166,7 @@ impl Runner {
         let mut metrics = Vec::new();
         for _ in 0..env_steps {
             trainer.act(&self.obs, &mut self.actions, rng)?;
-            env.step(&self.actions, &mut self.buffers, rng);
+            env.step(&self.actions, &mut self.buffers, rng)?;
             if let Some(m) = trainer.record(self.buffers.as_step_result(), rng)? {
                 metrics.push(m);
             }
@@ -173,15 +232,23 @@ impl VecEnv for MatchEnv {
         }
     }
 
-    fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R) {
+    fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R) -> Result<(), ShapeError> {
+        check_observations(&self.spec(), obs)?;
         for i in 0..self.n_agents {
             self.cue[i] = rng.random_range(0..self.k);
             self.t[i] = 0;
             self.write_obs(i, obs);
         }
+        Ok(())
     }
 
-    fn step<R: Rng + ?Sized>(&mut self, actions: &[usize], out: &mut StepBuffers, rng: &mut R) {
+    fn step<R: Rng + ?Sized>(
+        &mut self,
+        actions: &[usize],
+        out: &mut StepBuffers,
+        rng: &mut R,
+    ) -> Result<(), ShapeError> {
+        out.validate(&self.spec(), actions)?;
         for i in 0..self.n_agents {
             let want = (self.cue[i] + 1) % self.k;
             out.rewards[i] = if actions[i] == want { 1.0 } else { 0.0 };
@@ -196,5 +263,76 @@ impl VecEnv for MatchEnv {
             }
             self.write_obs(i, &mut out.obs);
         }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn buffers_of_the_wrong_length_are_refused_before_anything_changes() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut env = MatchEnv::new(3, 4, 5);
+        let spec = env.spec();
+        let mut obs = vec![0.0; 12];
+        env.reset(&mut obs, &mut rng).unwrap();
+        let before = env.clone();
+        assert_eq!(
+            env.reset(&mut obs[..11], &mut rng),
+            Err(ShapeError::Length {
+                what: "observations",
+                expected: 12,
+                found: 11
+            })
+        );
+        let mut out = StepBuffers::new(&spec);
+        assert_eq!(
+            env.step(&[0, 1], &mut out, &mut rng),
+            Err(ShapeError::Length {
+                what: "actions",
+                expected: 3,
+                found: 2
+            })
+        );
+        out.final_obs.pop();
+        assert_eq!(
+            env.step(&[0, 1, 2], &mut out, &mut rng),
+            Err(ShapeError::Length {
+                what: "final observations",
+                expected: 12,
+                found: 11
+            })
+        );
+        assert_eq!(env, before);
+        // A runner over an environment that refuses its reset reports it.
+        struct Refusing;
+        impl VecEnv for Refusing {
+            fn spec(&self) -> EnvSpec {
+                MatchEnv::new(2, 2, 2).spec()
+            }
+            fn reset<R: Rng + ?Sized>(
+                &mut self,
+                obs: &mut [f32],
+                _: &mut R,
+            ) -> Result<(), ShapeError> {
+                check_observations(&self.spec(), &obs[1..])
+            }
+            fn step<R: Rng + ?Sized>(
+                &mut self,
+                _: &[usize],
+                _: &mut StepBuffers,
+                _: &mut R,
+            ) -> Result<(), ShapeError> {
+                Ok(())
+            }
+        }
+        assert!(matches!(
+            Runner::new(&mut Refusing, &mut rng),
+            Err(ShapeError::Length { found: 3, .. })
+        ));
     }
 }

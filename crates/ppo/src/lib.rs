@@ -14,7 +14,7 @@
 //!     let mut config = PpoConfig::default();
 //!     config.hyperparameters.learning_rate = 1e-3;
 //!     let mut trainer = Trainer::new(config, env.spec(), None, &mut rng)?;
-//!     let mut runner = Runner::new(&mut env, &mut rng);
+//!     let mut runner = Runner::new(&mut env, &mut rng)?;
 //!     // 512 environment steps of 4 agents = 2048 agent-steps = two updates.
 //!     let metrics = runner.run(&mut trainer, &mut env, 512, &mut rng)?;
 //!     assert_eq!(metrics.len(), 2);
@@ -95,7 +95,7 @@ pub mod policy;
 pub mod trainer;
 
 pub use config::PpoConfig;
-pub use env::{MatchEnv, Runner, StepBuffers, VecEnv};
+pub use env::{MatchEnv, Runner, StepBuffers, VecEnv, check_observations};
 pub use policy::Policy;
 pub use trainer::{EnvSpec, PpoError, StepResult, Trainer, UpdateMetrics};
 

@@ -1099,16 +1099,7 @@ fn clip_pair(actor: &mut Mlp, critic: &mut Mlp, max: f32) {
 }
 
 fn check_len(what: &'static str, found: usize, expected: usize) -> Result<(), PpoError> {
-    if found == expected {
-        Ok(())
-    } else {
-        Err(ShapeError::Length {
-            what,
-            expected,
-            found,
-        }
-        .into())
-    }
+    Ok(crate::env::check_length(what, found, expected)?)
 }
 
 fn mean(x: &[f32]) -> f32 {

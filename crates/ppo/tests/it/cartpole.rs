@@ -2,7 +2,8 @@
 
 use av_ppo::heads::ActionBranches;
 use av_ppo::nn::Activation;
-use av_ppo::{EnvSpec, PpoConfig, Runner, StepBuffers, Trainer, VecEnv};
+use av_ppo::policy::ShapeError;
+use av_ppo::{EnvSpec, PpoConfig, Runner, StepBuffers, Trainer, VecEnv, check_observations};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -83,14 +84,22 @@ impl VecEnv for CartPole {
         }
     }
 
-    fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R) {
+    fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R) -> Result<(), ShapeError> {
+        check_observations(&self.spec(), obs)?;
         for i in 0..self.state.len() {
             self.reset_one(i, rng);
             self.write(i, obs);
         }
+        Ok(())
     }
 
-    fn step<R: Rng + ?Sized>(&mut self, actions: &[usize], out: &mut StepBuffers, rng: &mut R) {
+    fn step<R: Rng + ?Sized>(
+        &mut self,
+        actions: &[usize],
+        out: &mut StepBuffers,
+        rng: &mut R,
+    ) -> Result<(), ShapeError> {
+        out.validate(&self.spec(), actions)?;
         for i in 0..self.state.len() {
             let (term, trunc) = self.physics(i, actions[i]);
             out.rewards[i] = 1.0;
@@ -102,6 +111,7 @@ impl VecEnv for CartPole {
             }
             self.write(i, &mut out.obs);
         }
+        Ok(())
     }
 }
 
@@ -138,7 +148,7 @@ pub fn evaluate(trainer: &mut Trainer, episodes: usize, seed: u64) -> f32 {
     let mut obs = [0.0f32; 4];
     let mut total = 0.0;
     for _ in 0..episodes {
-        env.reset(&mut obs, &mut rng);
+        env.reset(&mut obs, &mut rng).unwrap();
         loop {
             let mut a = [0usize];
             trainer.policy_mut().act_greedy(&obs, &mut a).unwrap();
@@ -157,7 +167,7 @@ pub fn train_cartpole(seed: u64) -> (Trainer, f32) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut env = CartPole::new(N_ENVS);
     let mut trainer = Trainer::new(cartpole_config(), env.spec(), None, &mut rng).unwrap();
-    let mut runner = Runner::new(&mut env, &mut rng);
+    let mut runner = Runner::new(&mut env, &mut rng).unwrap();
     let start = std::time::Instant::now();
     runner
         .run(&mut trainer, &mut env, BUDGET / N_ENVS as u64, &mut rng)

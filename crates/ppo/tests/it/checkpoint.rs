@@ -20,7 +20,7 @@ fn setup(seed: u64) -> (Trainer, MatchEnv, Runner, ChaCha8Rng) {
     config.network_settings.normalize = true;
     let mut env = MatchEnv::new(4, K, 16);
     let trainer = Trainer::new(config, env.spec(), Some(expert_demos(300, 3)), &mut rng).unwrap();
-    let runner = Runner::new(&mut env, &mut rng);
+    let runner = Runner::new(&mut env, &mut rng).unwrap();
     (trainer, env, runner, rng)
 }
 
@@ -143,7 +143,7 @@ fn exported_policy_acts_like_the_trainer() {
     t.export_policy(&path).unwrap();
     let mut p = Policy::load(&path).unwrap();
     let mut obs = vec![0.0; 4 * K];
-    env.reset(&mut obs, &mut rng);
+    env.reset(&mut obs, &mut rng).unwrap();
     let (mut a, mut b) = (vec![0; 4], vec![0; 4]);
     t.policy_mut().act_greedy(&obs, &mut a).unwrap();
     p.act_greedy(&obs, &mut b).unwrap();

@@ -16,11 +16,11 @@ pub fn expert_demos(steps: usize, seed: u64) -> Demonstrations {
     let spec = env.spec();
     let mut rec = DemoRecorder::new(spec.obs_dim, spec.branches.clone());
     let mut obs = vec![0.0; K];
-    env.reset(&mut obs, &mut rng);
+    env.reset(&mut obs, &mut rng).unwrap();
     let mut out = av_ppo::StepBuffers::new(&spec);
     for _ in 0..steps {
         let a = [env.expert_action(&obs)];
-        env.step(&a, &mut out, &mut rng);
+        env.step(&a, &mut out, &mut rng).unwrap();
         let done = out.terminated[0] || out.truncated[0];
         rec.push(&obs, &a, out.rewards[0], done).unwrap();
         obs.copy_from_slice(&out.obs);
@@ -89,7 +89,7 @@ fn behavioural_cloning_alone_recovers_the_expert() {
     let mut trainer =
         Trainer::new(config, env.spec(), Some(expert_demos(1000, 1)), &mut rng).unwrap();
     let before = sampled_agreement(&mut trainer, 5);
-    let mut runner = Runner::new(&mut env, &mut rng);
+    let mut runner = Runner::new(&mut env, &mut rng).unwrap();
     let metrics = runner
         .run(&mut trainer, &mut env, 64 * 10, &mut rng)
         .unwrap();
@@ -120,7 +120,7 @@ fn gail_reward_rises_as_the_policy_imitates() {
     let mut env = MatchEnv::new(4, K, 16);
     let mut trainer =
         Trainer::new(config, env.spec(), Some(expert_demos(1000, 2)), &mut rng).unwrap();
-    let mut runner = Runner::new(&mut env, &mut rng);
+    let mut runner = Runner::new(&mut env, &mut rng).unwrap();
     let before = sampled_agreement(&mut trainer, 6);
     let metrics = runner
         .run(&mut trainer, &mut env, 64 * 250, &mut rng)
@@ -177,7 +177,7 @@ fn run_racing_like(seed: u64, steps: u64, threads: usize) -> Trainer {
     let mut env = MatchEnv::new(4, K, 16);
     let mut trainer =
         Trainer::new(config, env.spec(), Some(expert_demos(300, 3)), &mut rng).unwrap();
-    let mut runner = Runner::new(&mut env, &mut rng);
+    let mut runner = Runner::new(&mut env, &mut rng).unwrap();
     runner.run(&mut trainer, &mut env, steps, &mut rng).unwrap();
     trainer
 }
@@ -242,7 +242,7 @@ fn two_policies_train_side_by_side_on_their_own_agents() {
     let mut a = Trainer::new(config.clone(), half.clone(), None, &mut rng).unwrap();
     let mut b = Trainer::new(config, half, None, &mut rng).unwrap();
     let mut obs = vec![0.0; 4 * K];
-    env.reset(&mut obs, &mut rng);
+    env.reset(&mut obs, &mut rng).unwrap();
     let mut out = StepBuffers::new(&env.spec());
     let mut actions = vec![0usize; 4];
     let zeros = [0.0f32; 2];
@@ -250,7 +250,7 @@ fn two_policies_train_side_by_side_on_their_own_agents() {
         let (aa, ab) = actions.split_at_mut(2);
         a.act(&obs[..2 * K], aa, &mut rng).unwrap();
         b.act(&obs[2 * K..], ab, &mut rng).unwrap();
-        env.step(&actions, &mut out, &mut rng);
+        env.step(&actions, &mut out, &mut rng).unwrap();
         let step = out.as_step_result();
         a.record(step.agents(0..2, K), &mut rng).unwrap();
         let b_step = av_ppo::StepResult {

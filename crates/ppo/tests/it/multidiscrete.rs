@@ -1,7 +1,8 @@
 //! PPO on a multi-discrete action: two independent branches learned together.
 
 use av_ppo::heads::ActionBranches;
-use av_ppo::{EnvSpec, PpoConfig, Runner, StepBuffers, Trainer, VecEnv};
+use av_ppo::policy::ShapeError;
+use av_ppo::{EnvSpec, PpoConfig, Runner, StepBuffers, Trainer, VecEnv, check_observations};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -31,15 +32,23 @@ impl VecEnv for TwoBranchBandit {
         }
     }
 
-    fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R) {
+    fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R) -> Result<(), ShapeError> {
+        check_observations(&self.spec(), obs)?;
         for i in 0..self.cue.len() {
             self.cue[i] = rng.random_range(0..CUES);
             self.t[i] = 0;
             self.write(i, obs);
         }
+        Ok(())
     }
 
-    fn step<R: Rng + ?Sized>(&mut self, actions: &[usize], out: &mut StepBuffers, rng: &mut R) {
+    fn step<R: Rng + ?Sized>(
+        &mut self,
+        actions: &[usize],
+        out: &mut StepBuffers,
+        rng: &mut R,
+    ) -> Result<(), ShapeError> {
+        out.validate(&self.spec(), actions)?;
         for i in 0..self.cue.len() {
             let c = self.cue[i];
             out.rewards[i] = 0.5 * f32::from(u8::from(actions[2 * i] == c % 2))
@@ -54,6 +63,7 @@ impl VecEnv for TwoBranchBandit {
             self.cue[i] = rng.random_range(0..CUES);
             self.write(i, &mut out.obs);
         }
+        Ok(())
     }
 }
 
@@ -68,7 +78,7 @@ fn ppo_learns_both_branches() {
     let mut config = crate::imitation::small(PpoConfig::default());
     config.reward_signals.extrinsic.gamma = 0.5;
     let mut trainer = Trainer::new(config, env.spec(), None, &mut rng).unwrap();
-    let mut runner = Runner::new(&mut env, &mut rng);
+    let mut runner = Runner::new(&mut env, &mut rng).unwrap();
     let metrics = runner
         .run(&mut trainer, &mut env, 32 * 40, &mut rng)
         .unwrap();
