@@ -176,8 +176,24 @@ fn train_resume_eval_and_figures_run_end_to_end() {
     let rescheduled = intersection(&[
         "train", "--mode", "multi", "--envs", "1", "--resume", "--out", multi_out,
     ]);
-    assert_eq!(rescheduled.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&rescheduled.stderr).contains("cannot resume"));
+    let stderr = String::from_utf8_lossy(&rescheduled.stderr);
+    assert_eq!(rescheduled.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("cannot resume in") && stderr.contains(r#""select_every":1024"#),
+        "{stderr}"
+    );
+    succeeded(&intersection(&[
+        "train",
+        "--mode",
+        "multi",
+        "--envs",
+        "1",
+        "--select-every",
+        "1024",
+        "--resume",
+        "--out",
+        multi_out,
+    ]));
     let best = &summary["best_policy"];
     assert!(best["steps"].as_u64().is_some_and(|s| s >= 1024), "{best}");
     assert!(

@@ -31,7 +31,8 @@ pub enum ActionError {
         /// Size of the branch.
         size: usize,
     },
-    /// A buffer of the step's output does not hold one row per agent.
+    /// A buffer of the step's output, or the observations of a reset, does not hold one row per
+    /// agent.
     #[error("output buffer `{buffer}` must hold {expected} values, got {got}")]
     OutputLength {
         /// Which buffer (`observations`, `rewards`, `terminated`, `truncated`,
@@ -54,14 +55,18 @@ pub enum ActionError {
     },
 }
 
-/// Why a runner could not be built or stepped.
+/// Why a runner could not be built, reset or stepped.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum RunnerError {
     /// No environments were given.
     #[error("a runner needs at least one environment")]
     NoEnvironments,
-    /// The environments do not all have the same agents and spaces.
+    /// The environments do not all have the same agents and spaces (at [`VecRunner::new`], or at
+    /// a reset or step after a copy was replaced through [`VecRunner::envs_mut`]).
+    ///
+    /// [`VecRunner::new`]: crate::VecRunner::new
+    /// [`VecRunner::envs_mut`]: crate::VecRunner::envs_mut
     #[error("environment {index} has different agents or spaces than environment 0")]
     MismatchedEnvironments {
         /// Index of the first environment that differs.

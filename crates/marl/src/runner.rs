@@ -183,10 +183,13 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     /// the new observations, no episode ends, zero rewards and empty infos.
     ///
     /// # Errors
+    /// [`RunnerError::MismatchedEnvironments`] if a copy replaced through
+    /// [`VecRunner::envs_mut`] has another spec (nothing is reset then), or
     /// [`RunnerError::Action`] naming the first copy that refused its reset (the environments
-    /// here refuse only buffers of the wrong length, and the runner sizes its buffers from the
-    /// spec); the batches are then left as they were, though other copies may have been reset.
+    /// here refuse only buffers of the wrong length, which the runner sizes from the spec); the
+    /// batches are then left as they were, though other copies may have been reset.
     pub fn reset(&mut self, seed: u64) -> Result<(), RunnerError> {
+        self.check_copies()?;
         let d = self.spec.obs_dim() * self.spec.n_agents();
         let envs = &mut self.envs;
         let observations = &mut self.scratch.outputs.observations;
@@ -218,10 +221,13 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     /// Steps every copy with the actions in the policy batches.
     ///
     /// # Errors
-    /// [`RunnerError::BatchLength`] if a batch's action buffer was resized, or
+    /// [`RunnerError::MismatchedEnvironments`] if a copy replaced through
+    /// [`VecRunner::envs_mut`] has another spec, [`RunnerError::BatchLength`] if a batch's action
+    /// buffer was resized, or
     /// [`RunnerError::Action`] naming the first copy whose actions are invalid; no copy is stepped
     /// then.
     pub fn step(&mut self) -> Result<(), RunnerError> {
+        self.check_copies()?;
         self.gather_actions()?;
         let spec = &self.spec;
         let n = spec.n_agents();
@@ -308,6 +314,15 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         }
         self.scatter();
         Ok(())
+    }
+
+    /// Checks that every copy still has the runner's spec (a copy may have been replaced through
+    /// [`VecRunner::envs_mut`]), so that a reset or a step refuses before it touches any copy.
+    fn check_copies(&self) -> Result<(), RunnerError> {
+        match self.envs.iter().position(|e| e.spec() != &self.spec) {
+            Some(index) => Err(RunnerError::MismatchedEnvironments { index }),
+            None => Ok(()),
+        }
     }
 
     /// Copies every batch's actions into the environment-major scratch, after checking that each
@@ -406,5 +421,24 @@ fn keep_first_failure(failure: &Mutex<Option<(usize, ActionError)>>, k: usize, e
     let mut slot = failure.lock().unwrap_or_else(|p| p.into_inner());
     if slot.as_ref().is_none_or(|(j, _)| k < *j) {
         *slot = Some((k, e));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_lowest_failing_copy_is_kept_whatever_the_order_of_arrival() {
+        let failure = Mutex::new(None);
+        let error = |got| ActionError::OutputLength {
+            buffer: "observations",
+            expected: 6,
+            got,
+        };
+        keep_first_failure(&failure, 3, error(3));
+        keep_first_failure(&failure, 2, error(2));
+        keep_first_failure(&failure, 5, error(5));
+        assert_eq!(failure.into_inner().unwrap(), Some((2, error(2))));
     }
 }

@@ -362,5 +362,27 @@ fn the_runner_reports_the_first_copy_that_refuses_its_reset() {
                 }
             })
         );
+        // The batches are left as they were: never filled.
+        assert!(
+            runner
+                .policy(0)
+                .outputs
+                .observations
+                .iter()
+                .all(|&x| x == 0.0)
+        );
     }
+}
+
+#[test]
+fn a_copy_replaced_with_another_spec_is_refused_before_any_copy_moves() {
+    let envs = (0..3).map(|_| MatchingEnv::new(2, 3, 3)).collect();
+    let mut runner = VecRunner::new(envs, 1).unwrap();
+    runner.reset(0).unwrap();
+    let before = runner.policy(0).outputs.clone();
+    runner.envs_mut()[1] = MatchingEnv::new(2, 4, 3);
+    let refused = Err(RunnerError::MismatchedEnvironments { index: 1 });
+    assert_eq!(runner.reset(1), refused);
+    assert_eq!(runner.step(), refused);
+    assert_eq!(runner.policy(0).outputs, before);
 }

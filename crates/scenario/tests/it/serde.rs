@@ -72,11 +72,17 @@ fn a_saved_grid_frame_keeps_what_it_was_built_from_and_rebuilds_its_rotation() {
     // A frame saved with another yaw turns as that yaw says, not as the yaw it was first built with.
     let mut turned = saved;
     turned["origin"][2] = serde_json::json!(std::f64::consts::FRAC_PI_2);
-    let back: av_scenario::GridFrame = serde_json::from_value(turned).unwrap();
+    let back: av_scenario::GridFrame = serde_json::from_value(turned.clone()).unwrap();
     let corner = back.grid_to_world(1.0, 0.0);
     assert!(
         (corner.x - -1.0).abs() < 1e-12 && (corner.y - 2.05).abs() < 1e-12,
         "{corner}"
     );
     assert_eq!(back.origin(), [-1.0, 2.0, std::f64::consts::FRAC_PI_2]);
+    // A frame saved before, with its rotation, loads with the rotation recomputed.
+    let mut old = turned;
+    old["cos"] = serde_json::json!(1.0);
+    old["sin"] = serde_json::json!(0.0);
+    let old: av_scenario::GridFrame = serde_json::from_value(old).unwrap();
+    assert_eq!(old, back);
 }
