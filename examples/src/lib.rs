@@ -86,6 +86,30 @@ impl Args {
         }
     }
 
+    /// The command that resumes a run started with these arguments: `command`, then the flags
+    /// in the order given except `--resume` and those in `refused` (what `--resume` refuses, with
+    /// their values), then `--resume`. A resumed run must repeat the settings its identity checks
+    /// (`--mode`, `--envs`, `--track`, ...), so a hint that drops them would be refused.
+    pub fn resume_command(&self, command: &str, refused: &[&str]) -> String {
+        let mut line = command.to_string();
+        for (flag, value) in &self.pairs {
+            if flag == "--resume" || refused.contains(&flag.as_str()) {
+                continue;
+            }
+            line.push(' ');
+            line.push_str(flag);
+            if let Some(value) = value {
+                line.push(' ');
+                if value.contains(char::is_whitespace) {
+                    line.push_str(&format!("'{value}'"));
+                } else {
+                    line.push_str(value);
+                }
+            }
+        }
+        line + " --resume"
+    }
+
     /// The value of `flag` parsed, or `default`.
     pub fn parsed<T: std::str::FromStr>(&self, flag: &str, default: T) -> Result<T, CliError> {
         match self.value(flag)? {
@@ -566,4 +590,22 @@ pub fn check_run(out: &Path, run: &serde_json::Value) -> Result<(), CliError> {
 /// Writes a fresh run's identity for [`check_run`].
 pub fn save_run(out: &Path, run: &serde_json::Value) -> Result<(), CliError> {
     write_json(&out.join("run.json"), run)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_resume_command_keeps_the_checked_flags_and_drops_the_refused_ones() {
+        let given = [
+            "--mode", "multi", "--steps", "500", "--paper", "--out", "my runs", "--resume",
+            "--envs", "2",
+        ];
+        let args = Args::parse(given.map(String::from)).unwrap();
+        assert_eq!(
+            args.resume_command("intersection train", &["--steps", "--config"]),
+            "intersection train --mode multi --paper --out 'my runs' --envs 2 --resume"
+        );
+    }
 }

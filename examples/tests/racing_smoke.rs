@@ -809,6 +809,12 @@ fn ctrl_c_saves_checkpoints_and_resume_continues() {
     let stdout = String::from_utf8_lossy(&first.stdout);
     assert!(first.status.success(), "{stdout}");
     assert!(stdout.contains("interrupted at"), "{stdout}");
+    // The hint repeats what the run's identity checks (`--envs`) and drops what resume refuses.
+    let hint = format!(
+        "continue with `racing train --envs 1 --out {} --resume`",
+        s(&dir)
+    );
+    assert!(stdout.contains(&hint), "{stdout}");
     let saved = Trainer::load_checkpoint(dir.join("checkpoint_car0.ckpt"))
         .unwrap()
         .0

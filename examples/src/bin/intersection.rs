@@ -326,10 +326,10 @@ fn train(args: &Args) -> Result<(), CliError> {
     let wall = progress.elapsed();
     if interrupt.requested() {
         av_examples::outln!(
-            "interrupted at {} steps: checkpoint saved to {}; continue with `intersection train --resume --out {}`",
+            "interrupted at {} steps: checkpoint saved to {}; continue with `{}`",
             trainer.steps(),
             checkpoint.display(),
-            out.display()
+            args.resume_command("intersection train", &["--steps", "--config"])
         );
         return Ok(());
     }

@@ -559,33 +559,43 @@ fn range_option(args: &Args, flag: &str, unit: &str) -> Result<Option<[f64; 2]>,
         .transpose()
 }
 
+/// The `train` flags that `--resume` refuses: the run's own settings, read back from its
+/// `run.json` and checkpoints.
+const RESUME_REFUSES: [&str; 18] = [
+    "--steps",
+    "--config",
+    "--demos",
+    "--collision-penalty",
+    "--speed-observation",
+    "--bc-steps",
+    "--select-every",
+    "--overtake-reward",
+    "--shuffle-grid",
+    "--top-speed-range",
+    "--restart-together",
+    "--respawn-ahead",
+    "--traffic",
+    "--lidar-beams",
+    "--start-practice",
+    "--opponent-observation",
+    "--feedback-observation",
+    "--demo-friction",
+];
+
 fn train(args: &Args) -> Result<(), CliError> {
-    args.only(&[
+    let accepted_on_resume = [
         "--track",
-        "--steps",
         "--seed",
         "--out",
-        "--config",
-        "--demos",
         "--envs",
         "--threads",
         "--resume",
-        "--collision-penalty",
-        "--speed-observation",
-        "--bc-steps",
-        "--select-every",
-        "--overtake-reward",
-        "--shuffle-grid",
-        "--top-speed-range",
-        "--restart-together",
-        "--respawn-ahead",
-        "--traffic",
-        "--lidar-beams",
-        "--start-practice",
-        "--opponent-observation",
-        "--feedback-observation",
-        "--demo-friction",
-    ])?;
+    ];
+    let known: Vec<&str> = accepted_on_resume
+        .into_iter()
+        .chain(RESUME_REFUSES)
+        .collect();
+    args.only(&known)?;
     let resume = args.has("--resume");
     if args.has("--demos") && args.has("--demo-friction") {
         return Err(CliError(
@@ -594,30 +604,7 @@ fn train(args: &Args) -> Result<(), CliError> {
                 .into(),
         ));
     }
-    if resume
-        && [
-            "--steps",
-            "--config",
-            "--demos",
-            "--collision-penalty",
-            "--speed-observation",
-            "--bc-steps",
-            "--select-every",
-            "--overtake-reward",
-            "--shuffle-grid",
-            "--top-speed-range",
-            "--restart-together",
-            "--respawn-ahead",
-            "--traffic",
-            "--lidar-beams",
-            "--start-practice",
-            "--opponent-observation",
-            "--feedback-observation",
-            "--demo-friction",
-        ]
-        .iter()
-        .any(|f| args.has(f))
-    {
+    if resume && RESUME_REFUSES.iter().any(|f| args.has(f)) {
         return Err(CliError(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
@@ -988,10 +975,10 @@ fn train(args: &Args) -> Result<(), CliError> {
     let wall = progress.elapsed();
     if interrupt.requested() {
         av_examples::outln!(
-            "interrupted at {} steps per car: checkpoints saved to {}; continue with `racing train --resume --out {}`",
+            "interrupted at {} steps per car: checkpoints saved to {}; continue with `{}`",
             trainers[0].steps(),
             out.display(),
-            out.display()
+            args.resume_command("racing train", &RESUME_REFUSES)
         );
         return Ok(());
     }
