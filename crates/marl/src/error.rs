@@ -72,6 +72,15 @@ pub enum RunnerError {
         /// Index of the first environment that differs.
         index: usize,
     },
+    /// The spec has no agents or observes nothing: the runner's buffers would have no rows to
+    /// hand each copy.
+    #[error("the spec has {agents} agents observing {obs_dim} values each: a runner needs both")]
+    EmptySpec {
+        /// Agents in the spec.
+        agents: usize,
+        /// Observation values per agent.
+        obs_dim: usize,
+    },
     /// The spec does not give one policy index per agent.
     #[error("the spec gives {policies} policy indices for {agents} agents")]
     PolicyCount {

@@ -89,7 +89,8 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     ///
     /// # Errors
     /// [`RunnerError`] if `envs` is empty, if the copies differ in their [`EnvSpec`], if the spec
-    /// does not give one policy per agent, or if the pool cannot be built. (Agents that share a
+    /// has no agents or observes nothing, if it does not give one policy per agent, or if the
+    /// pool cannot be built. (Agents that share a
     /// policy share its spaces by construction: an [`EnvSpec`] has one observation and one action
     /// space for all its agents.)
     pub fn new(envs: Vec<E>, threads: usize) -> Result<Self, RunnerError> {
@@ -97,6 +98,12 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         let spec = first.spec().clone();
         if let Some(index) = envs.iter().position(|e| e.spec() != &spec) {
             return Err(RunnerError::MismatchedEnvironments { index });
+        }
+        if spec.n_agents() == 0 || spec.obs_dim() == 0 {
+            return Err(RunnerError::EmptySpec {
+                agents: spec.n_agents(),
+                obs_dim: spec.obs_dim(),
+            });
         }
         if spec.policies.len() != spec.n_agents() {
             return Err(RunnerError::PolicyCount {

@@ -137,7 +137,7 @@ fn output_buffers_and_batches_of_the_wrong_length_are_typed_errors() {
     );
 }
 
-/// The reference environment behind a spec that names one policy too few.
+/// The reference environment behind a spec of its own (one policy too few, no agents).
 struct ShortSpec(MatchingEnv, EnvSpec);
 
 impl ParallelEnv for ShortSpec {
@@ -150,6 +150,21 @@ impl ParallelEnv for ShortSpec {
     fn step(&mut self, actions: Actions<'_>, out: StepOutput<'_>) -> Result<(), ActionError> {
         self.0.step(actions, out)
     }
+}
+
+#[test]
+fn a_spec_without_agents_or_observations_is_refused() {
+    let env = MatchingEnv::new(2, 3, 3);
+    let mut spec = env.spec().clone();
+    spec.agents.clear();
+    spec.policies.clear();
+    assert_eq!(
+        VecRunner::new(vec![ShortSpec(env, spec)], 1).err(),
+        Some(RunnerError::EmptySpec {
+            agents: 0,
+            obs_dim: 3
+        })
+    );
 }
 
 #[test]
