@@ -529,18 +529,27 @@ impl IntersectionEnv {
     }
 
     /// The route of car `i`.
+    ///
+    /// # Panics
+    /// If `i` is not a car index.
     pub fn route(&self, i: usize) -> &Route {
         &self.routes[self.cars[i].route]
     }
 
     /// How car `i`'s current episode has ended, if it has (single-agent peers that reached their
     /// goal keep their outcome until the common reset).
+    ///
+    /// # Panics
+    /// If `i` is not a car index.
     pub fn outcome(&self, i: usize) -> Option<Outcome> {
         self.cars[i].done
     }
 
     /// Puts car `i` at rest at `pose` (rear-axle centre), for hand-built scenes and scripted
     /// tests; its episode clock keeps running.
+    ///
+    /// # Panics
+    /// If `i` is not a car index.
     pub fn place_car(&mut self, i: usize, pose: VehiclePose) {
         self.cars[i].car.reset(pose, 0.0, &mut self.rng);
         self.cars[i].progress = 0;
@@ -575,6 +584,9 @@ impl IntersectionEnv {
 
     /// The observation of car `i`, written into `row` (length `2 + 4(N−1)`, plus three with
     /// [`IntersectionEnvConfig::observe_ego`]).
+    ///
+    /// # Panics
+    /// If `i` is not a car index or `row` is too short.
     pub fn observe(&self, i: usize, row: &mut [f32]) {
         let ego = self.cars[i].car.readings();
         let (sin, cos) = ego.yaw.sin_cos();

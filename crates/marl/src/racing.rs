@@ -904,6 +904,9 @@ impl RacingEnv {
     }
 
     /// The race order, 1-based, of car `i` by race distance (ties go to the lower index).
+    ///
+    /// # Panics
+    /// If `i` is not a car index.
     pub fn position(&self, i: usize) -> usize {
         let d = self.cars[i].race_distance();
         1 + self
