@@ -19,6 +19,7 @@ pub struct PolicyBatch {
     obs_dim: usize,
     /// What the last step gave these rows (observations after auto-reset, rewards, flags, final
     /// observations of the episodes that ended, infos), one row per agent as a [`StepBuffers`].
+    /// Taken or resized, they are put back to size by the next reset or step.
     pub outputs: StepBuffers,
     /// The actions for the next step, `rows × discrete_width`, written by the trainer.
     pub discrete_actions: Vec<usize>,
@@ -369,6 +370,16 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         let s = &mut self.scratch.outputs;
         for batch in &mut self.batches {
             let b = &mut batch.outputs;
+            // The outputs are public: a caller may have taken or resized them. Every row is
+            // written below, so they are put back to size (a no-op, without allocating, when
+            // they are).
+            let rows = batch.rows.len();
+            b.observations.resize(rows * d, 0.0);
+            b.rewards.resize(rows, 0.0);
+            b.terminated.resize(rows, false);
+            b.truncated.resize(rows, false);
+            b.final_observations.resize(rows * d, 0.0);
+            b.infos.resize_with(rows, Info::default);
             for (r, &(env, agent)) in batch.rows.iter().enumerate() {
                 let row = env * n + agent;
                 b.observations[r * d..(r + 1) * d]

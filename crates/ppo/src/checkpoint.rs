@@ -234,17 +234,7 @@ impl Policy {
     /// # Errors
     /// [`CheckpointError`] for unreadable, corrupted or foreign files.
     pub fn load(path: impl AsRef<Path>) -> Result<Policy, CheckpointError> {
-        let path = path.as_ref();
-        let p: Policy = read_framed(path, POLICY_KIND)?;
-        let rebuilt = Policy::new(
-            p.obs_dim(),
-            p.branches().clone(),
-            p.actor().clone(),
-            p.normalizer().cloned(),
-        );
-        rebuilt.map_err(|e| CheckpointError::Corrupted {
-            path: path.display().to_string(),
-            why: e.to_string(),
-        })
+        // Deserialising checks the parts as `Policy::new` does.
+        read_framed(path.as_ref(), POLICY_KIND)
     }
 }

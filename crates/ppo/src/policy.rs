@@ -121,9 +121,14 @@ impl ObsNormalizer {
 }
 
 /// A trained policy on its own: what a deployment needs to act (see [`crate::Trainer::policy`] and,
-/// with the `serde` feature, `Policy::save` / `Policy::load`).
+/// with the `serde` feature, `Policy::save` / `Policy::load`). A deserialised policy is checked
+/// as [`Policy::new`] checks its parts.
 #[derive(Debug, Clone)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(try_from = "PolicyRecord")
+)]
 pub struct Policy {
     obs_dim: usize,
     branches: ActionBranches,
@@ -133,6 +138,25 @@ pub struct Policy {
     scratch_obs: Vec<f32>,
     #[cfg_attr(feature = "serde", serde(skip))]
     scratch_probs: Vec<f32>,
+}
+
+/// A [`Policy`] as read back, before [`Policy::new`] checks that its parts fit.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct PolicyRecord {
+    obs_dim: usize,
+    branches: ActionBranches,
+    actor: Mlp,
+    normalizer: Option<ObsNormalizer>,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<PolicyRecord> for Policy {
+    type Error = ShapeError;
+
+    fn try_from(r: PolicyRecord) -> Result<Self, ShapeError> {
+        Policy::new(r.obs_dim, r.branches, r.actor, r.normalizer)
+    }
 }
 
 /// Why a policy cannot act on the given buffers.
@@ -422,6 +446,34 @@ mod tests {
                 Err(ShapeError::Normalizer(found)) => assert_eq!(found, what),
                 other => panic!("{what}: {other:?}"),
             }
+        }
+    }
+
+    #[cfg(feature = "serde")]
+    #[test]
+    fn a_deserialised_policy_is_checked_as_new_checks_it() {
+        use crate::nn::{Activation, Mlp};
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let actor = Mlp::new(
+            &[3, 4, 2],
+            Activation::Swish,
+            Activation::Identity,
+            1.0,
+            &mut rng,
+        )
+        .unwrap();
+        let branches = ActionBranches::new(vec![2]).unwrap();
+        let policy = Policy::new(3, branches, actor, Some(ObsNormalizer::new(3))).unwrap();
+        let saved = serde_json::to_value(&policy).unwrap();
+        let back: Policy = serde_json::from_value(saved.clone()).unwrap();
+        assert_eq!(back.actor().params(), policy.actor().params());
+        // A width the actor does not take: refused on reading, not divided by or indexed later.
+        for obs_dim in [0, 4] {
+            let mut damaged = saved.clone();
+            damaged["obs_dim"] = serde_json::json!(obs_dim);
+            let error = serde_json::from_value::<Policy>(damaged).unwrap_err();
+            assert!(error.to_string().contains("actor input"), "{error}");
         }
     }
 }

@@ -401,3 +401,27 @@ fn a_copy_replaced_with_another_spec_is_refused_before_any_copy_moves() {
     assert_eq!(runner.step(), refused);
     assert_eq!(runner.policy(0).outputs, before);
 }
+
+#[test]
+fn outputs_taken_from_a_batch_are_refilled_by_the_next_step() {
+    let runner = || {
+        let envs = (0..2).map(|_| MatchingEnv::new(2, 3, 3)).collect();
+        let mut runner = VecRunner::new(envs, 1).unwrap();
+        runner.reset(0).unwrap();
+        runner
+    };
+    let (mut taken_from, mut untouched) = (runner(), runner());
+    let taken = std::mem::take(&mut taken_from.policy_mut(0).outputs);
+    assert_eq!(taken.observations.len(), 4 * 3);
+    taken_from.step().unwrap();
+    untouched.step().unwrap();
+    assert_eq!(taken_from.policy(0).outputs, untouched.policy(0).outputs);
+    taken_from
+        .policy_mut(0)
+        .outputs
+        .final_observations
+        .push(1.0);
+    taken_from.reset(1).unwrap();
+    untouched.reset(1).unwrap();
+    assert_eq!(taken_from.policy(0).outputs, untouched.policy(0).outputs);
+}
