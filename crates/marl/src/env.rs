@@ -136,7 +136,11 @@ impl<'a> Actions<'a> {
         Ok(())
     }
 
-    /// The discrete row of `agent`.
+    /// The discrete row of `agent`, `width` indices (after [`Actions::validate`], the spec's
+    /// [`EnvSpec::discrete_width`]).
+    ///
+    /// # Panics
+    /// If the buffer holds no such row.
     pub fn discrete_row(&self, agent: usize, width: usize) -> &'a [usize] {
         &self.discrete[agent * width..(agent + 1) * width]
     }

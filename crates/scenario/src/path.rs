@@ -28,6 +28,17 @@ pub enum PathError {
         /// Its value.
         value: f64,
     },
+    /// A resampling spacing so fine that the path would hold more than
+    /// [`ClosedPath::MAX_RESAMPLED_POINTS`] points.
+    #[error("a spacing of {spacing} m along {length} m gives more than {max} points")]
+    TooManyPoints {
+        /// The spacing asked for, m.
+        spacing: f64,
+        /// The path's length, m.
+        length: f64,
+        /// The most points a resampled path may hold.
+        max: usize,
+    },
 }
 
 /// Along-track coordinates of a point.
@@ -266,7 +277,15 @@ impl ClosedPath {
         Self::new(pts).unwrap_or_else(|_| self.clone())
     }
 
+    /// The most points [`ClosedPath::resampled`] builds: 1 mm apart along 10 km.
+    pub const MAX_RESAMPLED_POINTS: usize = 10_000_000;
+
     /// Points evenly spaced by arc length, about `spacing` m apart (an integer number per lap).
+    ///
+    /// # Errors
+    /// [`PathError::BadParameter`] for a spacing that is not positive and finite,
+    /// [`PathError::TooManyPoints`] for one that would give more than
+    /// [`ClosedPath::MAX_RESAMPLED_POINTS`] points.
     pub fn resampled(&self, spacing: f64) -> Result<Self, PathError> {
         if !(spacing.is_finite() && spacing > 0.0) {
             return Err(PathError::BadParameter {
@@ -274,7 +293,15 @@ impl ClosedPath {
                 value: spacing,
             });
         }
-        let count = ((self.length() / spacing).round() as usize).max(3);
+        let points = (self.length() / spacing).round();
+        if points > Self::MAX_RESAMPLED_POINTS as f64 {
+            return Err(PathError::TooManyPoints {
+                spacing,
+                length: self.length(),
+                max: Self::MAX_RESAMPLED_POINTS,
+            });
+        }
+        let count = (points as usize).max(3);
         let step = self.length() / count as f64;
         Self::new((0..count).map(|k| self.point_at(k as f64 * step)).collect())
     }
@@ -374,6 +401,25 @@ mod tests {
                 .collect(),
         )
         .unwrap()
+    }
+
+    #[test]
+    fn a_spacing_too_fine_to_hold_is_an_error_not_an_allocation() {
+        let c = circle(2.0, 16);
+        let length = c.length();
+        for spacing in [1e-300, 1e-9] {
+            assert_eq!(
+                c.resampled(spacing).err(),
+                Some(PathError::TooManyPoints {
+                    spacing,
+                    length,
+                    max: ClosedPath::MAX_RESAMPLED_POINTS
+                })
+            );
+        }
+        // 10 µm along the 12.5 m polygon is within the cap.
+        let fine = c.resampled(1e-5).unwrap();
+        assert_eq!(fine.points().len(), (length / 1e-5).round() as usize);
     }
 
     #[test]
