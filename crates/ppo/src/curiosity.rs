@@ -202,6 +202,9 @@ impl Curiosity {
     }
 
     /// Zeroes and accumulates ∂L/∂θ of all three networks for `n` transitions; returns the losses.
+    ///
+    /// # Panics
+    /// As [`Curiosity::reward`]: if the buffers' lengths disagree or an action is out of range.
     pub fn loss_and_gradient(
         &mut self,
         obs: &[f32],
@@ -268,6 +271,9 @@ impl Curiosity {
     }
 
     /// One Adam step of the three networks on `n` transitions.
+    ///
+    /// # Panics
+    /// As [`Curiosity::reward`]: if the buffers' lengths disagree or an action is out of range.
     pub fn update(&mut self, obs: &[f32], next_obs: &[f32], actions: &[usize]) -> CuriosityStats {
         let stats = self.loss_and_gradient(obs, next_obs, actions);
         let lr = self.settings.learning_rate;
@@ -281,6 +287,9 @@ impl Curiosity {
 impl Curiosity {
     /// [`Curiosity::update`] with the gradient computed in `parts` (1 or 2) halves of the batch, in
     /// parallel with the `parallel` feature, then merged (the same mean gradient up to rounding).
+    ///
+    /// # Panics
+    /// As [`Curiosity::reward`]: if the buffers' lengths disagree or an action is out of range.
     pub fn update_split(
         &mut self,
         obs: &[f32],

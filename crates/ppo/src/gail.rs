@@ -175,6 +175,10 @@ impl Gail {
     }
 
     /// `D(x)` for `n` input rows into `out`.
+    ///
+    /// # Panics
+    /// If the buffers do not hold whole rows of the discriminator's inputs (built with
+    /// [`Gail::build_inputs`]) and one output per row; the trainer calls it with checked buffers.
     pub fn estimate(&mut self, inputs: &[f32], out: &mut [f32]) {
         let n = out.len();
         let z = self.disc.forward(inputs, n);
@@ -184,6 +188,10 @@ impl Gail {
     }
 
     /// The unscaled GAIL reward `−ln(1 − D(x))` of `n` input rows into `out`.
+    ///
+    /// # Panics
+    /// If the buffers do not hold whole rows of the discriminator's inputs (built with
+    /// [`Gail::build_inputs`]) and one output per row; the trainer calls it with checked buffers.
     pub fn reward(&mut self, inputs: &[f32], out: &mut [f32]) {
         let n = out.len();
         let z = self.disc.forward(inputs, n);
@@ -195,6 +203,9 @@ impl Gail {
 
     /// Accumulates ∂L/∂θ of the whole loss for `n` expert and `n` policy rows into the
     /// discriminator's gradient buffer (zeroing it first) and returns the statistics.
+    ///
+    /// # Panics
+    /// If the expert and policy buffers do not hold `n` rows of the discriminator's inputs each.
     pub fn loss_and_gradient<R: Rng + ?Sized>(
         &mut self,
         expert: &[f32],
@@ -287,6 +298,9 @@ impl Gail {
 
     /// One Adam step of the discriminator on `n` expert and `n` policy input rows (built with
     /// [`Gail::build_inputs`]).
+    ///
+    /// # Panics
+    /// As [`Gail::loss_and_gradient`].
     pub fn update<R: Rng + ?Sized>(
         &mut self,
         expert: &[f32],

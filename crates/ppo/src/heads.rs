@@ -76,6 +76,9 @@ impl ActionBranches {
 
     /// Writes the per-branch softmax of one agent's logits into `probs` and returns nothing;
     /// `probs.len() == self.total()`.
+    ///
+    /// # Panics
+    /// If `logits` or `probs` is shorter than [`ActionBranches::total`].
     pub fn softmax(&self, logits: &[f32], probs: &mut [f32]) {
         let mut start = 0;
         for &n in &self.sizes {
@@ -94,6 +97,10 @@ impl ActionBranches {
 
     /// Samples one action per branch from one agent's logits and returns the joint
     /// log-probability. `probs` is scratch of length [`ActionBranches::total`].
+    ///
+    /// # Panics
+    /// If `logits` or `probs` is shorter than [`ActionBranches::total`], or `actions` than the
+    /// branch count.
     pub fn sample<R: Rng + ?Sized>(
         &self,
         logits: &[f32],
@@ -124,6 +131,10 @@ impl ActionBranches {
     }
 
     /// The most probable action of each branch.
+    ///
+    /// # Panics
+    /// If `logits` is shorter than [`ActionBranches::total`], or `actions` than the branch
+    /// count.
     pub fn greedy(&self, logits: &[f32], actions: &mut [usize]) {
         let mut start = 0;
         for (b, &n) in self.sizes.iter().enumerate() {
@@ -141,6 +152,10 @@ impl ActionBranches {
 
     /// Joint log-probability `Σ_b log p_b(a_b)` and entropy `Σ_b H_b` of one agent's logits;
     /// `probs` is scratch.
+    ///
+    /// # Panics
+    /// If a buffer is shorter than stated or an action is outside its branch (check with
+    /// [`ActionBranches::valid`]).
     pub fn log_prob_entropy(
         &self,
         logits: &[f32],
@@ -182,6 +197,10 @@ pub struct SurrogateStats {
 ///
 /// `logits` is `batch × total`, `actions` `batch × branches`; writes ∂L/∂logits into `grad`.
 /// `probs` is scratch of length `total`.
+///
+/// # Panics
+/// If a buffer is shorter than stated, an action is outside its branch, or `epsilon` is negative
+/// or NaN (`PpoConfig` validation refuses such settings).
 #[allow(clippy::too_many_arguments)]
 pub fn clipped_surrogate(
     branches: &ActionBranches,
@@ -243,6 +262,9 @@ pub fn clipped_surrogate(
 /// summed over the branches (as ML-Agents' curiosity inverse loss is; its behavioural-cloning
 /// loss averages over the branches instead, so `bc_loss` here is the branch count times
 /// ML-Agents', and so is its gradient before Adam's normalisation). Writes ∂L/∂logits into `grad`.
+///
+/// # Panics
+/// If a buffer is shorter than stated or an action is outside its branch.
 pub fn cross_entropy(
     branches: &ActionBranches,
     logits: &[f32],
@@ -277,6 +299,9 @@ pub fn cross_entropy(
 ///
 /// `L = mean max((R − V)², (R − V_clip)²)`, `V_clip = V_old + clip(V − V_old, −ε, ε)`;
 /// with `clip == false` simply `mean (R − V)²`. Writes ∂L/∂V into `grad`.
+///
+/// # Panics
+/// If a buffer is shorter than stated, or `epsilon` is negative or NaN with `clip`.
 pub fn value_loss(
     values: &[f32],
     old_values: &[f32],

@@ -485,6 +485,9 @@ impl Mlp {
 /// Fills the `rows × cols` row-major matrix `w` with a scaled (semi-)orthogonal matrix: Gaussian
 /// entries orthonormalised by modified Gram–Schmidt, then multiplied by `gain` (Saxe et al. 2014;
 /// the initialisation PPO implementations use).
+///
+/// # Panics
+/// If `w` holds fewer than `rows × cols` values.
 pub fn orthogonal_init<R: Rng + ?Sized>(
     w: &mut [f32],
     rows: usize,
@@ -573,6 +576,10 @@ impl Adam {
     }
 
     /// One update of `params` from `grads` at learning rate `lr`.
+    ///
+    /// # Panics
+    /// In debug builds, if `params` is not as long as the optimiser's moments (built for it with
+    /// [`Adam::new`]); in release builds only the common prefix is updated.
     pub fn step(&mut self, params: &mut [f32], grads: &[f32], lr: f32) {
         debug_assert_eq!(params.len(), self.m.len());
         self.t += 1;

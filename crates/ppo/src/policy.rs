@@ -108,9 +108,13 @@ impl ObsNormalizer {
         }
     }
 
-    /// Normalises rows from `input` into `out` (same length).
+    /// Normalises rows from `input` into `out` (same length; whole rows of the shorter are
+    /// written, and nothing for a normaliser of width zero).
     pub fn normalize(&self, input: &[f32], out: &mut [f32]) {
         let d = self.dim();
+        if d == 0 {
+            return;
+        }
         for (ri, ro) in input.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
             for j in 0..d {
                 ro[j] = ((ri[j] - self.mean_f32[j]) * self.inv_std[j])
@@ -266,6 +270,9 @@ impl Policy {
     }
 
     /// Normalises `obs` into `out` (a copy if normalisation is off).
+    ///
+    /// # Panics
+    /// Without a normaliser, if `obs` and `out` differ in length.
     pub fn normalize_into(&self, obs: &[f32], out: &mut [f32]) {
         match &self.normalizer {
             Some(n) => n.normalize(obs, out),
