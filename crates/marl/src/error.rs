@@ -89,6 +89,15 @@ pub enum RunnerError {
         /// Entries of its `policies`.
         policies: usize,
     },
+    /// The spec's policy indices skip one: policy `missing` controls no agent although a higher
+    /// index does (indices run `0..n_policies`, each used).
+    #[error("no agent is controlled by policy {missing}, below the spec's highest index {highest}")]
+    UnusedPolicy {
+        /// The first index no agent names.
+        missing: usize,
+        /// The highest index an agent names.
+        highest: usize,
+    },
     /// The thread pool could not be built.
     #[error("cannot build a thread pool of {threads} threads: {reason}")]
     ThreadPool {

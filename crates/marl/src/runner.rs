@@ -90,8 +90,8 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
     ///
     /// # Errors
     /// [`RunnerError`] if `envs` is empty, if the copies differ in their [`EnvSpec`], if the spec
-    /// has no agents or observes nothing, if it does not give one policy per agent, or if the
-    /// pool cannot be built. (Agents that share a
+    /// has no agents or observes nothing, if it does not give one policy per agent or skips a
+    /// policy index, or if the pool cannot be built. (Agents that share a
     /// policy share its spaces by construction: an [`EnvSpec`] has one observation and one action
     /// space for all its agents.)
     pub fn new(envs: Vec<E>, threads: usize) -> Result<Self, RunnerError> {
@@ -111,6 +111,12 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
                 agents: spec.n_agents(),
                 policies: spec.policies.len(),
             });
+        }
+        // One batch per index up to the highest: each must have agents (and a huge index must
+        // not ask for that many batches).
+        let highest = spec.policies.iter().copied().max().unwrap_or(0);
+        if let Some(missing) = (0..highest).find(|p| !spec.policies.contains(p)) {
+            return Err(RunnerError::UnusedPolicy { missing, highest });
         }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)

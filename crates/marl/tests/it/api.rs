@@ -168,6 +168,19 @@ fn a_spec_without_agents_or_observations_is_refused() {
 }
 
 #[test]
+fn a_spec_that_skips_a_policy_index_is_refused() {
+    let env = MatchingEnv::new(2, 3, 3);
+    for (policies, missing, highest) in [(vec![0, 2], 1, 2), (vec![1, 1 << 40], 0, 1 << 40)] {
+        let mut spec = env.spec().clone();
+        spec.policies = policies;
+        assert_eq!(
+            VecRunner::new(vec![ShortSpec(env.clone(), spec)], 1).err(),
+            Some(RunnerError::UnusedPolicy { missing, highest })
+        );
+    }
+}
+
+#[test]
 fn a_spec_without_one_policy_per_agent_is_refused() {
     let env = MatchingEnv::new(2, 3, 3);
     let mut spec = env.spec().clone();
