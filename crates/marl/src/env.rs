@@ -44,7 +44,11 @@ impl EnvSpec {
 
     /// Number of distinct policies.
     pub fn n_policies(&self) -> usize {
-        self.policies.iter().map(|p| p.saturating_add(1)).max().unwrap_or(0)
+        self.policies
+            .iter()
+            .map(|p| p.saturating_add(1))
+            .max()
+            .unwrap_or(0)
     }
 
     /// Checks that `observations` holds one [`EnvSpec::obs_dim`]-wide row per agent, as

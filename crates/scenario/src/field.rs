@@ -262,7 +262,9 @@ impl RayCast2d for DistanceField {
         direction: Vector2<f64>,
         max_range: f64,
     ) -> Option<f64> {
-        if !(direction.x.is_finite() && direction.y.is_finite()) || max_range.is_nan() {
+        let finite = direction.x.is_finite() && direction.y.is_finite();
+        // A zero direction would march in place to an infinite range.
+        if !finite || direction == Vector2::zeros() || max_range.is_nan() {
             return None;
         }
         let (gx, gy) = self.frame.world_to_grid(origin);
@@ -391,6 +393,11 @@ mod tests {
             .cast_ray(Point2::new(1.0, 0.45), Vector2::new(1.0, 0.0), 5.0)
             .unwrap();
         assert!((right - 1.0).abs() < 1e-4, "{right}");
+        // A zero direction is no ray (it used to march in place towards the infinite range).
+        assert_eq!(
+            f.cast_ray(Point2::new(1.0, 0.45), Vector2::zeros(), f64::INFINITY),
+            None
+        );
         assert_eq!(
             f.cast_ray(Point2::new(1.0, 0.45), Vector2::new(1.0, 0.0), 0.5),
             None

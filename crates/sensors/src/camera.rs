@@ -8,6 +8,9 @@ use crate::scene3d::RayCast3d;
 use crate::sensor::{GaussianNoise, Sensor, UpdateClock};
 use crate::state::BodyState;
 
+/// The most pixels a [`CameraConfig`] may have: 2^26, an 8192 × 8192 image.
+pub const MAX_CAMERA_PIXELS: usize = 1 << 26;
+
 /// How the sensor's aspect ratio meets the image's when they differ (the paper's 3.68 × 2.76 mm
 /// sensor is 4:3, its 1280 × 720 image 16:9).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -122,6 +125,15 @@ impl CameraConfig {
         if self.image_height == 0 {
             return Err(SensorError::Zero {
                 name: "image_height",
+            });
+        }
+        let pixels = u64::from(self.image_width) * u64::from(self.image_height);
+        let pixels = usize::try_from(pixels).unwrap_or(usize::MAX);
+        if pixels > MAX_CAMERA_PIXELS {
+            return Err(SensorError::TooLarge {
+                name: "image_width x image_height",
+                value: pixels,
+                max: MAX_CAMERA_PIXELS,
             });
         }
         positive("near", self.near)?;

@@ -57,6 +57,17 @@ pub enum SensorError {
         /// The largest allowed.
         max: f64,
     },
+    /// A count is larger than the sensor allows (a configuration mistake, which would otherwise
+    /// allocate that many beams or pixels).
+    #[error("sensor parameter `{name}` is {value}, at most {max} allowed")]
+    TooLarge {
+        /// The parameter's name.
+        name: &'static str,
+        /// The count asked for (saturated for counts beyond `usize`).
+        value: usize,
+        /// The largest allowed.
+        max: usize,
+    },
     /// A count that must be at least one is zero.
     #[error("sensor parameter `{name}` must be at least 1")]
     Zero {

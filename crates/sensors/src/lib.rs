@@ -80,15 +80,15 @@ mod state;
 mod world2d;
 
 pub use camera::{
-    CameraConfig, CameraImage, CameraTruth, Frustum, PinholeCamera, Projection, RadialDistortion,
-    SensorFit,
+    CameraConfig, CameraImage, CameraTruth, Frustum, MAX_CAMERA_PIXELS, PinholeCamera, Projection,
+    RadialDistortion, SensorFit,
 };
 pub use encoder::{Direction, EncoderReading, IncrementalEncoder};
 pub use error::SensorError;
 pub use feedback::FeedbackSensor;
 pub use imu::{EulerAngles, GRAVITY, Imu, ImuReading, YawRange, wrap_angle};
 pub use ips::Ips;
-pub use lidar::{Lidar2d, LidarConfig, LidarTruth, SWEEP_MIN_BEAMS};
+pub use lidar::{Lidar2d, LidarConfig, LidarTruth, MAX_LIDAR_BEAMS, SWEEP_MIN_BEAMS};
 pub use raycast::RayCast2d;
 pub use scene3d::{Hit3d, RayCast3d, Scene3d, SceneObject};
 pub use segment_grid::SegmentGrid;

@@ -14,6 +14,10 @@ use crate::state::BodyState;
 /// sweep costs about 7 µs plus 7 ns per beam and a walk about 90 ns per beam.
 pub const SWEEP_MIN_BEAMS: usize = 100;
 
+/// The most beams a [`LidarConfig`] may have: 2^20, three orders of magnitude above real 2D
+/// LIDARs (the F1TENTH's Hokuyo has 1,081).
+pub const MAX_LIDAR_BEAMS: usize = 1 << 20;
+
 /// The geometry and timing of a 2D LIDAR.
 ///
 /// Beam i (0-based) points at θ_i = `angle_min` + i·`angle_increment` in the LIDAR frame (rad,
@@ -52,6 +56,13 @@ impl LidarConfig {
         positive("angle_increment", angle_increment)?;
         interval("angle range", angle_min, angle_max)?;
         let steps = ((angle_max - angle_min) / angle_increment + 1e-9).floor();
+        if steps >= MAX_LIDAR_BEAMS as f64 {
+            return Err(SensorError::TooLarge {
+                name: "beam_count",
+                value: (steps as usize).saturating_add(1),
+                max: MAX_LIDAR_BEAMS,
+            });
+        }
         let config = LidarConfig {
             angle_min,
             angle_increment,
@@ -149,6 +160,13 @@ impl LidarConfig {
         positive("angle_increment", self.angle_increment)?;
         if self.beam_count == 0 {
             return Err(SensorError::Zero { name: "beam_count" });
+        }
+        if self.beam_count > MAX_LIDAR_BEAMS {
+            return Err(SensorError::TooLarge {
+                name: "beam_count",
+                value: self.beam_count,
+                max: MAX_LIDAR_BEAMS,
+            });
         }
         let span = (self.beam_count - 1) as f64 * self.angle_increment;
         if span >= std::f64::consts::TAU {

@@ -10,7 +10,9 @@ pub trait RayCast2d {
     /// The distance, m, from `origin` along the unit vector `direction` to the first surface hit,
     /// if one is hit at a distance `<= max_range`; `None` otherwise.
     ///
-    /// An origin inside a solid returns `Some(0.0)`.
+    /// An origin inside a solid returns `Some(0.0)`. A direction that is zero or not finite is
+    /// outside the contract; the grid walkers ([`SegmentGrid`](crate::SegmentGrid) and
+    /// av-scenario's distance field) return `None` for it rather than walk for ever.
     fn cast_ray(&self, origin: Point2<f64>, direction: Vector2<f64>, max_range: f64)
     -> Option<f64>;
 }

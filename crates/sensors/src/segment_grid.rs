@@ -409,7 +409,14 @@ impl RayCast2d for SegmentGrid {
         direction: Vector2<f64>,
         max_range: f64,
     ) -> Option<f64> {
-        if self.segment_count == 0 || max_range.is_nan() || max_range < 0.0 {
+        let finite = direction.x.is_finite() && direction.y.is_finite();
+        // A zero direction would walk no cell, for ever with an infinite range.
+        if self.segment_count == 0
+            || !finite
+            || direction == Vector2::zeros()
+            || max_range.is_nan()
+            || max_range < 0.0
+        {
             return None;
         }
         let size_x = self.columns as f64 * self.cell_size;
@@ -528,6 +535,20 @@ mod tests {
         }
         assert!(worst < ATAN2_APPROX_ERROR, "{worst}");
         assert_eq!(atan2_approx(0.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn a_zero_or_non_finite_direction_is_no_ray() {
+        let grid =
+            SegmentGrid::new([(Point2::new(1.0, -1.0), Point2::new(1.0, 1.0))], 0.5).unwrap();
+        let origin = Point2::new(0.0, 0.0);
+        for direction in [Vector2::zeros(), Vector2::new(f64::NAN, 0.0)] {
+            assert_eq!(grid.cast_ray(origin, direction, f64::INFINITY), None);
+        }
+        assert_eq!(
+            grid.cast_ray(origin, Vector2::x(), f64::INFINITY),
+            Some(1.0)
+        );
     }
 
     /// A wall across the first beam's direction subtends an arc that starts just before the fan

@@ -1,6 +1,6 @@
 use av_sensors::{
-    BodyState, CameraConfig, CameraImage, CameraTruth, GaussianNoise, PinholeCamera,
-    RadialDistortion, Scene3d, Sensor, SensorFit,
+    BodyState, CameraConfig, CameraImage, CameraTruth, GaussianNoise, MAX_CAMERA_PIXELS,
+    PinholeCamera, RadialDistortion, Scene3d, Sensor, SensorError, SensorFit,
 };
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use parry3d_f64::shape::SharedShape;
@@ -229,6 +229,20 @@ fn bad_configurations_are_errors() {
         ..CameraConfig::autodrive()
     };
     assert!(PinholeCamera::new(bad).is_err());
+    // An image too large to allocate is refused, not attempted.
+    let huge = CameraConfig {
+        image_width: u32::MAX,
+        image_height: 2,
+        ..CameraConfig::autodrive()
+    };
+    assert_eq!(
+        PinholeCamera::new(huge).err(),
+        Some(SensorError::TooLarge {
+            name: "image_width x image_height",
+            value: 2 * u32::MAX as usize,
+            max: MAX_CAMERA_PIXELS
+        })
+    );
 }
 
 proptest! {

@@ -1,8 +1,8 @@
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use av_sensors::{
-    BodyState, Boundary, Lidar2d, LidarConfig, LidarTruth, RayCast2d, SWEEP_MIN_BEAMS, SegmentGrid,
-    Sensor, SensorError, World2d,
+    BodyState, Boundary, Lidar2d, LidarConfig, LidarTruth, MAX_LIDAR_BEAMS, RayCast2d,
+    SWEEP_MIN_BEAMS, SegmentGrid, Sensor, SensorError, World2d,
 };
 use nalgebra::{Isometry2, Isometry3, Point2, Vector2, Vector3};
 use parry2d_f64::shape::{Ball, Cuboid};
@@ -301,6 +301,42 @@ fn beams_spanning_a_whole_turn_are_refused() {
         LidarConfig::evenly_spaced(-PI, PI, 100, 0.1, 5.0, 10.0, Isometry3::identity()).is_err()
     );
     assert!(LidarConfig::nigel().validate().is_ok());
+}
+
+#[test]
+fn more_beams_than_a_lidar_may_have_are_refused_before_allocating() {
+    let too_many = |e: SensorError| {
+        matches!(
+            e,
+            SensorError::TooLarge {
+                name: "beam_count",
+                ..
+            }
+        )
+    };
+    // A step this fine would ask for more beams than `usize` holds.
+    let e = LidarConfig::from_range(-1.0, 1e-300, 1.0, 0.1, 5.0, 10.0, Isometry3::identity());
+    assert!(too_many(e.unwrap_err()));
+    let e = LidarConfig::evenly_spaced(
+        -1.0,
+        1.0,
+        MAX_LIDAR_BEAMS + 1,
+        0.1,
+        5.0,
+        10.0,
+        Isometry3::identity(),
+    );
+    assert!(too_many(e.unwrap_err()));
+    let most = LidarConfig::evenly_spaced(
+        -1.0,
+        1.0,
+        MAX_LIDAR_BEAMS,
+        0.1,
+        5.0,
+        10.0,
+        Isometry3::identity(),
+    );
+    assert!(most.is_ok());
 }
 
 /// A closed wiggly loop (a crude track wall) with `n` vertices.
