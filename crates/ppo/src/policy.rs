@@ -414,20 +414,19 @@ mod tests {
         assert_eq!(out[0], NORMALIZATION_CLIP);
     }
 
-    #[test]
-    fn a_malformed_normaliser_is_refused_not_indexed() {
-        use crate::nn::{Activation, Mlp};
+    /// A 3-input, one-branch-of-2 actor with a hidden layer of 4.
+    fn small_actor() -> Mlp {
+        use crate::nn::Activation;
         use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let (hidden, output) = (Activation::Swish, Activation::Identity);
+        Mlp::new(&[3, 4, 2], hidden, output, 1.0, &mut rng).unwrap()
+    }
+
+    #[test]
+    fn a_malformed_normaliser_is_refused_not_indexed() {
         let branches = ActionBranches::new(vec![2]).unwrap();
-        let actor = Mlp::new(
-            &[3, 4, 2],
-            Activation::Swish,
-            Activation::Identity,
-            1.0,
-            &mut rng,
-        )
-        .unwrap();
+        let actor = small_actor();
         let fitted = {
             let mut n = ObsNormalizer::new(3);
             n.update(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
@@ -459,19 +458,9 @@ mod tests {
     #[cfg(feature = "serde")]
     #[test]
     fn a_deserialised_policy_is_checked_as_new_checks_it() {
-        use crate::nn::{Activation, Mlp};
-        use rand::SeedableRng;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let actor = Mlp::new(
-            &[3, 4, 2],
-            Activation::Swish,
-            Activation::Identity,
-            1.0,
-            &mut rng,
-        )
-        .unwrap();
         let branches = ActionBranches::new(vec![2]).unwrap();
-        let policy = Policy::new(3, branches, actor, Some(ObsNormalizer::new(3))).unwrap();
+        let normalizer = Some(ObsNormalizer::new(3));
+        let policy = Policy::new(3, branches, small_actor(), normalizer).unwrap();
         let saved = serde_json::to_value(&policy).unwrap();
         let back: Policy = serde_json::from_value(saved.clone()).unwrap();
         assert_eq!(back.actor().params(), policy.actor().params());
