@@ -386,7 +386,9 @@ impl PurePursuit {
             0.0
         };
         let lookahead = (c.lookahead_time * v.max(0.0)).clamp(c.lookahead_min, c.lookahead_max);
-        let ahead = (lookahead / self.spacing).round() as usize;
+        // Modulo the line first: a lookahead of many laps (a finite but huge setting) would
+        // overflow `i + ahead`.
+        let ahead = (lookahead / self.spacing).round() as usize % n;
         let target = self.line[(i + ahead) % n];
         let rel = target - pose.position();
         let (x, y) = (rel.dot(&pose.heading()), rel.dot(&pose.left()));

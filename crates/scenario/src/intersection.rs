@@ -32,6 +32,17 @@ pub enum IntersectionError {
         /// Its value.
         value: f64,
     },
+    /// A dimension is longer than [`Intersection::MAX_DIMENSION_M`] (the routes are sampled every
+    /// 2 cm, so a mistaken unit would otherwise build billions of points).
+    #[error("{name} must be at most {max} m, got {value}")]
+    TooLarge {
+        /// The parameter.
+        name: &'static str,
+        /// Its value, m.
+        value: f64,
+        /// The largest allowed, m.
+        max: f64,
+    },
     /// A route turns tighter than the car can.
     #[error(
         "the {movement:?} turn needs a radius of {radius:.3} m, the car can turn no tighter than {min_radius:.3} m"
@@ -349,6 +360,9 @@ fn line_to(out: &mut Vec<Point2<f64>>, to: Point2<f64>, step: f64) {
 const STEP: f64 = 0.02;
 
 impl Intersection {
+    /// The longest dimension [`Intersection::new`] accepts, m: a kilometre.
+    pub const MAX_DIMENSION_M: f64 = 1000.0;
+
     /// Builds the intersection; checks the dimensions and that every turn is drivable.
     pub fn new(config: IntersectionConfig) -> Result<Self, IntersectionError> {
         let c = &config;
@@ -363,6 +377,13 @@ impl Intersection {
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(IntersectionError::BadParameter { name, value });
+            }
+            if name != "max_steer" && value > Self::MAX_DIMENSION_M {
+                return Err(IntersectionError::TooLarge {
+                    name,
+                    value,
+                    max: Self::MAX_DIMENSION_M,
+                });
             }
         }
         if c.max_steer >= FRAC_PI_2 {
@@ -759,6 +780,19 @@ mod tests {
             ..IntersectionConfig::default()
         };
         assert!(Intersection::new(bad).is_err());
+        // Finite but absurd: refused before sampling the routes every 2 cm.
+        let huge = IntersectionConfig {
+            approach_length: 1e300,
+            ..IntersectionConfig::default()
+        };
+        assert_eq!(
+            Intersection::new(huge).err(),
+            Some(IntersectionError::TooLarge {
+                name: "approach_length",
+                value: 1e300,
+                max: Intersection::MAX_DIMENSION_M
+            })
+        );
     }
 
     #[test]
