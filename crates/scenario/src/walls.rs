@@ -28,8 +28,12 @@ pub enum WallError {
     /// The simplification tolerance is not a positive finite number of metres.
     #[error("tolerance must be positive and finite, got {0} m")]
     BadTolerance(f64),
-    /// A loop has fewer than 3 vertices or a non-finite coordinate.
-    #[error("loop {index} is degenerate (fewer than 3 vertices or non-finite points)")]
+    /// A loop has fewer than 3 vertices, a non-finite coordinate, or all its vertices within
+    /// [`Walls::MIN_LOOP_EXTENT_M`] of each other in x and y (parry's tree building divides by
+    /// the spread of the segments).
+    #[error(
+        "loop {index} is degenerate (fewer than 3 vertices, non-finite points, or smaller than a micrometre)"
+    )]
     DegenerateLoop {
         /// Index of the loop.
         index: usize,
@@ -91,12 +95,29 @@ impl Walls {
         Ok(walls)
     }
 
+    /// The smallest extent of a loop, m, in x or y: a micrometre.
+    pub const MIN_LOOP_EXTENT_M: f64 = 1e-6;
+
     /// Walls from closed loops of points (the last point connects back to the first), each with
     /// the drivable side on its left.
+    ///
+    /// # Errors
+    /// [`WallError::DegenerateLoop`] naming the first loop with fewer than 3 vertices, a
+    /// non-finite point, or an extent under [`Walls::MIN_LOOP_EXTENT_M`].
     pub fn from_loops(loops: Vec<Vec<Point2<f64>>>) -> Result<Self, WallError> {
         let mut out = Vec::with_capacity(loops.len());
         for (index, l) in loops.into_iter().enumerate() {
             if l.len() < 3 || l.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
+                return Err(WallError::DegenerateLoop { index });
+            }
+            let extent = |coordinate: fn(&Point2<f64>) -> f64| {
+                let values = l.iter().map(coordinate);
+                let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                    (lo.min(v), hi.max(v))
+                });
+                hi - lo
+            };
+            if extent(|p| p.x).max(extent(|p| p.y)) < Self::MIN_LOOP_EXTENT_M {
                 return Err(WallError::DegenerateLoop { index });
             }
             let n = l.len() as u32;
@@ -351,6 +372,21 @@ mod tests {
     use super::*;
     use crate::map::GridFrame;
     use crate::region::DrivableRegion;
+
+    #[test]
+    fn degenerate_loops_are_refused_by_index() {
+        let p = Point2::new;
+        let square = vec![p(0.0, 0.0), p(1.0, 0.0), p(1.0, 1.0), p(0.0, 1.0)];
+        let speck = vec![p(0.0, 0.0), p(1e-310, 0.0), p(0.0, 1e-310)];
+        let open = vec![p(0.0, 0.0), p(f64::NAN, 0.0), p(0.0, 1.0)];
+        assert!(Walls::from_loops(vec![square.clone()]).is_ok());
+        for bad in [speck, open, square[..2].to_vec()] {
+            assert_eq!(
+                Walls::from_loops(vec![square.clone(), bad]).err(),
+                Some(WallError::DegenerateLoop { index: 1 })
+            );
+        }
+    }
 
     fn square_ring() -> (DistanceField, Walls) {
         // 40 x 40 cells of 0.1 m: drivable ring between |x|,|y| in cells [5, 35) minus [15, 25).
