@@ -79,8 +79,8 @@ fn bench_lidar(c: &mut Criterion) {
         return;
     };
     let mut world = World2d::new();
-    world.add_polyline(track.left.clone(), true);
-    world.add_polyline(track.right.clone(), true);
+    world.add_polyline(track.left.clone(), true).unwrap();
+    world.add_polyline(track.right.clone(), true).unwrap();
     let walls = [(&track.left[..], true), (&track.right[..], true)];
     let grid = SegmentGrid::from_polylines(walls, 1.0).unwrap();
     let pose = |&(x, y, yaw): &(f64, f64, f64)| {

@@ -68,6 +68,16 @@ pub enum SensorError {
         /// The largest allowed.
         max: usize,
     },
+    /// A polyline for [`World2d::add_polyline`](crate::World2d::add_polyline) has fewer than 2
+    /// points, a non-finite point, or spans less than a micrometre in x and y (parry's tree
+    /// building divides by the spread of its segments).
+    #[error(
+        "polyline of {points} points is degenerate (fewer than 2, non-finite, or under a micrometre)"
+    )]
+    DegeneratePolyline {
+        /// Its number of points.
+        points: usize,
+    },
     /// A count that must be at least one is zero.
     #[error("sensor parameter `{name}` must be at least 1")]
     Zero {

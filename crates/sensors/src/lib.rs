@@ -12,7 +12,7 @@
 //!     // the room's centre, facing +x.
 //!     let mut world = World2d::new();
 //!     let corners = [(-2.0, -1.5), (2.0, -1.5), (2.0, 1.5), (-2.0, 1.5)];
-//!     world.add_polyline(corners.iter().map(|&(x, y)| Point2::new(x, y)).collect(), true);
+//!     world.add_polyline(corners.iter().map(|&(x, y)| Point2::new(x, y)).collect(), true)?;
 //!     let state = BodyState::planar(-0.2733, 0.0, 0.0);
 //!     let mut rng = StdRng::seed_from_u64(0); // only drawn from by sensors with noise
 //!

@@ -4,6 +4,7 @@ use nalgebra::{Isometry2, Point2, Vector2};
 use parry2d_f64::query::{Ray, RayCast};
 use parry2d_f64::shape::{Ball, Compound, ConvexPolygon, Cuboid, Polyline, Segment, SharedShape};
 
+use crate::error::SensorError;
 use crate::raycast::RayCast2d;
 
 /// Casts against a parry shape in its local frame, solid (a ray from inside reads 0).
@@ -157,16 +158,40 @@ impl World2d {
 
     /// Adds an open or closed polyline through `points` (closed: the last point joins the first),
     /// at the identity pose, and returns its index.
-    pub fn add_polyline(&mut self, points: Vec<Point2<f64>>, closed: bool) -> usize {
+    ///
+    /// # Errors
+    /// [`SensorError::DegeneratePolyline`] for fewer than 2 points, a non-finite point, or
+    /// points all within a micrometre of each other in x and y; nothing is added then.
+    pub fn add_polyline(
+        &mut self,
+        points: Vec<Point2<f64>>,
+        closed: bool,
+    ) -> Result<usize, SensorError> {
+        let degenerate = SensorError::DegeneratePolyline {
+            points: points.len(),
+        };
+        if points.len() < 2 || points.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
+            return Err(degenerate);
+        }
+        let (lo, hi) = points.iter().fold(
+            (
+                Point2::new(f64::INFINITY, f64::INFINITY),
+                Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+            ),
+            |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+        );
+        if (hi - lo).max() < 1e-6 {
+            return Err(degenerate);
+        }
         let count = points.len() as u32;
         let mut indices: Vec<[u32; 2]> = (1..count).map(|i| [i - 1, i]).collect();
         if closed && count > 2 {
             indices.push([count - 1, 0]);
         }
-        self.add(
+        Ok(self.add(
             Isometry2::identity(),
             SharedShape::polyline(points, Some(indices)),
-        )
+        ))
     }
 
     /// Moves object `index` to `pose`; returns false (and changes nothing) if there is no such

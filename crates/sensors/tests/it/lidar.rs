@@ -62,7 +62,7 @@ fn box_room_polyline(a: f64, b: f64) -> World2d {
         Point2::new(a, b),
         Point2::new(-a, b),
     ];
-    world.add_polyline(corners, true);
+    world.add_polyline(corners, true).unwrap();
     world
 }
 
@@ -179,7 +179,9 @@ fn the_mount_offset_moves_the_scan_origin() {
     // F1TENTH LIDAR 0.2733 m ahead of the rear axle, car facing +y at (1, 1): the LIDAR is at
     // (1, 1.2733), so the wall at y = 3 is 1.7267 m straight ahead (the centre beam of 27).
     let mut world = World2d::new();
-    world.add_polyline(vec![Point2::new(-10.0, 3.0), Point2::new(10.0, 3.0)], false);
+    world
+        .add_polyline(vec![Point2::new(-10.0, 3.0), Point2::new(10.0, 3.0)], false)
+        .unwrap();
     let mut lidar = Lidar2d::new(LidarConfig::racing_27()).unwrap();
     let state = BodyState::planar(1.0, 1.0, FRAC_PI_2);
     let truth = LidarTruth {
@@ -304,6 +306,27 @@ fn beams_spanning_a_whole_turn_are_refused() {
 }
 
 #[test]
+fn degenerate_polylines_are_refused_and_not_added() {
+    let mut world = World2d::new();
+    let p = Point2::new;
+    for bad in [
+        vec![p(0.0, 0.0)],
+        vec![p(0.0, 0.0), p(f64::NAN, 1.0)],
+        vec![p(0.0, 0.0), p(1e-310, 0.0), p(0.0, 1e-310)],
+    ] {
+        let points = bad.len();
+        assert_eq!(
+            world.add_polyline(bad, true),
+            Err(SensorError::DegeneratePolyline { points })
+        );
+    }
+    assert_eq!(
+        world.add_polyline(vec![p(0.0, 0.0), p(1.0, 0.0)], false),
+        Ok(0)
+    );
+}
+
+#[test]
 fn more_beams_than_a_lidar_may_have_are_refused_before_allocating() {
     let too_many = |e: SensorError| {
         matches!(
@@ -384,8 +407,8 @@ proptest! {
         let grid = SegmentGrid::from_polylines([(&outer[..], true), (&inner[..], true)], cell_size)
             .unwrap();
         let mut world = World2d::new();
-        world.add_polyline(outer.clone(), true);
-        world.add_polyline(inner.clone(), true);
+        world.add_polyline(outer.clone(), true).unwrap();
+        world.add_polyline(inner.clone(), true).unwrap();
         let origin = Point2::new(x, y);
         let direction = Vector2::new(angle.cos(), angle.sin());
         let ours = grid.cast_ray(origin, direction, max_range);
