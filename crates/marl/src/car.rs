@@ -6,6 +6,8 @@ use av_sensors::{BodyState, Imu, IncrementalEncoder, Ips, Sensor};
 use av_vehicle_dynamics::{Pose2, Vehicle, VehicleModel, VehicleParams, VehicleState, WheelId};
 use rand::{Rng, SeedableRng};
 
+use crate::CarError;
+
 /// Which speed an observation reads from a [`Car`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -104,11 +106,10 @@ impl Car {
     /// Builds a car at rest at the origin.
     ///
     /// # Errors
-    /// A message naming the part whose parameters are invalid.
-    pub fn new(config: CarConfig) -> Result<Self, String> {
-        let vehicle = Vehicle::new(config.vehicle).map_err(|e| format!("vehicle: {e}"))?;
-        let powertrain = Powertrain::new(config.drive, config.steering)
-            .map_err(|e| format!("actuators: {e}"))?;
+    /// [`CarError`] naming the part whose parameters are invalid.
+    pub fn new(config: CarConfig) -> Result<Self, CarError> {
+        let vehicle = Vehicle::new(config.vehicle)?;
+        let powertrain = Powertrain::new(config.drive, config.steering)?;
         let mut car = Self {
             vehicle,
             powertrain_at_rest: powertrain.clone(),

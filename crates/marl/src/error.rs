@@ -127,3 +127,15 @@ pub enum RunnerError {
         source: ActionError,
     },
 }
+
+/// Why a [`Car`](crate::Car) could not be built: the part whose parameters are invalid.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum CarError {
+    /// The vehicle model's parameters.
+    #[error("vehicle: {0}")]
+    Vehicle(#[from] av_vehicle_dynamics::ParamsError),
+    /// The drive or steering actuator's parameters.
+    #[error("actuators: {0}")]
+    Actuators(#[from] av_actuators::ParamError),
+}

@@ -2,8 +2,8 @@
 //! Multi-Agent Scenario").
 
 use av_scenario::{
-    Arm, Collision, CollisionWorld, Footprint, GoalRegion, Intersection, IntersectionConfig, Lane,
-    Movement, Route, RouteId, wrap_angle,
+    Arm, Collision, CollisionWorld, Footprint, GoalRegion, Intersection, IntersectionConfig,
+    IntersectionError, Lane, Movement, Route, RouteId, wrap_angle,
 };
 use av_vehicle_dynamics::Pose2 as VehiclePose;
 use nalgebra::{Point2, Vector2};
@@ -12,8 +12,8 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::car::MAX_PHYSICS_DT;
 use crate::{
-    ActionError, Actions, Car, CarConfig, EnvSpec, EpisodeStats, Info, ParallelEnv, Space,
-    SpeedObservation, StepOutput,
+    ActionError, Actions, Car, CarConfig, CarError, EnvSpec, EpisodeStats, Info, ParallelEnv,
+    Space, SpeedObservation, StepOutput,
 };
 
 /// Who acts in the intersection.
@@ -179,10 +179,10 @@ impl Default for IntersectionEnvConfig {
 pub enum IntersectionEnvError {
     /// The intersection geometry is invalid.
     #[error("intersection: {0}")]
-    Intersection(String),
+    Intersection(#[from] IntersectionError),
     /// A car part is invalid.
     #[error("car: {0}")]
-    Car(String),
+    Car(#[from] CarError),
     /// A route does not exist on the intersection.
     #[error("route {index} ({route:?}) is not a route of the intersection")]
     UnknownRoute {
@@ -418,8 +418,7 @@ impl IntersectionEnv {
                 throttle: config.throttle.clone(),
             });
         }
-        let intersection = Intersection::new(config.intersection)
-            .map_err(|e| IntersectionEnvError::Intersection(e.to_string()))?;
+        let intersection = Intersection::new(config.intersection)?;
         let mut routes = Vec::new();
         for (index, &id) in config.routes.iter().enumerate() {
             let route = intersection
@@ -439,7 +438,7 @@ impl IntersectionEnv {
                 }
             }
         }
-        let car = Car::new(config.car.clone()).map_err(IntersectionEnvError::Car)?;
+        let car = Car::new(config.car.clone())?;
         let n = routes.len();
         let learners = match config.mode {
             IntersectionMode::SingleAgent => 1,

@@ -64,7 +64,7 @@ mod space;
 
 pub use car::{Car, CarConfig, CarReadings, SpeedObservation, body_state};
 pub use env::{Actions, EnvSpec, EpisodeStats, Info, ParallelEnv, StepBuffers, StepOutput};
-pub use error::{ActionError, RunnerError};
+pub use error::{ActionError, CarError, RunnerError};
 pub use intersection::{
     IntersectionEnv, IntersectionEnvConfig, IntersectionEnvError, IntersectionMode, Outcome,
     PeerDriver, ThrottleMode, pure_pursuit_steer,

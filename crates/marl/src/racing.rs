@@ -16,8 +16,8 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::car::MAX_PHYSICS_DT;
 use crate::{
-    ActionError, Actions, Car, CarConfig, EnvSpec, EpisodeStats, Info, ParallelEnv, Space,
-    SpeedObservation, StepOutput,
+    ActionError, Actions, Car, CarConfig, CarError, EnvSpec, EpisodeStats, Info, ParallelEnv,
+    Space, SpeedObservation, StepOutput,
 };
 
 /// Throttle of each index of the action's first branch (the paper's {0.1, 0.5, 1.0}).
@@ -372,7 +372,7 @@ pub enum RacingError {
     Sensor(#[from] SensorError),
     /// The car's parameters are invalid.
     #[error("racing car: {0}")]
-    Car(String),
+    Car(#[from] CarError),
 }
 
 /// One racing car: the simulated car, its LIDAR scan and its race.
@@ -781,7 +781,7 @@ impl RacingEnv {
                 ),
             });
         }
-        let template = Car::new(car).map_err(RacingError::Car)?;
+        let template = Car::new(car)?;
         let lidar_clock = UpdateClock::new(config.lidar_rate_hz)?;
         let slots = track.start_poses(&config.start_grid(), n);
         let cars = slots

@@ -1414,3 +1414,37 @@ fn the_feedback_observation_reports_the_slewing_steering_and_the_yaw_rate() {
     let back = 1.0 - 3.2 * 0.1 / limit;
     assert!((f64::from(row[28]) - back).abs() < 1e-5, "{}", row[28]);
 }
+
+#[test]
+fn invalid_car_parts_are_typed_errors_naming_the_part() {
+    let track = rectangle_track();
+    let walls = Arc::new(av_marl::wall_grid(&track).unwrap());
+    let mut heavy = av_marl::CarConfig::f1tenth();
+    heavy.vehicle.sprung_masses[0].mass = -1.0;
+    let mut weak = av_marl::CarConfig::f1tenth();
+    weak.drive.max_torque = f64::NAN;
+    let refused = |car| {
+        RacingEnv::with_parts(RacingConfig::default(), track.clone(), walls.clone(), car).err()
+    };
+    let heavy = refused(heavy);
+    assert!(
+        matches!(
+            heavy,
+            Some(av_marl::RacingError::Car(av_marl::CarError::Vehicle(_)))
+        ),
+        "{heavy:?}"
+    );
+    let weak = refused(weak);
+    assert!(
+        matches!(
+            weak,
+            Some(av_marl::RacingError::Car(av_marl::CarError::Actuators(_)))
+        ),
+        "{weak:?}"
+    );
+    assert!(
+        weak.unwrap()
+            .to_string()
+            .starts_with("racing car: actuators: ")
+    );
+}
