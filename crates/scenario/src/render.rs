@@ -273,8 +273,17 @@ impl Canvas {
         if !(cx.is_finite() && cy.is_finite()) {
             return;
         }
-        let (x0, x1) = ((cx - r).floor() as i64, (cx + r).ceil() as i64);
-        let (y0, y1) = ((cy - r).floor() as i64, (cy + r).ceil() as i64);
+        // Only the pixels on the canvas: a huge (or infinite) radius would otherwise visit every
+        // pixel of the `i64` plane.
+        let (w, h) = (self.width as i64 - 1, self.height as i64 - 1);
+        let (x0, x1) = (
+            ((cx - r).floor() as i64).max(0),
+            ((cx + r).ceil() as i64).min(w),
+        );
+        let (y0, y1) = (
+            ((cy - r).floor() as i64).max(0),
+            ((cy + r).ceil() as i64).min(h),
+        );
         for y in y0..=y1 {
             for x in x0..=x1 {
                 let (dx, dy) = (x as f64 + 0.5 - cx, y as f64 + 0.5 - cy);
@@ -552,5 +561,24 @@ mod tests {
         assert_eq!(c.pixel(52, 20), Some(Rgb::BLACK));
         let png = c.encode_png();
         assert!(png.starts_with(&[0x89, b'P', b'N', b'G']));
+    }
+
+    #[test]
+    fn a_circle_larger_than_the_canvas_paints_the_canvas_and_returns() {
+        let mut c = Canvas::new(
+            Point2::new(0.0, 0.0),
+            Point2::new(2.0, 1.0),
+            10.0,
+            Rgb::WHITE,
+        );
+        // Visiting every pixel of the circle's square used to take for ever (infinite) or
+        // around 10^30 steps (1e15 m).
+        for radius in [f64::INFINITY, 1e15] {
+            c.circle(Point2::new(1.0, 0.5), radius, Rgb::RED);
+            assert_eq!(
+                (c.pixel(0, 0), c.pixel(19, 9)),
+                (Some(Rgb::RED), Some(Rgb::RED))
+            );
+        }
     }
 }
