@@ -143,8 +143,10 @@ pub struct MlpData {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum MlpError {
-    /// Fewer than two sizes, or a zero width.
-    #[error("layer sizes {0:?} need at least an input and an output, all non-zero")]
+    /// Fewer than two sizes, a zero width, or widths whose parameter count overflows a `usize`.
+    #[error(
+        "layer sizes {0:?} need at least an input and an output, all non-zero, with a parameter count that fits a usize"
+    )]
     BadSizes(Vec<usize>),
     /// The parameter vector's length does not match the layer sizes.
     #[error("layer sizes need {expected} parameters, found {found}")]
@@ -184,8 +186,14 @@ pub struct Mlp {
     pack: Vec<f32>,
 }
 
-fn param_count(sizes: &[usize]) -> usize {
-    sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+/// The parameters of a network of `sizes` (weights and biases), or `None` where the count does
+/// not fit a `usize` (a damaged file's sizes).
+fn param_count(sizes: &[usize]) -> Option<usize> {
+    sizes.windows(2).try_fold(0usize, |total, w| {
+        w[0].checked_mul(w[1])?
+            .checked_add(w[1])?
+            .checked_add(total)
+    })
 }
 
 impl TryFrom<MlpData> for Mlp {
@@ -214,10 +222,11 @@ impl Mlp {
         output_gain: f32,
         rng: &mut R,
     ) -> Result<Self, MlpError> {
-        if sizes.len() < 2 || sizes.contains(&0) {
+        let count = param_count(sizes).filter(|_| sizes.len() >= 2 && !sizes.contains(&0));
+        let Some(count) = count else {
             return Err(MlpError::BadSizes(sizes.to_vec()));
-        }
-        let mut params = vec![0.0; param_count(sizes)];
+        };
+        let mut params = vec![0.0; count];
         let mut offset = 0;
         let layers = sizes.len() - 1;
         for (l, w) in sizes.windows(2).enumerate() {
@@ -254,10 +263,10 @@ impl Mlp {
             output_activation,
             params,
         } = data;
-        if sizes.len() < 2 || sizes.contains(&0) {
+        let expected = param_count(&sizes).filter(|_| sizes.len() >= 2 && !sizes.contains(&0));
+        let Some(expected) = expected else {
             return Err(MlpError::BadSizes(sizes));
-        }
-        let expected = param_count(&sizes);
+        };
         if params.len() != expected {
             return Err(MlpError::ParamCount {
                 expected,
@@ -862,5 +871,14 @@ mod tests {
                 found: 5
             }
         );
+        // Widths whose product overflows (a damaged file) used to wrap round to a small count.
+        let sizes = vec![1 << 63, 2, 1];
+        let huge = MlpData {
+            sizes: sizes.clone(),
+            hidden_activation: Activation::Relu,
+            output_activation: Activation::Identity,
+            params: vec![0.0; 5],
+        };
+        assert_eq!(Mlp::from_data(huge).unwrap_err(), MlpError::BadSizes(sizes));
     }
 }
