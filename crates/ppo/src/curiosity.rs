@@ -35,9 +35,15 @@ pub struct CuriosityStats {
     pub inverse_loss: f32,
 }
 
-/// The ICM networks with one Adam optimiser per network.
+/// The ICM networks with one Adam optimiser per network. A deserialised one is checked to fit
+/// together: the encoder reads the observations, the models its encoding and the actions, and
+/// each optimiser is its network's size.
 #[derive(Debug, Clone)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(try_from = "CuriosityRecord")
+)]
 pub struct Curiosity {
     settings: CuriositySettings,
     obs_dim: usize,
@@ -51,6 +57,56 @@ pub struct Curiosity {
     /// Copy of the networks for the second half of a split minibatch (no optimiser state).
     #[cfg_attr(feature = "serde", serde(skip))]
     replica: Option<Box<Curiosity>>,
+}
+
+/// A [`Curiosity`] module as read back, before its networks are checked to fit together.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct CuriosityRecord {
+    settings: CuriositySettings,
+    obs_dim: usize,
+    branches: ActionBranches,
+    encoder: Mlp,
+    forward_model: Mlp,
+    inverse_model: Mlp,
+    optimizers: [Adam; 3],
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<CuriosityRecord> for Curiosity {
+    type Error = String;
+
+    fn try_from(r: CuriosityRecord) -> Result<Self, String> {
+        let (e, a) = (r.encoder.output_dim(), r.branches.total());
+        let widths = [
+            ("encoder", &r.encoder, r.obs_dim, e),
+            ("forward model", &r.forward_model, e + a, e),
+            ("inverse model", &r.inverse_model, 2 * e, a),
+        ];
+        for ((what, net, inputs, outputs), opt) in widths.into_iter().zip(&r.optimizers) {
+            if net.input_dim() != inputs || net.output_dim() != outputs {
+                return Err(format!(
+                    "the curiosity {what} maps {} inputs to {}, not {inputs} to {outputs}",
+                    net.input_dim(),
+                    net.output_dim()
+                ));
+            }
+            if !opt.fits(net.params().len()) {
+                return Err(format!("the curiosity {what}'s optimiser does not fit it"));
+            }
+        }
+        Ok(Curiosity {
+            settings: r.settings,
+            obs_dim: r.obs_dim,
+            branches: r.branches,
+            encoder: r.encoder,
+            forward_model: r.forward_model,
+            inverse_model: r.inverse_model,
+            optimizers: r.optimizers,
+            scratch: Scratch::default(),
+            replica: None,
+        })
+    }
 }
 
 #[derive(Debug, Clone, Default)]
@@ -359,6 +415,20 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[cfg(feature = "serde")]
+    #[test]
+    fn deserialised_networks_are_checked_to_fit_together() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let branches = ActionBranches::new(vec![3]).unwrap();
+        let c = Curiosity::new(CuriositySettings::default(), 4, branches, &mut rng).unwrap();
+        let saved = serde_json::to_value(&c).unwrap();
+        assert!(serde_json::from_value::<Curiosity>(saved.clone()).is_ok());
+        let mut more_actions = saved;
+        more_actions["branches"] = serde_json::json!([4]);
+        let e = serde_json::from_value::<Curiosity>(more_actions).unwrap_err();
+        assert!(e.to_string().contains("forward model maps"), "{e}");
+    }
 
     fn total_loss(c: &mut Curiosity, o: &[f32], no: &[f32], a: &[usize]) -> f64 {
         let s = c.loss_and_gradient(o, no, a);

@@ -44,9 +44,14 @@ pub struct GailStats {
     pub policy_estimate: f32,
 }
 
-/// The GAIL discriminator with its own Adam optimiser.
+/// The GAIL discriminator with its own Adam optimiser. A deserialised one is checked to fit
+/// together: its inputs are the observed values (and the actions), its optimiser its size.
 #[derive(Debug, Clone)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(try_from = "GailRecord")
+)]
 pub struct Gail {
     settings: GailSettings,
     obs_dim: usize,
@@ -55,6 +60,56 @@ pub struct Gail {
     optimizer: Adam,
     #[cfg_attr(feature = "serde", serde(skip))]
     scratch: GailScratch,
+}
+
+/// A [`Gail`] as read back, before its parts are checked to fit.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct GailRecord {
+    settings: GailSettings,
+    obs_dim: usize,
+    branches: ActionBranches,
+    disc: Mlp,
+    optimizer: Adam,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<GailRecord> for Gail {
+    type Error = String;
+
+    fn try_from(r: GailRecord) -> Result<Self, String> {
+        let observed = r.settings.observed_inputs.unwrap_or(r.obs_dim);
+        if observed == 0 || observed > r.obs_dim {
+            return Err(format!(
+                "GAIL observes {observed} of {} observation values",
+                r.obs_dim
+            ));
+        }
+        let actions = if r.settings.use_actions {
+            r.branches.total()
+        } else {
+            0
+        };
+        if r.disc.input_dim() != observed + actions || r.disc.output_dim() != 1 {
+            return Err(format!(
+                "the GAIL discriminator maps {} inputs to {}, not {} to 1",
+                r.disc.input_dim(),
+                r.disc.output_dim(),
+                observed + actions
+            ));
+        }
+        if !r.optimizer.fits(r.disc.params().len()) {
+            return Err("the GAIL optimiser does not fit its discriminator".into());
+        }
+        Ok(Gail {
+            settings: r.settings,
+            obs_dim: r.obs_dim,
+            branches: r.branches,
+            disc: r.disc,
+            optimizer: r.optimizer,
+            scratch: GailScratch::default(),
+        })
+    }
 }
 
 #[derive(Debug, Clone, Default)]
@@ -319,6 +374,25 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    #[cfg(feature = "serde")]
+    #[test]
+    fn a_deserialised_discriminator_is_checked_to_fit_its_inputs() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let branches = ActionBranches::new(vec![2, 3]).unwrap();
+        let g = Gail::new(GailSettings::default(), 3, branches, &mut rng).unwrap();
+        let saved = serde_json::to_value(&g).unwrap();
+        assert!(serde_json::from_value::<Gail>(saved.clone()).is_ok());
+        let mut wider = saved.clone();
+        wider["obs_dim"] = 4.into();
+        let e = serde_json::from_value::<Gail>(wider).unwrap_err();
+        assert!(e.to_string().contains("discriminator maps"), "{e}");
+        let mut short = saved;
+        short["optimizer"]["m"].as_array_mut().unwrap().pop();
+        short["optimizer"]["v"].as_array_mut().unwrap().pop();
+        let e = serde_json::from_value::<Gail>(short).unwrap_err();
+        assert!(e.to_string().contains("does not fit"), "{e}");
+    }
 
     /// The full loss evaluated with a fixed interpolation, by replaying the same RNG.
     fn loss_value(g: &mut Gail, expert: &[f32], policy: &[f32], seed: u64) -> f64 {

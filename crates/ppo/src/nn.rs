@@ -538,7 +538,11 @@ pub fn orthogonal_init<R: Rng + ?Sized>(
 /// Adam (Kingma & Ba 2015) with bias correction:
 /// `m ← β₁m + (1−β₁)g`, `v ← β₂v + (1−β₂)g²`, `θ ← θ − lr·m̂/(√v̂ + ε)`.
 #[derive(Debug, Clone, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(try_from = "AdamRecord")
+)]
 pub struct Adam {
     m: Vec<f32>,
     v: Vec<f32>,
@@ -549,6 +553,41 @@ pub struct Adam {
     pub beta2: f32,
     /// Denominator guard ε (1e-8, PyTorch's default as ML-Agents uses).
     pub eps: f32,
+}
+
+/// An [`Adam`] state as read back, before its moments are checked to be as long as each other.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct AdamRecord {
+    m: Vec<f32>,
+    v: Vec<f32>,
+    t: u64,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<AdamRecord> for Adam {
+    type Error = String;
+
+    fn try_from(r: AdamRecord) -> Result<Self, String> {
+        if r.m.len() != r.v.len() {
+            return Err(format!(
+                "Adam's moments differ in length ({} and {})",
+                r.m.len(),
+                r.v.len()
+            ));
+        }
+        Ok(Adam {
+            m: r.m,
+            v: r.v,
+            t: r.t,
+            beta1: r.beta1,
+            beta2: r.beta2,
+            eps: r.eps,
+        })
+    }
 }
 
 impl Adam {

@@ -8,7 +8,11 @@ use rand::Rng;
 /// every batch of experience (Chan et al.'s parallel algorithm), starting from mean 0, variance 1
 /// and one pseudo-step, and observations are mapped to `clip((x − μ)/σ, −5, 5)`.
 #[derive(Debug, Clone, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(try_from = "NormalizerRecord")
+)]
 pub struct ObsNormalizer {
     mean: Vec<f64>,
     /// Sum of squared deviations (ML-Agents' `running_variance`).
@@ -17,6 +21,34 @@ pub struct ObsNormalizer {
     /// `f32` mean and `1/σ`, refreshed after each update for the hot path.
     mean_f32: Vec<f32>,
     inv_std: Vec<f32>,
+}
+
+/// An [`ObsNormalizer`] as read back, before its statistics are checked.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+struct NormalizerRecord {
+    mean: Vec<f64>,
+    m2: Vec<f64>,
+    count: f64,
+    mean_f32: Vec<f32>,
+    inv_std: Vec<f32>,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<NormalizerRecord> for ObsNormalizer {
+    type Error = ShapeError;
+
+    fn try_from(r: NormalizerRecord) -> Result<Self, ShapeError> {
+        let n = ObsNormalizer {
+            mean: r.mean,
+            m2: r.m2,
+            count: r.count,
+            mean_f32: r.mean_f32,
+            inv_std: r.inv_std,
+        };
+        n.check()?;
+        Ok(n)
+    }
 }
 
 /// The clip ML-Agents applies to normalised observations, ±5.
@@ -458,6 +490,13 @@ mod tests {
     #[cfg(feature = "serde")]
     #[test]
     fn a_deserialised_policy_is_checked_as_new_checks_it() {
+        let mut damaged = serde_json::to_value(ObsNormalizer::new(3)).unwrap();
+        damaged["inv_std"].as_array_mut().unwrap().pop();
+        let error = serde_json::from_value::<ObsNormalizer>(damaged).unwrap_err();
+        assert!(
+            error.to_string().contains("inverse standard deviation"),
+            "{error}"
+        );
         let branches = ActionBranches::new(vec![2]).unwrap();
         let normalizer = Some(ObsNormalizer::new(3));
         let policy = Policy::new(3, branches, small_actor(), normalizer).unwrap();

@@ -176,7 +176,7 @@ fn a_rehashed_checkpoint_with_inconsistent_contents_is_refused() {
     let (header, payload) = text.split_once('\n').unwrap();
     let kind = header.rsplit_once(' ').unwrap().0.to_string();
     let saved: serde_json::Value = serde_json::from_str(payload).unwrap();
-    let edits: [(Edit, &str); 4] = [
+    let edits: [(Edit, &str); 5] = [
         (
             |v| v["trainer"]["config"]["hyperparameters"]["batch_size"] = 0.into(),
             "batch_size",
@@ -185,7 +185,7 @@ fn a_rehashed_checkpoint_with_inconsistent_contents_is_refused() {
             |v| {
                 v["trainer"]["actor_opt"]["v"].as_array_mut().unwrap().pop();
             },
-            "actor optimiser",
+            "Adam's moments differ in length",
         ),
         // The buffers no longer fit the row count.
         (|v| v["trainer"]["rollout"]["rows"] = 0.into(), "expected 0"),
@@ -196,7 +196,12 @@ fn a_rehashed_checkpoint_with_inconsistent_contents_is_refused() {
                     .unwrap()
                     .pop();
             },
-            "curiosity: an optimiser",
+            "Adam's moments differ in length",
+        ),
+        // The encoder no longer reads the observations the module says it does.
+        (
+            |v| v["trainer"]["curiosity"]["obs_dim"] = 7.into(),
+            "the curiosity encoder maps",
         ),
     ];
     for (edit, says) in edits {
