@@ -77,11 +77,16 @@ impl TryFrom<CuriosityRecord> for Curiosity {
     type Error = String;
 
     fn try_from(r: CuriosityRecord) -> Result<Self, String> {
-        let (e, a) = (r.encoder.output_dim(), r.branches.total());
+        // The passes size their buffers from the settings' encoding width.
+        let (e, a) = (r.settings.encoding_size, r.branches.total());
+        let (Some(forward_inputs), Some(inverse_inputs)) = (e.checked_add(a), e.checked_mul(2))
+        else {
+            return Err(format!("curiosity widths {e} and {a} overflow"));
+        };
         let widths = [
             ("encoder", &r.encoder, r.obs_dim, e),
-            ("forward model", &r.forward_model, e + a, e),
-            ("inverse model", &r.inverse_model, 2 * e, a),
+            ("forward model", &r.forward_model, forward_inputs, e),
+            ("inverse model", &r.inverse_model, inverse_inputs, a),
         ];
         for ((what, net, inputs, outputs), opt) in widths.into_iter().zip(&r.optimizers) {
             if net.input_dim() != inputs || net.output_dim() != outputs {
@@ -424,10 +429,15 @@ mod tests {
         let c = Curiosity::new(CuriositySettings::default(), 4, branches, &mut rng).unwrap();
         let saved = serde_json::to_value(&c).unwrap();
         assert!(serde_json::from_value::<Curiosity>(saved.clone()).is_ok());
-        let mut more_actions = saved;
+        let mut more_actions = saved.clone();
         more_actions["branches"] = serde_json::json!([4]);
         let e = serde_json::from_value::<Curiosity>(more_actions).unwrap_err();
         assert!(e.to_string().contains("forward model maps"), "{e}");
+        // The passes size their buffers from the settings: they must agree with the networks.
+        let mut other_encoding = saved;
+        other_encoding["settings"]["encoding_size"] = 7.into();
+        let e = serde_json::from_value::<Curiosity>(other_encoding).unwrap_err();
+        assert!(e.to_string().contains("encoder maps"), "{e}");
     }
 
     fn total_loss(c: &mut Curiosity, o: &[f32], no: &[f32], a: &[usize]) -> f64 {

@@ -90,12 +90,14 @@ impl TryFrom<GailRecord> for Gail {
         } else {
             0
         };
-        if r.disc.input_dim() != observed + actions || r.disc.output_dim() != 1 {
+        let Some(inputs) = observed.checked_add(actions) else {
+            return Err(format!("GAIL inputs {observed} + {actions} overflow"));
+        };
+        if r.disc.input_dim() != inputs || r.disc.output_dim() != 1 {
             return Err(format!(
-                "the GAIL discriminator maps {} inputs to {}, not {} to 1",
+                "the GAIL discriminator maps {} inputs to {}, not {inputs} to 1",
                 r.disc.input_dim(),
                 r.disc.output_dim(),
-                observed + actions
             ));
         }
         if !r.optimizer.fits(r.disc.params().len()) {

@@ -565,15 +565,11 @@ mod tests {
 
     #[test]
     fn a_circle_larger_than_the_canvas_paints_the_canvas_and_returns() {
-        let mut c = Canvas::new(
-            Point2::new(0.0, 0.0),
-            Point2::new(2.0, 1.0),
-            10.0,
-            Rgb::WHITE,
-        );
         // Visiting every pixel of the circle's square used to take for ever (infinite) or
         // around 10^30 steps (1e15 m).
         for radius in [f64::INFINITY, 1e15] {
+            let (min, max) = (Point2::new(0.0, 0.0), Point2::new(2.0, 1.0));
+            let mut c = Canvas::new(min, max, 10.0, Rgb::WHITE);
             c.circle(Point2::new(1.0, 0.5), radius, Rgb::RED);
             assert_eq!(
                 (c.pixel(0, 0), c.pixel(19, 9)),

@@ -421,3 +421,34 @@ fn speed_observation_reads_encoders_or_true_speeds() {
         assert_eq!(d, 17);
     }
 }
+
+#[test]
+fn invalid_cars_and_geometry_are_typed_errors() {
+    let mut heavy = IntersectionEnvConfig::default();
+    heavy.car.vehicle.sprung_masses[2].mass = f64::NAN;
+    let e = IntersectionEnv::new(heavy).err();
+    assert!(
+        matches!(
+            e,
+            Some(av_marl::IntersectionEnvError::Car(
+                av_marl::CarError::Vehicle(_)
+            ))
+        ),
+        "{e:?}"
+    );
+    let mut narrow = IntersectionEnvConfig::default();
+    narrow.intersection.lane_width = -1.0;
+    let e = IntersectionEnv::new(narrow).err();
+    assert!(
+        matches!(
+            e,
+            Some(av_marl::IntersectionEnvError::Intersection(
+                av_scenario::IntersectionError::BadParameter {
+                    name: "lane_width",
+                    ..
+                }
+            ))
+        ),
+        "{e:?}"
+    );
+}

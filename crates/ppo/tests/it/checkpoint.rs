@@ -183,9 +183,11 @@ fn a_rehashed_checkpoint_with_inconsistent_contents_is_refused() {
         ),
         (
             |v| {
+                v["trainer"]["actor_opt"]["m"].as_array_mut().unwrap().pop();
                 v["trainer"]["actor_opt"]["v"].as_array_mut().unwrap().pop();
             },
-            "Adam's moments differ in length",
+            // Both moments shortened alike: read back, then caught by the trainer's own check.
+            "actor_opt has",
         ),
         // The buffers no longer fit the row count.
         (|v| v["trainer"]["rollout"]["rows"] = 0.into(), "expected 0"),
