@@ -210,7 +210,8 @@ impl<E: ParallelEnv + Send> VecRunner<E> {
         let failure: Mutex<Option<(usize, ActionError)>> = Mutex::new(None);
         self.pool.install(|| {
             envs.par_iter_mut()
-                .zip(observations.par_chunks_mut(d.max(1)))
+                // `new` refuses specs without agents or observations: `d > 0`.
+                .zip(observations.par_chunks_mut(d))
                 .enumerate()
                 .for_each(|(k, (env, obs))| {
                     if let Err(e) = env.reset(copy_seed(seed, k), obs) {

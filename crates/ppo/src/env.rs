@@ -95,8 +95,19 @@ impl StepBuffers {
     /// # Errors
     /// [`ShapeError::Length`] naming the first buffer of the wrong length.
     pub fn validate(&self, spec: &EnvSpec, actions: &[usize]) -> Result<(), ShapeError> {
-        let (n, d) = (spec.n_agents, spec.obs_dim);
-        check_length("actions", actions.len(), n * spec.branches.len())?;
+        self.validate_rows(spec.n_agents, spec.obs_dim, spec.branches.len(), actions)
+    }
+
+    /// [`StepBuffers::validate`] for `n` agents observing `d` values and acting in `branches`
+    /// branches.
+    pub(crate) fn validate_rows(
+        &self,
+        n: usize,
+        d: usize,
+        branches: usize,
+        actions: &[usize],
+    ) -> Result<(), ShapeError> {
+        check_length("actions", actions.len(), n * branches)?;
         check_length("observations", self.obs.len(), n * d)?;
         check_length("rewards", self.rewards.len(), n)?;
         check_length("terminated", self.terminated.len(), n)?;
@@ -233,7 +244,7 @@ impl VecEnv for MatchEnv {
     }
 
     fn reset<R: Rng + ?Sized>(&mut self, obs: &mut [f32], rng: &mut R) -> Result<(), ShapeError> {
-        check_observations(&self.spec(), obs)?;
+        check_length("observations", obs.len(), self.n_agents * self.k)?;
         for i in 0..self.n_agents {
             self.cue[i] = rng.random_range(0..self.k);
             self.t[i] = 0;
@@ -248,7 +259,8 @@ impl VecEnv for MatchEnv {
         out: &mut StepBuffers,
         rng: &mut R,
     ) -> Result<(), ShapeError> {
-        out.validate(&self.spec(), actions)?;
+        // Without building a spec (and its branch list) every step.
+        out.validate_rows(self.n_agents, self.k, 1, actions)?;
         for i in 0..self.n_agents {
             let want = (self.cue[i] + 1) % self.k;
             out.rewards[i] = if actions[i] == want { 1.0 } else { 0.0 };

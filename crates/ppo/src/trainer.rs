@@ -3,6 +3,7 @@
 use crate::config::PpoConfig;
 use crate::curiosity::{Curiosity, CuriosityStats};
 use crate::demo::{DemoError, Demonstrations};
+use crate::env::check_length;
 use crate::gail::{Gail, GailStats};
 use crate::heads::{ActionBranches, SurrogateStats, clipped_surrogate, cross_entropy, value_loss};
 use crate::nn::{Adam, Mlp, MlpError, Network, clip_global_norm};
@@ -410,8 +411,8 @@ impl Trainer {
             self.spec.obs_dim,
             self.spec.branches.len(),
         );
-        check_len("observations", obs.len(), n * d)?;
-        check_len("actions", actions.len(), n * nb)?;
+        check_length("observations", obs.len(), n * d)?;
+        check_length("actions", actions.len(), n * nb)?;
         let t = self.rollout.t;
         let ro = &mut self.rollout;
         self.policy.act(
@@ -441,11 +442,11 @@ impl Trainer {
             return Err(PpoError::OutOfOrder("record called without act"));
         }
         let (n, d) = (self.spec.n_agents, self.spec.obs_dim);
-        check_len("rewards", step.rewards.len(), n)?;
-        check_len("terminated", step.terminated.len(), n)?;
-        check_len("truncated", step.truncated.len(), n)?;
-        check_len("next_obs", step.next_obs.len(), n * d)?;
-        check_len("final_obs", step.final_obs.len(), n * d)?;
+        check_length("rewards", step.rewards.len(), n)?;
+        check_length("terminated", step.terminated.len(), n)?;
+        check_length("truncated", step.truncated.len(), n)?;
+        check_length("next_obs", step.next_obs.len(), n * d)?;
+        check_length("final_obs", step.final_obs.len(), n * d)?;
         for i in 0..n {
             let done = step.terminated[i] || step.truncated[i];
             let row = if done {
@@ -1096,10 +1097,6 @@ fn clip_pair(actor: &mut Mlp, critic: &mut Mlp, max: f32) {
     let (_, ga) = actor.parameters_and_gradients();
     let (_, gc) = critic.parameters_and_gradients();
     clip_global_norm(&mut [ga, gc], max);
-}
-
-fn check_len(what: &'static str, found: usize, expected: usize) -> Result<(), PpoError> {
-    Ok(crate::env::check_length(what, found, expected)?)
 }
 
 fn mean(x: &[f32]) -> f32 {

@@ -28,9 +28,8 @@ pub enum WallError {
     /// The simplification tolerance is not a positive finite number of metres.
     #[error("tolerance must be positive and finite, got {0} m")]
     BadTolerance(f64),
-    /// A loop has fewer than 3 vertices, a non-finite coordinate, or all its vertices within
-    /// [`Walls::MIN_LOOP_EXTENT_M`] of each other in x and y (parry's tree building divides by
-    /// the spread of the segments).
+    /// A loop has fewer than 3 vertices, a non-finite coordinate, or all its vertices within a
+    /// micrometre of each other in x and y ([`av_sensors::checked_polyline`]).
     #[error(
         "loop {index} is degenerate (fewer than 3 vertices, non-finite points, or smaller than a micrometre)"
     )]
@@ -95,34 +94,19 @@ impl Walls {
         Ok(walls)
     }
 
-    /// The smallest extent of a loop, m, in x or y: a micrometre.
-    pub const MIN_LOOP_EXTENT_M: f64 = 1e-6;
-
     /// Walls from closed loops of points (the last point connects back to the first), each with
     /// the drivable side on its left.
     ///
     /// # Errors
-    /// [`WallError::DegenerateLoop`] naming the first loop with fewer than 3 vertices, a
-    /// non-finite point, or an extent under [`Walls::MIN_LOOP_EXTENT_M`].
+    /// [`WallError::DegenerateLoop`] naming the first loop that
+    /// [`av_sensors::checked_polyline`] refuses (fewer than 3 vertices, a non-finite point, or
+    /// an extent under a micrometre).
     pub fn from_loops(loops: Vec<Vec<Point2<f64>>>) -> Result<Self, WallError> {
         let mut out = Vec::with_capacity(loops.len());
         for (index, l) in loops.into_iter().enumerate() {
-            if l.len() < 3 || l.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
-                return Err(WallError::DegenerateLoop { index });
-            }
-            let extent = |coordinate: fn(&Point2<f64>) -> f64| {
-                let values = l.iter().map(coordinate);
-                let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-                    (lo.min(v), hi.max(v))
-                });
-                hi - lo
-            };
-            if extent(|p| p.x).max(extent(|p| p.y)) < Self::MIN_LOOP_EXTENT_M {
-                return Err(WallError::DegenerateLoop { index });
-            }
-            let n = l.len() as u32;
-            let indices = (0..n).map(|i| [i, (i + 1) % n]).collect();
-            out.push(Polyline::new(l, Some(indices)));
+            let polyline = av_sensors::checked_polyline(l, true)
+                .map_err(|_| WallError::DegenerateLoop { index })?;
+            out.push(polyline);
         }
         Ok(Self {
             loops: out,

@@ -68,11 +68,11 @@ pub enum SensorError {
         /// The largest allowed.
         max: usize,
     },
-    /// A polyline for [`World2d::add_polyline`](crate::World2d::add_polyline) has fewer than 2
-    /// points, a non-finite point, or spans less than a micrometre in x and y (parry's tree
+    /// A polyline for [`checked_polyline`](crate::checked_polyline) has fewer than 2 points (3
+    /// closed), a non-finite point, or spans less than a micrometre in x and y (parry's tree
     /// building divides by the spread of its segments).
     #[error(
-        "polyline of {points} points is degenerate (fewer than 2, non-finite, or under a micrometre)"
+        "polyline of {points} points is degenerate (too few, non-finite, or under a micrometre)"
     )]
     DegeneratePolyline {
         /// Its number of points.

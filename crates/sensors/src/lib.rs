@@ -94,7 +94,7 @@ pub use scene3d::{Hit3d, RayCast3d, Scene3d, SceneObject};
 pub use segment_grid::SegmentGrid;
 pub use sensor::{GaussianNoise, Sensor, UpdateClock};
 pub use state::BodyState;
-pub use world2d::{Boundary, World2d};
+pub use world2d::{Boundary, World2d, checked_polyline};
 
 /// The README's examples, compiled and run as doc tests.
 #[cfg(doctest)]

@@ -160,38 +160,14 @@ impl World2d {
     /// at the identity pose, and returns its index.
     ///
     /// # Errors
-    /// [`SensorError::DegeneratePolyline`] for fewer than 2 points, a non-finite point, or
-    /// points all within a micrometre of each other in x and y; nothing is added then.
+    /// As [`checked_polyline`]; nothing is added then.
     pub fn add_polyline(
         &mut self,
         points: Vec<Point2<f64>>,
         closed: bool,
     ) -> Result<usize, SensorError> {
-        let degenerate = SensorError::DegeneratePolyline {
-            points: points.len(),
-        };
-        if points.len() < 2 || points.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
-            return Err(degenerate);
-        }
-        let (lo, hi) = points.iter().fold(
-            (
-                Point2::new(f64::INFINITY, f64::INFINITY),
-                Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
-            ),
-            |(lo, hi), p| (lo.inf(p), hi.sup(p)),
-        );
-        if (hi - lo).max() < 1e-6 {
-            return Err(degenerate);
-        }
-        let count = points.len() as u32;
-        let mut indices: Vec<[u32; 2]> = (1..count).map(|i| [i - 1, i]).collect();
-        if closed && count > 2 {
-            indices.push([count - 1, 0]);
-        }
-        Ok(self.add(
-            Isometry2::identity(),
-            SharedShape::polyline(points, Some(indices)),
-        ))
+        let polyline = checked_polyline(points, closed)?;
+        Ok(self.add(Isometry2::identity(), SharedShape::new(polyline)))
     }
 
     /// Moves object `index` to `pose`; returns false (and changes nothing) if there is no such
@@ -241,4 +217,37 @@ impl RayCast2d for World2d {
         }
         best
     }
+}
+
+/// A parry polyline through `points` (closed: the last point joins the first), checked so that
+/// parry can build its tree: parry's binned build divides by the spread of the segments and
+/// indexes out of bounds on a polyline under about 1e-300 m.
+///
+/// # Errors
+/// [`SensorError::DegeneratePolyline`] for fewer than 2 points (3 closed), a non-finite point,
+/// or points all within a micrometre of each other in x and y.
+pub fn checked_polyline(points: Vec<Point2<f64>>, closed: bool) -> Result<Polyline, SensorError> {
+    let degenerate = SensorError::DegeneratePolyline {
+        points: points.len(),
+    };
+    let fewest = if closed { 3 } else { 2 };
+    if points.len() < fewest || points.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
+        return Err(degenerate);
+    }
+    let (lo, hi) = points.iter().fold(
+        (
+            Point2::new(f64::INFINITY, f64::INFINITY),
+            Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+    );
+    if (hi - lo).max() < 1e-6 {
+        return Err(degenerate);
+    }
+    let count = points.len() as u32;
+    let mut indices: Vec<[u32; 2]> = (1..count).map(|i| [i - 1, i]).collect();
+    if closed {
+        indices.push([count - 1, 0]);
+    }
+    Ok(Polyline::new(points, Some(indices)))
 }
