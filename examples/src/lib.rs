@@ -447,8 +447,9 @@ pub fn export_onnx(args: &Args) -> Result<(), CliError> {
 }
 
 /// Runs a study binary's command line: `dispatch(command, args)` runs a subcommand, or returns
-/// `None` for an unknown one; no command or `--help` prints `usage`. An error is printed as one line
-/// `program: message` and the process exits with code 2 (never a panic trace).
+/// `None` for an unknown one. No command, `help`, or `--help` / `-h` anywhere on the line prints
+/// `usage` and runs nothing. An error is printed as one line `program: message` and the process
+/// exits with code 2 (never a panic trace).
 pub fn run_cli(
     program: &str,
     usage: &str,
@@ -456,14 +457,19 @@ pub fn run_cli(
 ) {
     let mut args = std::env::args().skip(1);
     let command = args.next();
-    let result = Args::parse(args).and_then(|args| match command.as_deref() {
-        Some("--help" | "-h" | "help") | None => {
+    let args: Vec<String> = args.collect();
+    let asks_for_help = matches!(command.as_deref(), None | Some("--help" | "-h" | "help"))
+        || args.iter().any(|a| a == "--help" || a == "-h");
+    let result = match command {
+        Some(name) if !asks_for_help => Args::parse(args).and_then(|args| {
+            dispatch(&name, &args)
+                .unwrap_or_else(|| Err(CliError(format!("unknown command `{name}`\n{usage}"))))
+        }),
+        _ => {
             outln!("{usage}");
             Ok(())
         }
-        Some(name) => dispatch(name, &args)
-            .unwrap_or_else(|| Err(CliError(format!("unknown command `{name}`\n{usage}")))),
-    });
+    };
     if let Err(e) = result {
         eprintln!("{program}: {e}");
         std::process::exit(2);

@@ -294,6 +294,23 @@ fn train_resume_eval_and_figures_run_end_to_end() {
 }
 
 #[test]
+fn help_on_any_subcommand_prints_the_usage_and_runs_nothing() {
+    for args in [
+        &["-h"][..],
+        &["train", "--help"],
+        &["eval", "--policy", "x.json", "-h"],
+    ] {
+        let out = intersection(args);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(out.status.code(), Some(0), "{args:?}");
+        assert!(
+            stdout.starts_with("usage:") && stdout.contains("intersection eval"),
+            "{args:?}"
+        );
+    }
+}
+
+#[test]
 fn bad_arguments_and_files_are_messages_not_panics() {
     let scratch_dir = scratch("bad-arguments");
     let scratch_out = scratch_dir.to_str().unwrap();

@@ -570,6 +570,24 @@ fn train_with_traffic_and_more_beams_then_race() {
 }
 
 #[test]
+fn help_on_any_subcommand_prints_the_usage_and_runs_nothing() {
+    for args in [
+        &["--help"][..],
+        &["help"],
+        &["train", "--help"],
+        &["race", "--solo", "-h"],
+        &["record-demos", "--out", "/nonexistent/out", "--help"],
+    ] {
+        let output = racing(args);
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert_eq!(output.status.code(), Some(0), "{args:?}");
+        assert!(stdout.starts_with("usage:"), "{args:?}: {stdout}");
+        assert!(stdout.contains("racing train"), "{args:?}: {stdout}");
+    }
+    assert!(!std::path::Path::new("/nonexistent/out").exists());
+}
+
+#[test]
 fn bad_input_is_a_clear_error_with_exit_code_2() {
     let dir = temp_dir("errors");
     fails_cleanly(&["drive"], "unknown command `drive`");
