@@ -130,7 +130,7 @@ fn tuned_multi_agent(args: &Args, mode: IntersectionMode) -> bool {
 }
 
 /// The trainer settings: `--config FILE`, or the original's. The multi-agent scenario (unless
-/// `--paper`) changes two of them, measured over four seeds (examples/README.md):
+/// `--paper`) changes two of them, measured over four seeds (examples/EXPERIMENTS.md):
 ///
 /// * γ = 0.995 instead of 0.99: at 10 Hz decisions, waiting a second for another car then costs
 ///   5 % of the arrival reward instead of 10 %, and with 0.99 most seeds never learn to let a

@@ -45,7 +45,8 @@
 //! `DEFAULT_FEEDBACK_OBSERVATION`), behavioural cloning fades out linearly over the run
 //! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
 //! `behavioral_cloning.steps` is kept). Eleven extensions were measured and are off by default
-//! (examples/README.md has what each did):
+//! (examples/README.md's "What was tried and not kept" and examples/EXPERIMENTS.md have what
+//! each did):
 //! - `--shuffle-grid` draws the grid order at random at every standing start, so that each car
 //!   trains from pole and from behind (`RacingConfig::shuffle_grid`);
 //! - `--overtake-reward R` pays R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`);
@@ -74,7 +75,7 @@
 //! - `--steer-levels N` (odd) gives the action's steer branch N levels evenly over full lock
 //!   either way instead of the paper's three (`RacingConfig::steer_levels`); the demonstrator
 //!   takes the first level at least as far over as its steer, and `race` reads the count back.
-//!   Measured on one seed, five levels learnt worse (examples/README.md).
+//!   Measured on one seed, five levels learnt worse (examples/EXPERIMENTS.md).
 //!
 //! Without `--demos` it records the demonstrations first (into `OUT/demos`, with `--demo-friction`
 //! as `record-demos`). It writes `metrics_car0.csv`, `metrics_car1.csv` (one row per update),
@@ -170,7 +171,7 @@ const START_PRACTICE_S: f64 = 15.0;
 /// the default before, a crash cost about 7 s of driving; over seeds 0–5, 11 of 12 cars were
 /// clean alone and no series of 20 sampled races met the head-to-head target. With 20 (about
 /// 14 s), and the validation's eight sampled sessions, 12 of 12 were clean and 3 of 6 series met
-/// it (examples/README.md).
+/// it (examples/EXPERIMENTS.md).
 const DEFAULT_COLLISION_PENALTY: f64 = 20.0;
 
 /// Whether `train`'s policies observe the steering feedback and the yaw rate
@@ -194,7 +195,7 @@ const DEFAULT_SPEED_OBSERVATION: SpeedObservation = SpeedObservation::True;
 /// paper. Measured with 1 per pass (about 0.7 s of the speed term at Porto's pace, a tenth of the
 /// collision penalty of 10 then): the cars passed more often in sampled races but crashed more
 /// in traffic, and on seed 3 a greedy pass ended in a contact at gate G after every restart
-/// (examples/README.md).
+/// (examples/EXPERIMENTS.md; with the current defaults examples/README.md).
 const DEFAULT_OVERTAKE_REWARD: f64 = 0.0;
 
 fn main() {
