@@ -954,14 +954,15 @@ pub fn wilson_interval(successes: usize, trials: usize) -> Option<[f64; 2]> {
     let z2 = Z * Z;
     let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
     let half = Z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / (1.0 + z2 / n);
-    // At 0 (or all) successes the bound is 0 (or 1) exactly, which rounding misses.
+    // At 0 (or all) successes the bound is 0 (or 1) exactly, which rounding misses; between,
+    // both bounds lie strictly inside [0, 1].
     let low = if successes == 0 { 0.0 } else { centre - half };
     let high = if successes == trials {
         1.0
     } else {
         centre + half
     };
-    Some([low.max(0.0), high.min(1.0)])
+    Some([low, high])
 }
 
 impl RaceResult {
@@ -1205,25 +1206,39 @@ mod tests {
     use super::*;
     use av_ppo::nn::{Activation, Mlp, MlpData};
 
-    #[test]
-    fn the_bootstrap_interval_lies_between_the_races_own_rates_and_is_seeded() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        for _ in 0..50 {
-            let n = rng.random_range(1..30);
-            let races: Vec<(usize, usize)> = (0..n)
-                .map(|_| (rng.random_range(0..6), rng.random_range(1..21)))
-                .collect();
-            let [low, high] = collisions_per_lap_interval(&races, 7).expect("races");
+    proptest::proptest! {
+        #[test]
+        fn the_bootstrap_interval_lies_between_the_races_own_rates_and_is_seeded(
+            races in proptest::collection::vec((0usize..6, 1usize..21), 1..30),
+            seed in 0u64..1000,
+        ) {
+            let [low, high] = collisions_per_lap_interval(&races, seed).expect("races");
             // A draw's collisions over its laps is a mediant of the races' own rates.
             let rates = races.iter().map(|&(c, l)| c as f64 / l as f64);
             let lowest = rates.clone().fold(f64::INFINITY, f64::min);
             let highest = rates.fold(f64::NEG_INFINITY, f64::max);
-            assert!(
+            proptest::prop_assert!(
                 lowest <= low && low <= high && high <= highest,
-                "{races:?}: {low} {high}"
+                "{:?}: {} {}", races, low, high
             );
-            assert_eq!(collisions_per_lap_interval(&races, 7), Some([low, high]));
+            proptest::prop_assert_eq!(collisions_per_lap_interval(&races, seed), Some([low, high]));
         }
+
+        #[test]
+        fn the_wilson_interval_holds_the_share_inside_zero_to_one(
+            (successes, trials) in proptest::strategy::Strategy::prop_flat_map(1usize..5000, |n| (0..=n, proptest::strategy::Just(n))),
+        ) {
+            let [low, high] = wilson_interval(successes, trials).expect("trials");
+            let share = successes as f64 / trials as f64;
+            proptest::prop_assert!(
+                (0.0..=share).contains(&low) && (share..=1.0).contains(&high),
+                "{} of {}: [{}, {}]", successes, trials, low, high
+            );
+        }
+    }
+
+    #[test]
+    fn the_bootstrap_interval_needs_a_lap_and_is_a_point_for_identical_races() {
         assert_eq!(collisions_per_lap_interval(&[], 7), None);
         assert_eq!(collisions_per_lap_interval(&[(3, 0), (1, 0)], 7), None);
         // Identical races leave nothing to resample.
