@@ -233,8 +233,9 @@ pub struct RacingConfig {
     /// towards the limit.
     pub steer_levels: usize,
     /// Extension: Gaussian noise on every LIDAR range, m (its standard deviation), drawn from
-    /// the environment's generator at every scan; a noisy range is clamped to
-    /// [0, [`lidar_range`](Self::lidar_range)], so that a miss still reads the range at most.
+    /// the environment's generator at every scan (at a placement and at the LIDAR's rate); a
+    /// noisy hit is clamped to [0, [`lidar_range`](Self::lidar_range)] and a miss stays a miss
+    /// (`Lidar2d::add_noise`), which the observation reads as the range.
     /// 0 (the default, and the paper's twin): exact ranges. f1tenth_gym's LIDAR adds σ 0.01 m
     /// (PARAMETERS.md). Noise in training is a randomisation of the sensor: the policy cannot
     /// rely on ranges being exact, and its own driving varies more, so it meets more of the
@@ -1214,10 +1215,17 @@ impl RacingEnv {
         }
     }
 
-    /// Scans car `i`'s LIDAR now against the walls and the cars' current boxes.
+    /// Scans car `i`'s LIDAR now (a placement: the scan the car starts from) and restarts its
+    /// scan clock from it.
     fn scan(&mut self, i: usize) {
+        self.cars[i].lidar_clock.tick(0.0);
+        self.scan_due(i);
+    }
+
+    /// Car `i`'s LIDAR scan against the walls and the cars' current boxes, with the configured
+    /// range noise: every scan the policy sees, at a placement and at the LIDAR's rate.
+    fn scan_due(&mut self, i: usize) {
         let car = &mut self.cars[i];
-        car.lidar_clock.tick(0.0);
         let view = LidarView {
             walls: &self.walls,
             boxes: &self.boxes,
@@ -1227,13 +1235,7 @@ impl RacingEnv {
         let _ = self
             .lidar
             .scan_into(&car.car.state().pose, &view, &mut car.ranges);
-        if self.config.lidar_noise_std > 0.0 {
-            self.lidar.add_noise(&mut car.ranges, &mut self.rng);
-            // Within the observation space: a miss reads the range, noisy or not.
-            for range in car.ranges.iter_mut() {
-                *range = range.min(self.config.lidar_range);
-            }
-        }
+        self.lidar.add_noise(&mut car.ranges, &mut self.rng);
     }
 
     fn reset_order(&mut self) {
@@ -1354,15 +1356,7 @@ impl RacingEnv {
             }
             for i in 0..n {
                 if self.cars[i].lidar_clock.tick(dt) {
-                    let car = &mut self.cars[i];
-                    let view = LidarView {
-                        walls: &self.walls,
-                        boxes: &self.boxes,
-                        ego: i,
-                    };
-                    let _ = self
-                        .lidar
-                        .scan_into(&car.car.state().pose, &view, &mut car.ranges);
+                    self.scan_due(i);
                 }
             }
         }

@@ -246,8 +246,8 @@ impl Lidar2d {
         })
     }
 
-    /// With Gaussian range noise, m, on every hit (misses stay infinite, noisy ranges are clamped
-    /// at 0).
+    /// With Gaussian range noise, m, on every hit (misses stay infinite, noisy hits are clamped
+    /// to the range: [`add_noise`](Self::add_noise)).
     pub fn with_noise(mut self, noise: GaussianNoise) -> Self {
         self.noise = Some(noise);
         self
@@ -359,11 +359,14 @@ impl Lidar2d {
         Some(&self.ranges)
     }
 
-    /// Adds the configured noise, if any, to the finite entries of `ranges`.
+    /// Adds the configured noise, if any, to the hits (the finite entries) of `ranges`, each
+    /// clamped to `[range_min, range_max]`: a noisy hit stays a hit the sensor can report, so a
+    /// wall at the range's edge never reads beyond it nor as a miss. Misses stay infinite.
     pub fn add_noise<R: Rng + ?Sized>(&self, ranges: &mut [f64], rng: &mut R) {
         if let Some(noise) = self.noise {
+            let (low, high) = (self.config.range_min, self.config.range_max);
             for range in ranges.iter_mut().filter(|r| r.is_finite()) {
-                *range = (*range + noise.sample(rng)).max(0.0);
+                *range = (*range + noise.sample(rng)).clamp(low, high);
             }
         }
     }

@@ -878,6 +878,52 @@ fn the_lidar_holds_its_scan_between_40_hz_scans() {
     assert_ne!(b.observations[1..28], first[..], "a new scan at t = 0.03 s");
 }
 
+#[test]
+fn lidar_noise_is_on_every_scan_the_policy_sees_not_only_on_placements() {
+    // The same drive, exact and noisy: the poses match (noise touches only what the policy
+    // sees), so every difference in the ranges is the noise, on the placement's scan and on
+    // each 40 Hz scan after it.
+    let run = |lidar_noise_std| {
+        let (mut env, mut b) = scene(RacingConfig {
+            lidar_noise_std,
+            ..RacingConfig::default()
+        });
+        env.place_car(0, Pose2::new(8.0, 1.0, 0.3), 3.0, LapCounter::new());
+        let mut row = vec![0.0f32; 28];
+        env.write_observation(0, &mut row);
+        let mut scans = vec![row[1..28].to_vec()];
+        for _ in 0..6 {
+            hold(&mut env, &mut b, 3.0);
+            scans.push(b.observations[1..28].to_vec());
+        }
+        (scans, env.cars()[0].car().state().pose)
+    };
+    let (exact, exact_pose) = run(0.0);
+    let (noisy, noisy_pose) = run(0.05);
+    assert_eq!(exact_pose, noisy_pose);
+    // From the second decision on, each holds a 40 Hz scan (the test above), not the placement's.
+    assert_ne!(exact[2], exact[0]);
+    for d in 0..exact.len() {
+        let changed = exact[d]
+            .iter()
+            .zip(&noisy[d])
+            .filter(|(e, n)| **e < 9.5 && e != n)
+            .count();
+        let hits = exact[d].iter().filter(|e| **e < 9.5).count();
+        assert!(
+            hits > 10 && changed == hits,
+            "decision {d}: {changed} of {hits} hits noisy"
+        );
+        assert!(
+            exact[d]
+                .iter()
+                .zip(&noisy[d])
+                .all(|(e, n)| (e - n).abs() < 0.3 && (0.0..=10.0).contains(n)),
+            "decision {d}"
+        );
+    }
+}
+
 /// Car 0 alone, placed in the hand-built scene's lower corridor, and its observed ranges.
 fn ranges_in_the_corridor(config: RacingConfig, seed: u64) -> Vec<f32> {
     let mut env = RacingEnv::with_track(config, rectangle_track()).unwrap();

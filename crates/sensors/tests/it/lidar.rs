@@ -270,6 +270,36 @@ fn range_noise_is_seeded_and_leaves_misses_infinite() {
 }
 
 #[test]
+fn noisy_hits_stay_within_the_range_and_misses_stay_misses() {
+    let config = LidarConfig {
+        range_min: 0.5,
+        range_max: 10.0,
+        ..LidarConfig::nigel()
+    };
+    let lidar = Lidar2d::new(config)
+        .unwrap()
+        .with_noise(av_sensors::GaussianNoise::new(1.0).unwrap());
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (mut at_min, mut at_max) = (0, 0);
+    for _ in 0..200 {
+        let mut ranges = [0.6, 5.0, 9.9, f64::INFINITY];
+        lidar.add_noise(&mut ranges, &mut rng);
+        assert!(
+            ranges[..3].iter().all(|r| (0.5..=10.0).contains(r)),
+            "{ranges:?}"
+        );
+        assert_eq!(ranges[3], f64::INFINITY);
+        at_min += usize::from(ranges[0] == 0.5);
+        at_max += usize::from(ranges[2] == 10.0);
+    }
+    // About half the draws near each end fall outside it and read the end.
+    assert!(
+        (60..140).contains(&at_min) && (60..140).contains(&at_max),
+        "{at_min} {at_max}"
+    );
+}
+
+#[test]
 fn a_wrong_buffer_length_is_an_error() {
     let lidar = Lidar2d::new(LidarConfig::racing_27()).unwrap();
     let mut short = vec![0.0; 26];
