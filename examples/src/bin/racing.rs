@@ -197,9 +197,10 @@ const DEFAULT_SPEED_OBSERVATION: SpeedObservation = SpeedObservation::True;
 /// The LIDAR range noise, m (standard deviation), of the demonstrations, training copies and
 /// validations of `train` (and of `record-demos`) unless `--lidar-noise` says otherwise
 /// (`RacingConfig::lidar_noise_std`): none, as the paper's twin; `race` always deploys on the
-/// exact twin. Measured with 0.02 over seeds 0–5 (examples/EXPERIMENTS.md): three of six 100-race
-/// series met the head-to-head target (without: two) at 0.031 collisions per lap on average
-/// (0.042), but one car of twelve hit a wall alone (none).
+/// exact twin. Measured with 0.01 and 0.02 over seeds 0–5 (examples/EXPERIMENTS.md): with 0.01
+/// one 100-race series of six met the head-to-head target (without: two), at 0.049 collisions per
+/// lap on average (0.042), and two cars of twelve hit a wall alone (none); with 0.02 also one, at
+/// 0.062 (seed 2's pair collides from the start), and one car hit a wall alone.
 const DEFAULT_LIDAR_NOISE: f64 = 0.0;
 
 /// The overtake reward `train` uses unless `--overtake-reward` says otherwise: none, as in the
