@@ -235,7 +235,8 @@ pub struct RacingConfig {
     /// Extension: Gaussian noise on every LIDAR range, m (its standard deviation), drawn from
     /// the environment's generator at every scan (at a placement and at the LIDAR's rate); a
     /// noisy hit is clamped to [0, [`lidar_range`](Self::lidar_range)] and a miss stays a miss
-    /// (`Lidar2d::add_noise`), which the observation reads as the range.
+    /// ([`Lidar2d::add_noise`](av_sensors::Lidar2d::add_noise)), which the observation reads
+    /// as the range.
     /// 0 (the default, and the paper's twin): exact ranges. f1tenth_gym's LIDAR adds σ 0.01 m
     /// (PARAMETERS.md). Noise in training is a randomisation of the sensor: the policy cannot
     /// rely on ranges being exact, and its own driving varies more, so it meets more of the

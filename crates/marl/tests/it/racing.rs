@@ -11,7 +11,7 @@ use av_marl::{
 use av_scenario::{
     CenterlinePoint, LapCounter, OccupancyGrid, Pose2, Track, TrackOptions, gate_name,
 };
-use nalgebra::{Point2, Vector2};
+use nalgebra::{Isometry3, Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -860,22 +860,30 @@ fn a_track_from_files_matches_the_f1tenth_loader() {
     );
 }
 
-#[test]
-fn the_lidar_holds_its_scan_between_40_hz_scans() {
-    let (mut env, mut b) = scene(RacingConfig::default());
-    // Driving along the lower straight at 3 m/s towards the far wall, 30° off the axis, so every
-    // scan differs from the last.
+/// Car 0's observation rows (speed, then the 27 ranges) at its placement and after each of
+/// `decisions` decisions holding 3 m/s, driving along the lower straight towards the far wall,
+/// 30° off the axis so that every scan differs from the last; and its pose at the end.
+fn rows_while_driving(config: RacingConfig, decisions: usize) -> (Vec<Vec<f32>>, Isometry3<f64>) {
+    let (mut env, mut b) = scene(config);
     env.place_car(0, Pose2::new(8.0, 1.0, 0.3), 3.0, LapCounter::new());
     let mut row = vec![0.0f32; 28];
     env.write_observation(0, &mut row);
-    let first = row[1..].to_vec();
+    let mut rows = vec![row];
+    for _ in 0..decisions {
+        hold(&mut env, &mut b, 3.0);
+        rows.push(b.observations[..28].to_vec());
+    }
+    (rows, env.cars()[0].car().state().pose)
+}
+
+#[test]
+fn the_lidar_holds_its_scan_between_40_hz_scans() {
+    let (rows, _) = rows_while_driving(RacingConfig::default(), 2);
     // Physics steps at t = 0.01, 0.02 (no scan: the next is due at 0.025 s), then 0.03 (scan) and
     // 0.04; so the first decision holds the placement's scan and the second has a new one.
-    hold(&mut env, &mut b, 3.0);
-    assert_eq!(b.observations[1..28], first[..], "held");
-    assert_ne!(b.observations[0], 0.0);
-    hold(&mut env, &mut b, 3.0);
-    assert_ne!(b.observations[1..28], first[..], "a new scan at t = 0.03 s");
+    assert_eq!(rows[1][1..], rows[0][1..], "held");
+    assert_ne!(rows[1][0], 0.0);
+    assert_ne!(rows[2][1..], rows[0][1..], "a new scan at t = 0.03 s");
 }
 
 #[test]
@@ -883,41 +891,31 @@ fn lidar_noise_is_on_every_scan_the_policy_sees_not_only_on_placements() {
     // The same drive, exact and noisy: the poses match (noise touches only what the policy
     // sees), so every difference in the ranges is the noise, on the placement's scan and on
     // each 40 Hz scan after it.
-    let run = |lidar_noise_std| {
-        let (mut env, mut b) = scene(RacingConfig {
-            lidar_noise_std,
-            ..RacingConfig::default()
-        });
-        env.place_car(0, Pose2::new(8.0, 1.0, 0.3), 3.0, LapCounter::new());
-        let mut row = vec![0.0f32; 28];
-        env.write_observation(0, &mut row);
-        let mut scans = vec![row[1..28].to_vec()];
-        for _ in 0..6 {
-            hold(&mut env, &mut b, 3.0);
-            scans.push(b.observations[1..28].to_vec());
-        }
-        (scans, env.cars()[0].car().state().pose)
+    let noisy_config = RacingConfig {
+        lidar_noise_std: 0.05,
+        ..RacingConfig::default()
     };
-    let (exact, exact_pose) = run(0.0);
-    let (noisy, noisy_pose) = run(0.05);
+    let (exact, exact_pose) = rows_while_driving(RacingConfig::default(), 6);
+    let (noisy, noisy_pose) = rows_while_driving(noisy_config, 6);
     assert_eq!(exact_pose, noisy_pose);
     // From the second decision on, each holds a 40 Hz scan (the test above), not the placement's.
-    assert_ne!(exact[2], exact[0]);
-    for d in 0..exact.len() {
-        let changed = exact[d]
+    assert_ne!(exact[2][1..], exact[0][1..]);
+    for (d, (exact, noisy)) in exact.iter().zip(&noisy).enumerate() {
+        let (exact, noisy) = (&exact[1..], &noisy[1..]);
+        let hits = exact.iter().filter(|e| **e < 9.5).count();
+        let changed = exact
             .iter()
-            .zip(&noisy[d])
+            .zip(noisy)
             .filter(|(e, n)| **e < 9.5 && e != n)
             .count();
-        let hits = exact[d].iter().filter(|e| **e < 9.5).count();
         assert!(
             hits > 10 && changed == hits,
             "decision {d}: {changed} of {hits} hits noisy"
         );
         assert!(
-            exact[d]
+            exact
                 .iter()
-                .zip(&noisy[d])
+                .zip(noisy)
                 .all(|(e, n)| (e - n).abs() < 0.3 && (0.0..=10.0).contains(n)),
             "decision {d}"
         );
