@@ -506,7 +506,7 @@ impl Score for Validation {
         })
     }
 
-    /// `None` for a score without `laps`, saved before validations had nine sessions (their
+    /// `None` for a score without `laps`, saved before validations had several sessions (their
     /// counts were over 20 laps): a run resumed from one keeps its best from the next validation.
     fn from_json(value: &serde_json::Value) -> Option<Self> {
         Some(Self {
@@ -530,13 +530,19 @@ const VALIDATION_SEED: u64 = 0x7a11_da7e;
 pub const VALIDATION_SAMPLED_SESSIONS: u64 = 8;
 
 /// Validates car `car`'s `policy` (trained for `steps`) alone on `track` for `laps` laps in
-/// sessions that `race --solo` does not run: greedy from the *other* car's grid slot (1 m away
-/// along the track, the other side of the line; greedy driving is deterministic, so this is one
-/// draw of where a small difference leads), and [`VALIDATION_SAMPLED_SESSIONS`] sampling its
-/// actions from its own slot with seeds of their own (the policy as it was trained, and as
+/// `2 +` [`VALIDATION_SAMPLED_SESSIONS`] sessions: greedy from its own grid slot (the session of
+/// `race --solo` and the solo target), greedy from the *other* car's slot (1 m away along the
+/// track, the other side of the line; greedy driving is deterministic, so this is one draw of
+/// where a small difference leads), and [`VALIDATION_SAMPLED_SESSIONS`] sampling its actions
+/// from its own slot with seeds of their own (the policy as it was trained, and as
 /// `race --sample` and ML-Agents' inference drive it). Training's best-policy selection keeps
 /// the policy with the fewest collisions and missing laps over all the sessions, then the
 /// fastest best lap (averaged over the sessions).
+///
+/// Without the own-slot greedy session the selection could keep a policy that is clean and
+/// fast in every session but that one: the defaults' seed 7 kept a car-1 policy that laps at
+/// 1.062x the baseline greedy from its own slot, seed 11 one that hits the wall there four
+/// times in 10 laps (examples/EXPERIMENTS.md).
 ///
 /// # Errors
 /// A [`CliError`] if the environment cannot be built or a step fails.
@@ -549,11 +555,8 @@ pub fn validate_alone(
     steps: u64,
 ) -> Result<Validation, CliError> {
     let max_time = 30.0 * laps as f64;
-    let greedy = (
-        solo_config(race, (car + 1) % race.cars.max(2)),
-        DeployOptions::default(),
-        VALIDATION_SEED,
-    );
+    let greedy = [car, (car + 1) % race.cars.max(2)]
+        .map(|slot| (solo_config(race, slot), DeployOptions::default(), VALIDATION_SEED));
     let sampled = (0..VALIDATION_SAMPLED_SESSIONS).map(|k| {
         (
             solo_config(race, car),
@@ -564,7 +567,7 @@ pub fn validate_alone(
             VALIDATION_SEED + k,
         )
     });
-    let sessions: Vec<_> = std::iter::once(greedy).chain(sampled).collect();
+    let sessions: Vec<_> = greedy.into_iter().chain(sampled).collect();
     let mut validation = Validation {
         steps,
         laps: laps * sessions.len(),
@@ -1512,8 +1515,9 @@ mod tests {
     #[test]
     fn validation_counts_every_session() {
         // A car that turns into the wall after every restart, sampled as greedy (see
-        // `constant_policy`): the greedy session from the other car's slot and each sampled one
-        // from its own crash as greedy driving from that slot does.
+        // `constant_policy`): the greedy session from the other car's slot crashes as greedy
+        // driving from that slot does, the greedy and each sampled one from its own as greedy
+        // driving from its own.
         let race = RacingConfig::default();
         let env = RacingEnv::new(race.clone()).unwrap();
         let (track, d) = (env.shared_track().clone(), env.spec().obs_dim());
@@ -1531,7 +1535,7 @@ mod tests {
         let (own, other) = (crashes_from(0), crashes_from(1));
         assert!(own > 0 && other > 0, "{own} {other}");
         let validation = validate_alone(&track, &race, &policy, 0, 1, 7).unwrap();
-        let sessions = 1 + VALIDATION_SAMPLED_SESSIONS as usize;
+        let sessions = 2 + VALIDATION_SAMPLED_SESSIONS as usize;
         assert_eq!(validation.steps, 7);
         assert_eq!(
             validation.collisions,

@@ -87,8 +87,9 @@
 //! `training.png` (the charts of the paper's Fig. 5 for both cars), `run.json` (the run's identity:
 //! what `--resume` and `race` read back) and `train.json` (wall clock, throughput, settings, every
 //! validation). Every `--select-every` steps per car (100k; 0 turns it off) and at the end, each
-//! car's policy is validated alone in nine 10-lap sessions that `race` does not run (greedy from
-//! the other car's grid slot, and eight sampled from its own; `racing_support::validate_alone`),
+//! car's policy is validated alone in ten 10-lap sessions (greedy from its own grid slot, as
+//! `race --solo` drives it, greedy from the other car's, and eight sampled from its own;
+//! `racing_support::validate_alone`),
 //! and the one with the fewest collisions and missing laps over them, then the fastest best lap,
 //! is kept as `best_policy_car0.json` /
 //! `best_policy_car1.json`. The default budget is 1M agent-steps per car, the original's
