@@ -555,8 +555,13 @@ pub fn validate_alone(
     steps: u64,
 ) -> Result<Validation, CliError> {
     let max_time = 30.0 * laps as f64;
-    let greedy = [car, (car + 1) % race.cars.max(2)]
-        .map(|slot| (solo_config(race, slot), DeployOptions::default(), VALIDATION_SEED));
+    let greedy = [car, (car + 1) % race.cars.max(2)].map(|slot| {
+        (
+            solo_config(race, slot),
+            DeployOptions::default(),
+            VALIDATION_SEED,
+        )
+    });
     let sampled = (0..VALIDATION_SAMPLED_SESSIONS).map(|k| {
         (
             solo_config(race, car),
