@@ -506,8 +506,10 @@ impl Score for Validation {
         })
     }
 
-    /// `None` for a score without `laps`, saved before validations had several sessions (their
-    /// counts were over 20 laps): a run resumed from one keeps its best from the next validation.
+    /// `None` for a score without `laps`, saved by the two-session validation before scores
+    /// recorded their laps (its counts were over 20 laps): a run resumed from one keeps its best
+    /// from the next validation. A score with `laps` saved by the nine-session validation is
+    /// read back: its faults compare per lap, its best lap is the mean over its own sessions.
     fn from_json(value: &serde_json::Value) -> Option<Self> {
         Some(Self {
             steps: value["steps"].as_u64()?,
@@ -519,8 +521,8 @@ impl Score for Validation {
     }
 }
 
-/// Seed of the greedy validation session's reset and of the first sampled session, the others'
-/// following it (no race or training uses them).
+/// Seed of both greedy validation sessions' resets and of the first sampled session, the
+/// others' following it (no race or training uses them).
 const VALIDATION_SEED: u64 = 0x7a11_da7e;
 
 /// Sampled sessions in each validation ([`validate_alone`]). Sampled driving crashes more often
@@ -1539,6 +1541,9 @@ mod tests {
         };
         let (own, other) = (crashes_from(0), crashes_from(1));
         assert!(own > 0 && other > 0, "{own} {other}");
+        // Different counts from the two slots, so the sum below tells which slot each greedy
+        // session drove from.
+        assert_ne!(own, other);
         let validation = validate_alone(&track, &race, &policy, 0, 1, 7).unwrap();
         let sessions = 2 + VALIDATION_SAMPLED_SESSIONS as usize;
         assert_eq!(validation.steps, 7);
