@@ -860,18 +860,19 @@ fn a_track_from_files_matches_the_f1tenth_loader() {
     );
 }
 
-/// Car 0's observation rows (speed, then the 27 ranges) at its placement and after each of
+/// Car 0's observation rows (speed, then the 27 ranges of the default observation) at its placement and after each of
 /// `decisions` decisions holding 3 m/s, driving along the lower straight towards the far wall,
 /// 30° off the axis so that every scan differs from the last; and its pose at the end.
 fn rows_while_driving(config: RacingConfig, decisions: usize) -> (Vec<Vec<f32>>, Isometry3<f64>) {
     let (mut env, mut b) = scene(config);
     env.place_car(0, Pose2::new(8.0, 1.0, 0.3), 3.0, LapCounter::new());
-    let mut row = vec![0.0f32; 28];
+    let d = env.spec().obs_dim();
+    let mut row = vec![0.0f32; d];
     env.write_observation(0, &mut row);
     let mut rows = vec![row];
     for _ in 0..decisions {
         hold(&mut env, &mut b, 3.0);
-        rows.push(b.observations[..28].to_vec());
+        rows.push(b.observations[..d].to_vec());
     }
     (rows, env.cars()[0].car().state().pose)
 }
