@@ -125,7 +125,8 @@ pub fn load_track(source: &TrackSource) -> Result<Arc<Track>, CliError> {
 /// grid slot (same phase shift behind the line and same side), so that demonstrations and solo
 /// laps start where the car starts in the race. Without the training's top-speed governor
 /// ([`RacingConfig::top_speed_range`]): a car alone runs at its own pace; nor the restarts
-/// ahead of another car ([`RacingConfig::respawn_ahead`]), which need one.
+/// ahead of another car ([`RacingConfig::respawn_ahead`]), which need one; nor the training's
+/// rewinds after a wall ([`RacingConfig::rewind_s`]): a session counts every crash from the grid.
 pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
     let (s, d) = race.start_grid().slot(car);
     RacingConfig {
@@ -134,6 +135,7 @@ pub fn solo_config(race: &RacingConfig, car: usize) -> RacingConfig {
         grid_lateral_offset: d,
         top_speed_range: None,
         respawn_ahead: None,
+        rewind_s: None,
         ..race.clone()
     }
 }

@@ -191,6 +191,8 @@ fn record_train_race_and_solo_end_to_end() {
     assert!(identity.get("restart_together").is_none(), "{identity}");
     assert!(train["respawn_ahead"].is_null(), "{train}");
     assert!(identity.get("respawn_ahead").is_none(), "{identity}");
+    assert!(train["rewind_s"].is_null(), "{train}");
+    assert!(identity.get("rewind_s").is_none(), "{identity}");
     for key in [
         "traffic_friction",
         "lidar_beams",
@@ -548,10 +550,14 @@ fn train_with_traffic_and_more_beams_then_race() {
         "5",
         "--lidar-noise",
         "0.02",
+        "--rewind",
+        "1.5",
         "--out",
         s(&dir),
     ]));
     assert_eq!(train["traffic_friction"], serde_json::json!([0.2, 0.3]));
+    assert_eq!(train["rewind_s"], 1.5);
+    assert_eq!(json_file(&dir.join("run.json"))["rewind_s"], 1.5);
     assert_eq!(train["lidar_noise_std"], 0.02);
     // The demonstrations `train` recorded read the same noisy LIDAR.
     assert_eq!(
@@ -609,6 +615,7 @@ fn train_with_traffic_and_more_beams_then_race() {
         "steer_levels",
         "lidar_noise_std",
         "respawn_ahead",
+        "rewind_s",
     ] {
         assert_eq!(resumed[key], train[key], "{key}");
     }
@@ -850,6 +857,12 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         &["train", "--respawn-ahead", "2,40", "--out", s(&out)],
         "respawn_ahead: high 40 m is not below half a lap",
     );
+    for seconds in ["0.01", "11", "x"] {
+        fails_cleanly(
+            &["train", "--rewind", seconds, "--out", s(&out)],
+            "`--rewind` takes seconds, from one decision (0.02 s) to 10",
+        );
+    }
 
     // A policy of the other study: the intersection's 14 observations and one steer branch.
     let mut rng = ChaCha8Rng::seed_from_u64(0);

@@ -1,6 +1,7 @@
 //! The racing environment: F1TENTH cars head to head on a race track (the paper's "Competitive
 //! Multi-Agent Scenario").
 
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -209,6 +210,22 @@ pub struct RacingConfig {
     /// same step they line up on the grid. `high` must be below half a lap (building the
     /// environment checks). `None` (the default, and the paper): the grid.
     pub respawn_ahead: Option<[f64; 2]>,
+    /// Extension: after a wall collision, restart the car where it was this many seconds
+    /// before the end of the decision in which it hit the wall, s (rounded to whole
+    /// decisions, at least one), at the forward speed it had then (steering centred, its
+    /// gates and race distance as they were then, its first crossing of the line not timed),
+    /// so that it meets again the states that led into the wall instead of driving the lap up
+    /// to them from the grid. An episode that began with a rewind goes to the grid (or ahead,
+    /// with [`respawn_ahead`](Self::respawn_ahead)) after its own wall collision, as does a
+    /// car whose episode has not yet run that long, one whose earlier spot is within 0.8 m of
+    /// another car, and every car after a contact between cars or with
+    /// [`restart_together`](Self::restart_together): one second chance per crash, just
+    /// before the spot where the policy crashed, which it otherwise reaches once a lap. On
+    /// Porto, with
+    /// 0.5 s and 1.0 s, it did not make the trained policies crash less alone (their crashes
+    /// come nearly all at one spot, the infield's end after gate G; examples/EXPERIMENTS.md).
+    /// At most [`MAX_REWIND_S`]. `None` (the default, and the paper): the grid.
+    pub rewind_s: Option<f64>,
     /// Extension: four more observations, after the LIDAR's (and the feedback inputs of
     /// [`feedback_observation`](Self::feedback_observation) when on), of the nearest other car whose rear
     /// axle is within `lidar_range` of this car's: 1 (0 if there is none, and then the other three
@@ -268,6 +285,7 @@ impl Default for RacingConfig {
             top_speed_range: None,
             restart_together: false,
             respawn_ahead: None,
+            rewind_s: None,
             opponent_observation: false,
             feedback_observation: false,
             steer_levels: STEER_LEVELS.len(),
@@ -390,6 +408,17 @@ impl RacingConfig {
                 );
             }
         }
+        if let Some(seconds) = self.rewind_s
+            && !(seconds >= self.decision_period && seconds <= MAX_REWIND_S)
+        {
+            return bad(
+                "rewind_s",
+                format!(
+                    "needs one decision ({} s) <= seconds <= {MAX_REWIND_S}, got {seconds}",
+                    self.decision_period
+                ),
+            );
+        }
         let r = self.rewards;
         for (field, value) in [
             ("rewards.checkpoint", r.checkpoint),
@@ -452,6 +481,20 @@ pub struct RaceCar {
     restarted: bool,
     /// The governor's limit this episode, m/s (infinite without one).
     top_speed: f64,
+    /// Where the car was at each decision of this episode, the oldest first, at most
+    /// [`RacingConfig::rewind_s`] back (empty without it).
+    trail: VecDeque<TrailPoint>,
+    /// This episode began with a rewind ([`RacingConfig::rewind_s`]).
+    rewound: bool,
+}
+
+/// A car's state at one decision, as a rewind restarts it.
+#[derive(Debug, Clone, Copy)]
+struct TrailPoint {
+    pose: TrackPose,
+    speed: f64,
+    race_distance: f64,
+    laps: LapCounter,
 }
 
 /// Per-episode tallies.
@@ -698,6 +741,8 @@ impl RayCast2d for LidarView<'_> {
 ///   ([`RacingEnv::grid_slot`]).
 ///   With [`RacingConfig::respawn_ahead`], a car that restarts while another runs restarts
 ///   instead a short gap ahead of it, anywhere on the track.
+///   With [`RacingConfig::rewind_s`], a car that hit a wall restarts instead where it was that
+///   long before, at the speed it had then (once per crash).
 ///   After a one-lap termination the car is **not** moved: it is on the line, where
 ///   its next lap starts, and its next episode continues from there (a flying lap).
 ///
@@ -756,6 +801,8 @@ pub struct RacingEnv {
     contacts: Vec<Collision>,
     frozen: Vec<bool>,
     respawn: Vec<bool>,
+    /// Decisions each car's trail holds ([`RacingConfig::rewind_s`]; 0 without it).
+    trail_len: usize,
     /// `blind[i]`: car i does not see other cars, and no car restarts ahead of it.
     blind: Vec<bool>,
     controls: Vec<[f64; 2]>,
@@ -763,6 +810,9 @@ pub struct RacingEnv {
 
 /// How close, m, another car's footprint centre may be to a respawn slot's.
 const RESPAWN_CLEARANCE: f64 = 0.8;
+
+/// The longest [`RacingConfig::rewind_s`], s: the trail it keeps per car is preallocated.
+pub const MAX_REWIND_S: f64 = 10.0;
 
 impl RacingEnv {
     /// Loads the configured track and builds the environment.
@@ -845,6 +895,9 @@ impl RacingEnv {
         let template = Car::new(car)?;
         let lidar_clock = UpdateClock::new(config.lidar_rate_hz)?;
         let slots = track.start_poses(&config.start_grid(), n);
+        let trail_capacity = config.rewind_s.map_or(0, |seconds| {
+            (seconds / config.decision_period).round() as usize + 1
+        });
         let cars = slots
             .iter()
             .map(|slot| RaceCar {
@@ -865,6 +918,8 @@ impl RacingEnv {
                 step: StepEvents::default(),
                 restarted: false,
                 top_speed: f64::INFINITY,
+                trail: VecDeque::with_capacity(trail_capacity),
+                rewound: false,
             })
             .collect();
         let beams = config.lidar_beams;
@@ -910,6 +965,7 @@ impl RacingEnv {
             contacts: Vec::new(),
             frozen: vec![false; n],
             respawn: vec![false; n],
+            trail_len: trail_capacity,
             blind: vec![false; n],
             controls: vec![[0.0; 2]; n],
             config,
@@ -1188,6 +1244,8 @@ impl RacingEnv {
         car.episode = EpisodeCounters::default();
         car.lidar_clock.reset();
         car.restarted = true;
+        car.trail.clear();
+        car.rewound = false;
         car.top_speed = match self.config.top_speed_range {
             Some([low, high]) => self.rng.random_range(low..=high),
             None => f64::INFINITY,
@@ -1207,6 +1265,33 @@ impl RacingEnv {
         let car = &mut self.cars[i];
         car.laps = LapCounter::at_progress(self.track.checkpoints(), s);
         car.best_passed = car.laps.gates_passed();
+        self.refresh_box(i);
+    }
+
+    /// Where car `i`, about to restart, rewinds to with [`RacingConfig::rewind_s`]: only for a
+    /// car that hit a wall (and no car) in an episode that did not begin with a rewind and has
+    /// run the rewind's decisions, when the earlier spot is clear of the other cars, and never
+    /// under [`RacingConfig::restart_together`].
+    fn rewind_point(&self, i: usize) -> Option<TrailPoint> {
+        let car = &self.cars[i];
+        let rewinds = self.trail_len > 0
+            && !self.config.restart_together
+            && car.collided_wall
+            && !car.collided_car
+            && !car.rewound
+            && car.trail.len() == self.trail_len;
+        let point = *car.trail.front().filter(|_| rewinds)?;
+        self.clear_of_other_cars(i, &CarBox::of(&self.footprint, &point.pose))
+            .then_some(point)
+    }
+
+    /// Restarts car `i` from `point` of its trail. Does not scan.
+    fn rewind(&mut self, i: usize, point: TrailPoint) {
+        self.restart_car(i, point.pose, point.speed, point.race_distance);
+        let car = &mut self.cars[i];
+        car.laps = point.laps;
+        car.best_passed = car.laps.gates_passed();
+        car.rewound = true;
         self.refresh_box(i);
     }
 
@@ -1364,7 +1449,19 @@ impl RacingEnv {
         let centerline = self.track.centerline();
         for i in 0..n {
             let p = self.poses[i].position();
-            self.cars[i].progress.update(centerline, p);
+            let car = &mut self.cars[i];
+            car.progress.update(centerline, p);
+            if self.trail_len > 0 {
+                if car.trail.len() == self.trail_len {
+                    car.trail.pop_front();
+                }
+                car.trail.push_back(TrailPoint {
+                    pose: self.poses[i],
+                    speed: car.car.state().forward_speed(),
+                    race_distance: car.race_distance(),
+                    laps: car.laps,
+                });
+            }
         }
         self.update_order();
         let rewards = self.config.rewards;
@@ -1429,12 +1526,15 @@ impl RacingEnv {
                 // A car that finished a one-lap episode as another collided goes back too.
                 self.respawn[i] = collided || truncated || red_flag;
                 if !self.respawn[i] {
-                    // One-lap episode over: continue in place with a fresh episode.
+                    // One-lap episode over: continue in place with a fresh episode (whose
+                    // rewinds, too, start afresh).
                     let car = &mut self.cars[i];
                     car.episode = EpisodeCounters {
                         start_distance: car.progress.total(),
                         ..EpisodeCounters::default()
                     };
+                    car.trail.clear();
+                    car.rewound = false;
                 }
             } else {
                 self.respawn[i] = false;
@@ -1446,7 +1546,9 @@ impl RacingEnv {
         }
         for i in 0..n {
             if self.respawn[i] {
-                if let Some(spot) = self.spot_ahead(i) {
+                if let Some(point) = self.rewind_point(i) {
+                    self.rewind(i, point);
+                } else if let Some(spot) = self.spot_ahead(i) {
                     self.restart_at(i, spot);
                 } else {
                     let (pose, s) = self.respawn_slot(i);

@@ -10,7 +10,7 @@
 //!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
 //!                     [--select-every N] [--overtake-reward R] [--shuffle-grid]
 //!                     [--top-speed-range LOW,HIGH] [--restart-together] [--respawn-ahead LOW,HIGH]
-//!                     [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
+//!                     [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
 //!                     [--opponent-observation] [--feedback-observation true|false]
 //!                     [--steer-levels N] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
@@ -59,6 +59,9 @@
 //! - `--respawn-ahead LOW,HIGH` restarts a car that collided or timed out alone at rest LOW–HIGH m
 //!   ahead of the other car, wherever it is, so that the other car comes up behind a slower one
 //!   all round the track (`RacingConfig::respawn_ahead`; `race` keeps the grid);
+//! - `--rewind S` restarts a car that hit a wall where it was S seconds before, at the speed it
+//!   had then, once per crash (`RacingConfig::rewind_s`; validation and `race` keep the grid), so
+//!   that it practises the spots where it crashes;
 //! - `--traffic F` (with `--respawn-ahead`) adds to every training copy a third car that no
 //!   policy drives: the demonstration driver with its speed profile for friction F (slower below
 //!   0.33), put back ahead of a learner every 10 s (`racing_support::Traffic`); `--traffic
@@ -134,8 +137,8 @@ use av_examples::{
     out_dir, parse_numbers, plot, policy_spec, record, save_frame, save_run, write_json,
 };
 use av_marl::{
-    CarConfig, OPPONENT_INPUTS, PurePursuitConfig, RacingConfig, RacingEnv, SpeedObservation,
-    TrackSource, VecRunner, wall_grid,
+    CarConfig, MAX_REWIND_S, OPPONENT_INPUTS, PurePursuitConfig, RacingConfig, RacingEnv,
+    SpeedObservation, TrackSource, VecRunner, wall_grid,
 };
 use av_ppo::demo::{DemoError, Demonstrations};
 use av_ppo::{Policy, PpoConfig, PpoError, Trainer, UpdateMetrics};
@@ -153,7 +156,7 @@ const USAGE: &str = "usage:
                       [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
                       [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together]
-                      [--respawn-ahead LOW,HIGH] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
+                      [--respawn-ahead LOW,HIGH] [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
                       [--opponent-observation] [--feedback-observation true|false] [--steer-levels N]
                       [--lidar-noise SIGMA] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
@@ -607,7 +610,7 @@ fn range_option(args: &Args, flag: &str, unit: &str) -> Result<Option<[f64; 2]>,
 
 /// The `train` flags that `--resume` refuses: the run's own settings, read back from its
 /// `run.json` and checkpoints.
-const RESUME_REFUSES: [&str; 20] = [
+const RESUME_REFUSES: [&str; 21] = [
     "--steps",
     "--config",
     "--demos",
@@ -620,6 +623,7 @@ const RESUME_REFUSES: [&str; 20] = [
     "--top-speed-range",
     "--restart-together",
     "--respawn-ahead",
+    "--rewind",
     "--traffic",
     "--lidar-beams",
     "--start-practice",
@@ -658,7 +662,7 @@ fn train(args: &Args) -> Result<(), CliError> {
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
              `--bc-steps`, `--select-every`, `--overtake-reward`, `--shuffle-grid`, \
              `--top-speed-range`, \
-             `--restart-together`, `--respawn-ahead`, `--traffic`, `--lidar-beams`, \
+             `--restart-together`, `--respawn-ahead`, `--rewind`, `--traffic`, `--lidar-beams`, \
              `--start-practice`, `--opponent-observation`, `--feedback-observation`, \
              `--steer-levels`, `--lidar-noise` and `--demo-friction`"
                 .into(),
@@ -722,6 +726,24 @@ fn train(args: &Args) -> Result<(), CliError> {
     race.respawn_ahead = match &saved {
         Some(run) => serde_json::from_value(run["respawn_ahead"].clone()).unwrap_or(None),
         None => range_option(args, "--respawn-ahead", "m")?,
+    };
+    race.rewind_s = match &saved {
+        Some(run) => run["rewind_s"].as_f64(),
+        None => args
+            .value("--rewind")?
+            .map(|text| {
+                text.parse::<f64>()
+                    .ok()
+                    .filter(|&s| s >= race.decision_period && s <= MAX_REWIND_S)
+                    .ok_or_else(|| {
+                        CliError(format!(
+                            "`--rewind` takes seconds, from one decision ({} s) to {MAX_REWIND_S}, \
+                             got `{text}`",
+                            race.decision_period
+                        ))
+                    })
+            })
+            .transpose()?,
     };
     match &saved {
         Some(run) => {
@@ -796,6 +818,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     if let Some(range) = race.respawn_ahead {
         run["respawn_ahead"] = json!(range);
+    }
+    if let Some(seconds) = race.rewind_s {
+        run["rewind_s"] = json!(seconds);
     }
     if let Some(frictions) = traffic_friction {
         run["traffic_friction"] = traffic_identity(frictions);
@@ -1073,6 +1098,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "top_speed_range": race.top_speed_range,
         "restart_together": race.restart_together,
         "respawn_ahead": race.respawn_ahead,
+        "rewind_s": race.rewind_s,
         "traffic_friction": &run["traffic_friction"],
         "lidar_beams": race.lidar_beams,
         "steer_levels": race.steer_levels,

@@ -1592,3 +1592,145 @@ fn invalid_car_parts_are_typed_errors_naming_the_part() {
             .starts_with("racing car: actuators: ")
     );
 }
+
+fn rewind(seconds: f64) -> RacingConfig {
+    RacingConfig {
+        rewind_s: Some(seconds),
+        ..RacingConfig::default()
+    }
+}
+
+/// What a rewind restores of car 0 after each decision: pose, forward speed, race distance and
+/// gates passed.
+fn car_0_state(env: &RacingEnv) -> (Pose2, f64, f64, u64) {
+    let car = &env.cars()[0];
+    let p = car.car().pose();
+    (
+        Pose2::new(p.x, p.y, p.yaw),
+        car.car().state().forward_speed(),
+        car.race_distance(),
+        car.lap_counter().gates_passed(),
+    )
+}
+
+/// Car 0 on the rectangle's lower straight at `x` (y = 1, heading +x; the line is at x = 15) at
+/// 2 m/s, held there for `straight` decisions, then at full right lock into the lower wall;
+/// returns the state after every decision before the one that ended its episode.
+fn swerve_into_the_lower_wall(
+    env: &mut RacingEnv,
+    b: &mut StepBuffers,
+    x: f64,
+    straight: usize,
+) -> Vec<(Pose2, f64, f64, u64)> {
+    let laps = if x >= 15.0 {
+        counter_at(env, x - 15.0)
+    } else {
+        LapCounter::new()
+    };
+    env.place_car(0, Pose2::new(x, 1.0, 0.0), 2.0, laps);
+    let mut states = Vec::new();
+    for k in 0..straight + 200 {
+        let steer = if k < straight { 0.0 } else { -1.0 };
+        env.step_controls(&[[2.0 / 22.88, steer], [0.0, 0.0]], b.output())
+            .unwrap();
+        if b.terminated[0] {
+            return states;
+        }
+        states.push(car_0_state(env));
+    }
+    panic!("car 0 never reached the wall");
+}
+
+#[test]
+fn with_rewind_a_car_that_hits_a_wall_restarts_where_it_was_that_long_before() {
+    // From behind the line (no gate passed, a negative race distance) and from past it.
+    for x in [13.0, 18.0] {
+        let (mut env, mut b) = scene(rewind(0.5));
+        let states = swerve_into_the_lower_wall(&mut env, &mut b, x, 30);
+        assert!(b.terminated[0] && !b.terminated[1]);
+        let stats = b.infos[0].episode.as_ref().unwrap();
+        assert_eq!(stats.metric("collision_wall"), Some(1.0));
+        // The crash decision is the one after the last state kept; 0.5 s is 25 decisions before
+        // its end.
+        let (pose, speed, distance, gates) = states[states.len() - 25];
+        let (now, now_speed, now_distance, now_gates) = car_0_state(&env);
+        assert!(
+            (now.x - pose.x).abs() < 1e-12 && (now.y - pose.y).abs() < 1e-12,
+            "{now:?} {pose:?}"
+        );
+        assert!((now.yaw - pose.yaw).abs() < 1e-12);
+        assert!(
+            speed > 1.5 && (now_speed - speed).abs() < 1e-9,
+            "{now_speed} {speed}"
+        );
+        assert!((now_distance - distance).abs() < 1e-9);
+        assert_eq!(now_gates, gates, "x {x}");
+        assert_eq!(gates == 0, x < 15.0, "x {x}");
+        assert!(!in_slot(&env, 0, 0));
+        // A second chance only: a wall from the rewound state, after more than the rewind's
+        // 26 decisions, sends the car to the grid.
+        for _ in 0..30 {
+            hold(&mut env, &mut b, 2.0);
+        }
+        for _ in 0..200 {
+            env.step_controls(&[[2.0 / 22.88, -1.0], [0.0, 0.0]], b.output())
+                .unwrap();
+            if b.terminated[0] {
+                break;
+            }
+        }
+        assert!(b.terminated[0] && in_slot(&env, 0, 0), "x {x}");
+        assert!(b.infos[0].episode.as_ref().unwrap().length > 30);
+    }
+}
+
+#[test]
+fn with_rewind_a_young_episode_a_contact_or_restart_together_goes_to_the_grid() {
+    let together = RacingConfig {
+        restart_together: true,
+        ..rewind(0.5)
+    };
+    for (config, straight) in [
+        (rewind(2.0), 0),
+        (RacingConfig::default(), 30),
+        (together, 30),
+    ] {
+        let (mut env, mut b) = scene(config.clone());
+        let states = swerve_into_the_lower_wall(&mut env, &mut b, 18.0, straight);
+        assert!(b.terminated[0]);
+        if config.rewind_s == Some(2.0) {
+            assert!(states.len() < 100, "{} decisions", states.len());
+        }
+        assert!(in_slot(&env, 0, 0), "{config:?}");
+    }
+    let (mut env, mut b) = scene(rewind(0.2));
+    // Car 1 stands across the corridor 1.6 m ahead of car 0, which drives into it.
+    env.place_car(1, Pose2::new(19.6, 1.0, 0.0), 0.0, counter_at(&env, 4.6));
+    env.place_car(0, Pose2::new(18.0, 1.0, 0.0), 2.0, counter_at(&env, 3.0));
+    for _ in 0..200 {
+        env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
+            .unwrap();
+        if b.terminated[0] {
+            break;
+        }
+    }
+    assert!(b.terminated[0] && b.terminated[1]);
+    let stats = b.infos[0].episode.as_ref().unwrap();
+    assert_eq!(stats.metric("collision_opponent"), Some(1.0));
+    assert!(stats.length > 10);
+    assert!(in_slot(&env, 0, 0) && in_slot(&env, 1, 1));
+}
+
+#[test]
+fn rewind_is_checked() {
+    // Less than one decision (0.02 s) would rewind to the crash itself.
+    for seconds in [0.0, 0.01, -1.0, f64::NAN, f64::INFINITY, 10.5] {
+        let e = RacingEnv::with_track(rewind(seconds), rectangle_track())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rewind_s"), "{e}");
+    }
+    for seconds in [0.02, 10.0] {
+        assert!(RacingEnv::with_track(rewind(seconds), rectangle_track()).is_ok());
+    }
+}
