@@ -857,12 +857,16 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         &["train", "--respawn-ahead", "2,40", "--out", s(&out)],
         "respawn_ahead: high 40 m is not below half a lap",
     );
-    for seconds in ["0.01", "11", "x"] {
+    for seconds in ["0.01", "11"] {
         fails_cleanly(
             &["train", "--rewind", seconds, "--out", s(&out)],
-            "`--rewind` takes seconds, from one decision (0.02 s) to 10",
+            "rewind_s: needs one decision (0.02 s) <= seconds <= 10",
         );
     }
+    fails_cleanly(
+        &["train", "--rewind", "x", "--out", s(&out)],
+        "`--rewind` expects a number, got `x`",
+    );
 
     // A policy of the other study: the intersection's 14 observations and one steer branch.
     let mut rng = ChaCha8Rng::seed_from_u64(0);

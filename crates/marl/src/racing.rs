@@ -221,9 +221,9 @@ pub struct RacingConfig {
     /// another car, and every car after a contact between cars or with
     /// [`restart_together`](Self::restart_together): one second chance per crash, just
     /// before the spot where the policy crashed, which it otherwise reaches once a lap. On
-    /// Porto, with
-    /// 0.5 s and 1.0 s, it did not make the trained policies crash less alone (their crashes
-    /// come nearly all at one spot, the infield's end after gate G; examples/EXPERIMENTS.md).
+    /// Porto, with 0.5 s and 1.0 s, it did not make the trained policies crash less alone
+    /// (their crashes come nearly all at one spot, the infield's end after gate G;
+    /// examples/EXPERIMENTS.md).
     /// At most [`MAX_REWIND_S`]. `None` (the default, and the paper): the grid.
     pub rewind_s: Option<f64>,
     /// Extension: four more observations, after the LIDAR's (and the feedback inputs of
@@ -1261,10 +1261,24 @@ impl RacingEnv {
 
     /// Restarts car `i` at rest at a spot found by [`Self::spot_ahead`]. Does not scan.
     fn restart_at(&mut self, i: usize, (pose, s, distance): (TrackPose, f64, f64)) {
-        self.restart_car(i, pose, 0.0, distance);
+        let laps = LapCounter::at_progress(self.track.checkpoints(), s);
+        self.restart_mid_lap(i, pose, 0.0, distance, laps);
+    }
+
+    /// A fresh episode for car `i` at `pose` and forward `speed` away from the grid: its race
+    /// distance starts from `distance` and its gates count (and pay) from `laps`. Does not scan.
+    fn restart_mid_lap(
+        &mut self,
+        i: usize,
+        pose: TrackPose,
+        speed: f64,
+        distance: f64,
+        laps: LapCounter,
+    ) {
+        self.restart_car(i, pose, speed, distance);
         let car = &mut self.cars[i];
-        car.laps = LapCounter::at_progress(self.track.checkpoints(), s);
-        car.best_passed = car.laps.gates_passed();
+        car.laps = laps;
+        car.best_passed = laps.gates_passed();
         self.refresh_box(i);
     }
 
@@ -1287,12 +1301,8 @@ impl RacingEnv {
 
     /// Restarts car `i` from `point` of its trail. Does not scan.
     fn rewind(&mut self, i: usize, point: TrailPoint) {
-        self.restart_car(i, point.pose, point.speed, point.race_distance);
-        let car = &mut self.cars[i];
-        car.laps = point.laps;
-        car.best_passed = car.laps.gates_passed();
-        car.rewound = true;
-        self.refresh_box(i);
+        self.restart_mid_lap(i, point.pose, point.speed, point.race_distance, point.laps);
+        self.cars[i].rewound = true;
     }
 
     fn refresh_boxes(&mut self) {

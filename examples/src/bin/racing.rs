@@ -137,8 +137,8 @@ use av_examples::{
     out_dir, parse_numbers, plot, policy_spec, record, save_frame, save_run, write_json,
 };
 use av_marl::{
-    CarConfig, MAX_REWIND_S, OPPONENT_INPUTS, PurePursuitConfig, RacingConfig, RacingEnv,
-    SpeedObservation, TrackSource, VecRunner, wall_grid,
+    CarConfig, OPPONENT_INPUTS, PurePursuitConfig, RacingConfig, RacingEnv, SpeedObservation,
+    TrackSource, VecRunner, wall_grid,
 };
 use av_ppo::demo::{DemoError, Demonstrations};
 use av_ppo::{Policy, PpoConfig, PpoError, Trainer, UpdateMetrics};
@@ -729,20 +729,10 @@ fn train(args: &Args) -> Result<(), CliError> {
     };
     race.rewind_s = match &saved {
         Some(run) => run["rewind_s"].as_f64(),
+        // `RacingConfig::validate` (in `observe_as_asked`) checks the range.
         None => args
-            .value("--rewind")?
-            .map(|text| {
-                text.parse::<f64>()
-                    .ok()
-                    .filter(|&s| s >= race.decision_period && s <= MAX_REWIND_S)
-                    .ok_or_else(|| {
-                        CliError(format!(
-                            "`--rewind` takes seconds, from one decision ({} s) to {MAX_REWIND_S}, \
-                             got `{text}`",
-                            race.decision_period
-                        ))
-                    })
-            })
+            .has("--rewind")
+            .then(|| args.parsed("--rewind", 0.0))
             .transpose()?,
     };
     match &saved {
