@@ -17,7 +17,7 @@ use std::sync::Arc;
 
 use av_marl::{
     Actions, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv, StepBuffers,
-    VecRunner,
+    THROTTLE_LEVELS, VecRunner,
 };
 use av_scenario::{Pose2, Track};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_main};
@@ -72,7 +72,11 @@ fn racing(c: &mut Criterion) {
                 let car = env.cars()[i].car();
                 let p = car.pose();
                 let command = driver.control(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed);
-                actions[2 * i..2 * i + 2].copy_from_slice(&command.discretize(3, 0.1));
+                actions[2 * i..2 * i + 2].copy_from_slice(&command.discretize(
+                    &THROTTLE_LEVELS,
+                    3,
+                    0.1,
+                ));
             }
             env.step(Actions::discrete(&actions), b.output()).unwrap();
             for (i, driver) in drivers.iter_mut().enumerate() {

@@ -5,15 +5,15 @@
 //! Demonstrations: the original recorded five laps of **manual** driving per car; here a scripted
 //! driver stands in for the human: [`PurePursuit`] with Gaussian steer noise, a deliberately
 //! sub-optimal line (wide in corners, late apex) and a cautious speed profile
-//! ([`demo_driver_config`]), in the racing action space (bang-bang throttle on the speed), so the
-//! demonstrations are in the policy's own action space.
+//! ([`demo_driver_config`]), in the racing action space (the throttle level for its target speed,
+//! chosen on the speed), so the demonstrations are in the policy's own action space.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use av_marl::{
-    Actions, Info, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv,
-    SpeedObservation, StepOutput, THROTTLE_LEVELS, TrackSource,
+    Actions, Info, ParallelEnv, PurePursuit, PurePursuitConfig, PursuitCommand, RacingConfig,
+    RacingEnv, SpeedObservation, StepOutput, TrackSource,
 };
 use av_ppo::Policy;
 use av_ppo::demo::{DemoRecorder, Demonstrations};
@@ -146,13 +146,15 @@ pub const DEMO_FRICTION: f64 = 0.33;
 /// The demonstration driver: pure pursuit of the centerline with steer noise σ 0.05, a line 0.1 m
 /// towards the outside in corners whose offset lags the curvature by 0.3 m (turns in late, apexes
 /// late), and a speed profile for friction 0.33 (the tire's peak is 1.0; the tuned baseline runs
-/// 0.45) held with the bang-bang throttle of
+/// 0.45) held with the throttle levels of
 /// [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) and a 0.2 s speed preview, as
-/// a human pressing and releasing the throttle key would. It laps Porto in 11.2–11.4 s, slower
+/// a human pressing and releasing throttle keys would. It laps Porto in 11.2–11.4 s, slower
 /// than the baseline (10.98 s), the discretised driver of [`discretised_driver_config`]
-/// (11.04 s over its 3 laps) and the tuned baseline (9.6 s); its steer noise puts it into a wall
-/// about once in 3.6 laps (23 times in the 12 sessions of seeds 0–5; once in 7 laps before the
-/// vehicle model's yaw-inertia fix), and [`record_demonstrations`] drives such a lap again.
+/// (10.98 s over its 3 laps with `train`'s seven throttle levels, 11.04 s with the paper's
+/// three) and the tuned baseline (9.6 s). With the paper's levels its steer noise puts it into
+/// a wall about once in 3.6 laps (23 times in the 12 sessions of seeds 0–5; once in 7 laps
+/// before the vehicle model's yaw-inertia fix), with the seven levels in none of 160 laps
+/// (seeds 0–15); [`record_demonstrations`] drives such a lap again.
 ///
 /// The demonstrations set the policies' pace: behavioural cloning starts them there and PPO
 /// improves on it only a little within 1M steps. Earlier versions were slower and held the
@@ -173,7 +175,7 @@ pub fn demo_driver_config() -> PurePursuitConfig {
 }
 
 /// The discretised reference driver: the baseline's settings ([`PurePursuitConfig::default`]) with
-/// a 0.2 s speed preview, through the racing action space with the bang-bang throttle of
+/// a 0.2 s speed preview, through the racing action space with the throttle levels of
 /// [`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand) on the car's true speed: what a
 /// scripted driver achieves with the policy's actions (without the preview it brakes too late for
 /// Porto's tight bends), steering straight below [`REFERENCE_STEER_DEADBAND`].
@@ -228,8 +230,27 @@ impl Buffers {
     }
 }
 
+/// The racing action for `command` in `env`'s throttle and steer levels, the throttle a speed
+/// controller on the car's speed `speed`
+/// ([`PursuitCommand::discretize_on_speed`](av_marl::PursuitCommand)).
+fn discrete_action(
+    command: &PursuitCommand,
+    speed: f64,
+    env: &RacingEnv,
+    deadband: f64,
+) -> [usize; 2] {
+    let config = env.config();
+    command.discretize_on_speed(
+        speed,
+        &config.throttle_levels,
+        env.drive_top_speed(),
+        config.steer_levels,
+        deadband,
+    )
+}
+
 /// The command of `driver` for car `i` of `env`, from its true pose and its speed as `speed` reads
-/// it; returns the speed too (the bang-bang throttle holds the target on it).
+/// it; returns the speed too (the throttle level is chosen on it).
 fn pursue<R: Rng + ?Sized>(
     driver: &mut PurePursuit,
     env: &RacingEnv,
@@ -328,7 +349,6 @@ impl Traffic {
         self.actions.clear();
         for &(copy, car) in &rows {
             let env = &runner.envs()[copy];
-            let steer_levels = env.config().steer_levels;
             let (command, speed) = pursue(
                 &mut self.drivers[copy],
                 env,
@@ -337,7 +357,7 @@ impl Traffic {
                 Some(&mut self.rng),
             );
             self.actions
-                .extend(command.discretize_on_speed(speed, steer_levels, STEER_DEADBAND));
+                .extend(discrete_action(&command, speed, env, STEER_DEADBAND));
         }
         runner
             .policy_mut(policy)
@@ -386,8 +406,8 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
     };
     let mut env = RacingEnv::with_track(config, track.clone()).map_err(CliError::new)?;
     let mut driver = PurePursuit::new(track.centerline(), driver).map_err(CliError::new)?;
-    let branches = ActionBranches::new(vec![THROTTLE_LEVELS.len(), race.steer_levels])
-        .map_err(CliError::new)?;
+    let branches =
+        ActionBranches::new(env.spec().action_space.branches().to_vec()).map_err(CliError::new)?;
     let d = env.spec().obs_dim();
     let mut recorder = DemoRecorder::new(d, branches);
     let mut b = Buffers::new(&env);
@@ -414,7 +434,7 @@ pub fn record_demonstrations<R: Rng + ?Sized>(
             SpeedObservation::True,
             Some(&mut *rng),
         );
-        let action = command.discretize_on_speed(speed, race.steer_levels, STEER_DEADBAND);
+        let action = discrete_action(&command, speed, &env, STEER_DEADBAND);
         let laps_before = env.cars()[0].lap_times().len();
         env.step(Actions::discrete(&action), b.out())
             .map_err(CliError::new)?;
@@ -710,8 +730,8 @@ impl LapRecord {
 /// The pure-pursuit baseline: car 0 alone on `track`, following the centerline with `driver`'s
 /// settings (the baseline is [`PurePursuitConfig::default`]) for `laps` laps (at most 60 s of
 /// simulated time per lap), with continuous controls ([`RacingEnv::step_controls`]) from the
-/// encoder speed or, with `discretized`, through the racing action space with the bang-bang
-/// throttle on the true speed ([`discretised_driver_config`]).
+/// encoder speed or, with `discretized`, through the racing action space with the throttle level
+/// chosen on the true speed ([`discretised_driver_config`]).
 ///
 /// # Errors
 /// A [`CliError`] if the environment or driver cannot be built.
@@ -741,8 +761,7 @@ pub fn pursuit_baseline(
         let (command, speed) =
             pursue::<rand_chacha::ChaCha8Rng>(&mut driver, &env, 0, observed, None);
         if discretized {
-            let action =
-                command.discretize_on_speed(speed, race.steer_levels, REFERENCE_STEER_DEADBAND);
+            let action = discrete_action(&command, speed, &env, REFERENCE_STEER_DEADBAND);
             env.step(Actions::discrete(&action), b.out())
         } else {
             env.step_controls(&[[command.throttle, command.steer]], b.out())
@@ -820,7 +839,8 @@ pub fn check_policy(policy: &Policy, env: &RacingEnv, path: &Path) -> Result<(),
         return Err(CliError(format!(
             "{}: the policy observes {} values with action branches {:?}, a racing car gives {} \
              and takes {branches:?}: is it an intersection policy, or one trained with other \
-             `--lidar-beams`, `--opponent-observation` or `--steer-levels` (its run.json says)?",
+             `--lidar-beams`, `--opponent-observation`, `--steer-levels` or `--throttle-levels` \
+             (its run.json says)?",
             path.display(),
             policy.obs_dim(),
             policy.branches().sizes(),

@@ -104,7 +104,8 @@ fn record_train_race_and_solo_end_to_end() {
         let file = demos.join(format!("demos_car{car}.json"));
         let d = Demonstrations::load(&file).unwrap();
         assert_eq!(d.obs_dim(), 30);
-        assert_eq!(d.branches().sizes(), [3, 3]);
+        // `train`'s seven throttle levels and the paper's three steer levels.
+        assert_eq!(d.branches().sizes(), [7, 3]);
         assert_eq!(summary["cars"][car]["laps"], 1);
         assert_eq!(summary["cars"][car]["steps"], d.len());
         assert!(*d.dones().last().unwrap());
@@ -162,7 +163,8 @@ fn record_train_race_and_solo_end_to_end() {
     }
     // Car 1's kept policy as ONNX, into a folder of its own: the interface names the run's
     // observation width (the true speed, 27 beams, the steering feedback and the yaw rate) and
-    // the two three-way branches (av-ppo's tests run such models in an ONNX runtime).
+    // the seven-way throttle and three-way steer branches (av-ppo's tests run such models in an
+    // ONNX runtime).
     let onnx_dir = run.join("onnx");
     let exported = ok(&racing(&[
         "export",
@@ -174,7 +176,7 @@ fn record_train_race_and_solo_end_to_end() {
     let model = onnx_dir.join("best_policy_car1.onnx");
     assert_eq!(exported["onnx"], s(&model));
     assert_eq!(exported["input"]["shape"][1], 30, "{exported}");
-    assert_eq!(exported["action_branches"], serde_json::json!([3, 3]));
+    assert_eq!(exported["action_branches"], serde_json::json!([7, 3]));
     // An ONNX ModelProto opens with its IR version (field 1, varint 7).
     assert_eq!(std::fs::read(&model).unwrap()[..2], [0x08, 7]);
     assert_eq!(train["updates_per_car"], 2);
@@ -204,6 +206,11 @@ fn record_train_race_and_solo_end_to_end() {
     // The steering feedback and the yaw rate are observed by default, and the run says so.
     assert_eq!(identity["feedback_observation"], true);
     assert_eq!(train["feedback_observation"], true);
+    // So are the seven throttle levels, which `race` reads back (a run without the key chose
+    // among the paper's three).
+    let seven = serde_json::json!([0.1, 0.15, 0.2, 0.25, 0.3, 0.5, 1.0]);
+    assert_eq!(identity["throttle_levels"], seven);
+    assert_eq!(train["throttle_levels"], seven);
     assert!(train["traffic_friction"].is_null(), "{train}");
     assert_eq!(train["lidar_beams"], 27);
     assert_eq!(train["start_practice"], 0);
@@ -249,6 +256,29 @@ fn record_train_race_and_solo_end_to_end() {
         "`--select-every`",
     );
 
+    // A run whose identity names no throttle levels chose among the paper's three: `race`
+    // reads it so, and refuses these seven-level policies.
+    let identity_file = run.join("run.json");
+    let mut paper_levels = json_file(&identity_file);
+    paper_levels
+        .as_object_mut()
+        .unwrap()
+        .remove("throttle_levels");
+    let saved = std::fs::read(&identity_file).unwrap();
+    std::fs::write(&identity_file, paper_levels.to_string()).unwrap();
+    fails_cleanly(
+        &[
+            "race",
+            "--laps",
+            "1",
+            "--policies",
+            s(&run),
+            "--out",
+            s(&run),
+        ],
+        "action branches [7, 3], a racing car gives 30 and takes [3, 3]",
+    );
+    std::fs::write(&identity_file, saved).unwrap();
     let race = race_in(&run, "2", &["--snapshots"]);
     assert_eq!(json_file(&run.join("race.json")), race);
     assert_eq!(race["mode"], "head-to-head");
@@ -314,6 +344,7 @@ fn record_train_race_and_solo_end_to_end() {
     assert!(best > 5.0 && best < 15.0, "{best}");
     assert!(baseline["tuned"]["best_lap_s"].as_f64().unwrap() <= best);
     let discretised = &baseline["discretised"];
+    assert_eq!(discretised["throttle_levels"], seven);
     assert_eq!(discretised["lap_times_s"].as_array().unwrap().len(), 3);
     assert_eq!(discretised["collisions"], 0);
     for car in race["cars"].as_array().unwrap() {
@@ -469,6 +500,8 @@ fn train_records_its_own_demonstrations() {
         "1",
         "--demo-friction",
         "0.33,0.35",
+        "--throttle-levels",
+        "0.1,0.5,1",
         "--out",
         s(&dir),
     ]));
@@ -486,10 +519,15 @@ fn train_records_its_own_demonstrations() {
     assert_eq!(identity["respawn_ahead"], serde_json::json!([1.5, 4.0]));
     assert_eq!(identity["demo_friction"], serde_json::json!([0.33, 0.35]));
     assert_eq!(train["demo_friction"], serde_json::json!([0.33, 0.35]));
+    // The paper's throttle levels stay out of the identity, as in a run from before the key.
+    let paper_levels = serde_json::json!([0.1, 0.5, 1.0]);
+    assert!(identity.get("throttle_levels").is_none(), "{identity}");
+    assert_eq!(train["throttle_levels"], paper_levels);
     let recorded = json_file(&dir.join("demos/demos.json"));
     // A golden value: seed 1's driver crashes twice in car 0's session (noise on the steering),
-    // measured with this driver and vehicle model. Those laps are driven again and the crashes
-    // are not in the recording.
+    // measured with this driver and vehicle model and the paper's throttle levels (with
+    // `train`'s seven it crashed in none of 160 laps, seeds 0-15). Those laps are driven again
+    // and the crashes are not in the recording.
     assert_eq!(recorded["cars"][0]["collisions"], 2);
     assert!(recorded["cars"][0]["discarded_steps"].as_u64().unwrap() > 0);
     for car in 0..2 {
@@ -505,6 +543,7 @@ fn train_records_its_own_demonstrations() {
     // refuses a new one.
     let resumed = resume_in(&dir, "1");
     assert_eq!(resumed["resumed_at"], 1024);
+    assert_eq!(resumed["throttle_levels"], paper_levels);
     assert_eq!(resumed["demo_friction"], serde_json::Value::Null);
     fails_cleanly(
         &[
@@ -548,6 +587,8 @@ fn train_with_traffic_and_more_beams_then_race() {
         "false",
         "--steer-levels",
         "5",
+        "--throttle-levels",
+        "0.1,0.2,0.5,1",
         "--lidar-noise",
         "0.02",
         "--rewind",
@@ -574,6 +615,13 @@ fn train_with_traffic_and_more_beams_then_race() {
     assert_eq!(train["opponent_observation"], true);
     assert_eq!(identity["steer_levels"], 5);
     assert_eq!(train["steer_levels"], 5);
+    let levels = serde_json::json!([0.1, 0.2, 0.5, 1.0]);
+    assert_eq!(identity["throttle_levels"], levels);
+    assert_eq!(train["throttle_levels"], levels);
+    assert_eq!(
+        json_file(&dir.join("demos").join("demos.json"))["throttle_levels"],
+        levels
+    );
     assert_eq!(identity["lidar_noise_std"], 0.02);
     // The paper's observation without the feedback inputs: absent from the identity, which is
     // how a run from before them reads back.
@@ -581,7 +629,7 @@ fn train_with_traffic_and_more_beams_then_race() {
     assert_eq!(train["feedback_observation"], false);
     let policy = Policy::load(dir.join("policy_car0.json")).unwrap();
     assert_eq!(policy.obs_dim(), 1 + 9 + 4);
-    assert_eq!(policy.branches().sizes(), [3, 5]);
+    assert_eq!(policy.branches().sizes(), [4, 5]);
     // The demonstrations are driven alone: GAIL's discriminator must not see the opponent inputs.
     let (trainer, _) = Trainer::load_checkpoint(dir.join("checkpoint_car1.ckpt")).unwrap();
     assert_eq!(trainer.gail().unwrap().observed_inputs(), 1 + 9);
@@ -613,6 +661,7 @@ fn train_with_traffic_and_more_beams_then_race() {
         "opponent_observation",
         "feedback_observation",
         "steer_levels",
+        "throttle_levels",
         "lidar_noise_std",
         "respawn_ahead",
         "rewind_s",
@@ -729,10 +778,10 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         fails_cleanly(
             &args,
             &format!(
-                "demonstrations have obs_dim 30 and branches [3, 3], the trainer {inputs} and \
-                 [3, 3] (`--lidar-beams`, `--opponent-observation` and \
-                 `--feedback-observation` change the policies' inputs, `--steer-levels` their \
-                 actions: drop `--demos`"
+                "demonstrations have obs_dim 30 and branches [7, 3], the trainer {inputs} and \
+                 [7, 3] (`--lidar-beams`, `--opponent-observation` and \
+                 `--feedback-observation` change the policies' inputs, `--steer-levels` and \
+                 `--throttle-levels` their actions: drop `--demos`"
             ),
         );
     }
@@ -743,6 +792,7 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
         &["--speed-observation", "encoder"][..],
         &["--feedback-observation", "false"][..],
         &["--steer-levels", "5"][..],
+        &["--throttle-levels", "0.1,0.3,0.5,1"][..],
         &["--lidar-noise", "0.02"][..],
     ] {
         let mut args = vec!["train", "--demos", s(&demos), "--out", s(&out)];
@@ -788,10 +838,22 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     // One from before the steer levels were recorded chose among three, and is checked as such.
     let mut three_levels = recorded.clone();
     three_levels.as_object_mut().unwrap().remove("steer_levels");
+    three_levels
+        .as_object_mut()
+        .unwrap()
+        .remove("throttle_levels");
     std::fs::write(encoder_demos.join("demos.json"), three_levels.to_string()).unwrap();
-    let mut args = with_encoder_demos.to_vec();
-    args.extend(["--steer-levels", "5", "--out", s(&out)]);
-    fails_cleanly(&args, "were recorded observing");
+    // Each rule alone: the paper's throttle levels with five steer levels, then other throttle
+    // levels with the paper's three steer levels.
+    for flags in [
+        ["--throttle-levels", "0.1,0.5,1", "--steer-levels", "5"],
+        ["--throttle-levels", "0.1,0.3,0.5,1", "--steer-levels", "3"],
+    ] {
+        let mut args = with_encoder_demos.to_vec();
+        args.extend(flags);
+        args.extend(["--out", s(&out)]);
+        fails_cleanly(&args, "were recorded observing");
+    }
     // A `demos.json` from before the observations were recorded is not checked.
     let mut old = recorded;
     old.as_object_mut().unwrap().remove("speed_observation");
@@ -849,6 +911,22 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
             "steer_levels: an odd number from 3 to 101",
         );
     }
+    for levels in ["0.5,0.1", "0.5", "0.1,1.5"] {
+        fails_cleanly(
+            &["train", "--throttle-levels", levels, "--out", s(&out)],
+            "throttle_levels: 2 to 16 throttles in [0, 1], strictly increasing",
+        );
+    }
+    fails_cleanly(
+        &[
+            "record-demos",
+            "--throttle-levels",
+            "0.1,fast",
+            "--out",
+            s(&out),
+        ],
+        "`--throttle-levels` takes throttles such as 0.1,0.5,1.0, got `0.1,fast`",
+    );
     fails_cleanly(
         &["train", "--respawn-ahead", "2,x", "--out", s(&out)],
         "`--respawn-ahead` takes LOW,HIGH in m",

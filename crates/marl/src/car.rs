@@ -16,8 +16,8 @@ pub enum SpeedObservation {
     /// The rear encoders' estimate (the default). On both twins' drives the motor's torque is far
     /// above what the tires transmit, so the driven wheels follow the throttle almost at once and
     /// slip against the road: during a launch or a lift the encoders read about the commanded
-    /// level's wheel speed, not the car's. The F1TENTH reads 2.3, 11.4 or 22.9 m/s for its three
-    /// levels while the car is much slower; a Nigel launching at full throttle reads 0.97 m/s
+    /// level's wheel speed, not the car's. The F1TENTH reads 2.3, 11.4 or 22.9 m/s for the paper's
+    /// three levels while the car is much slower; a Nigel launching at full throttle reads 0.97 m/s
     /// from the first 40 ms decision while the car takes 0.3 s to reach 0.93 m/s.
     #[default]
     Encoder,

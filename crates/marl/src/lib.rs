@@ -73,9 +73,9 @@ pub use intersection::{
 };
 pub use pursuit::{PurePursuit, PurePursuitConfig, PursuitCommand, PursuitError};
 pub use racing::{
-    FEEDBACK_INPUTS, MAX_REWIND_S, MAX_STEER_LEVELS, OPPONENT_INPUTS, RaceCar, RacingConfig,
-    RacingEnv, RacingError, RacingRewards, STEER_LEVELS, THROTTLE_LEVELS, TrackSource, steer_level,
-    wall_grid,
+    FEEDBACK_INPUTS, MAX_REWIND_S, MAX_STEER_LEVELS, MAX_THROTTLE_LEVELS, OPPONENT_INPUTS, RaceCar,
+    RacingConfig, RacingEnv, RacingError, RacingRewards, STEER_LEVELS, THROTTLE_LEVELS,
+    TrackSource, steer_level, wall_grid,
 };
 pub use reference::MatchingEnv;
 pub use runner::{PolicyBatch, VecRunner, copy_seed};

@@ -4,8 +4,6 @@ use av_scenario::{ClosedPath, PathError, Pose2};
 use nalgebra::{Point2, Vector2};
 use rand::Rng;
 
-use crate::racing::THROTTLE_LEVELS;
-
 /// Gravity, m/s².
 const G: f64 = 9.81;
 
@@ -126,15 +124,23 @@ pub struct PursuitCommand {
 }
 
 impl PursuitCommand {
-    /// The racing action `[throttle index, steer index]` for a steer branch of `steer_levels`
-    /// levels (odd, at least 3; [`steer_level`](crate::steer_level)): the nearest of
-    /// [`THROTTLE_LEVELS`] (negative throttle maps to the lowest level), and straight ahead
-    /// within `deadband` of zero, else the first level at least as far over as the steer asks,
-    /// on its side. With the paper's 3 levels ([`STEER_LEVELS`](crate::STEER_LEVELS)) that is the
-    /// sign of the steer outside the deadband. An even count is taken as the odd one below it,
-    /// as [`steer_level`](crate::steer_level) takes it, so the index stays in the branch.
-    pub fn discretize(&self, steer_levels: usize, deadband: f64) -> [usize; 2] {
-        let throttle = THROTTLE_LEVELS
+    /// The racing action `[throttle index, steer index]` for a throttle branch of
+    /// `throttle_levels` ([`RacingConfig::throttle_levels`](crate::RacingConfig), such as the
+    /// paper's [`THROTTLE_LEVELS`](crate::THROTTLE_LEVELS)) and a steer branch of `steer_levels`
+    /// levels (odd, at least 3; [`steer_level`](crate::steer_level)): the nearest throttle level
+    /// (negative throttle maps to the lowest level; index 0 if there are no levels), and
+    /// straight ahead within `deadband` of zero, else the first level at least as far over as
+    /// the steer asks, on its side. With the paper's 3 levels
+    /// ([`STEER_LEVELS`](crate::STEER_LEVELS)) that is the sign of the steer outside the
+    /// deadband. An even count is taken as the odd one below it, as
+    /// [`steer_level`](crate::steer_level) takes it, so the index stays in the branch.
+    pub fn discretize(
+        &self,
+        throttle_levels: &[f64],
+        steer_levels: usize,
+        deadband: f64,
+    ) -> [usize; 2] {
+        let throttle = throttle_levels
             .iter()
             .enumerate()
             .min_by(|a, b| {
@@ -160,29 +166,52 @@ impl PursuitCommand {
         [throttle, steer]
     }
 
-    /// The racing action with the throttle as a bang-bang speed controller on the car's speed
-    /// `speed`, m/s: the middle level (0.5, whose no-load wheel speed of about 11 m/s is above
-    /// every corner speed) while `speed` is below [`target_speed`](Self::target_speed), the lowest
-    /// (0.1, which brakes towards about 2.3 m/s) otherwise; the top level is never used (it
-    /// accelerates no faster: at either level the wheels spin and the tires' grip sets the
-    /// drive force; measured on Porto, the same lap within 0.1 %). The steer, on `steer_levels`
-    /// levels, is as in
-    /// [`discretize`](Self::discretize).
+    /// The racing action with the throttle as a speed controller on the car's speed `speed`,
+    /// m/s, through the drive's back-EMF (a throttle `u` holds the wheels at about
+    /// `u · drive_top_speed`, [`RacingEnv::drive_top_speed`](crate::RacingEnv::drive_top_speed)),
+    /// as a driver picks a gear: while `speed` is below [`target_speed`](Self::target_speed), the
+    /// lowest of `throttle_levels` above the first whose no-load speed reaches the target (the
+    /// top level if none does); otherwise the highest whose no-load speed does not exceed the
+    /// target (the first if none). The first level is kept for braking, so that a target below
+    /// its no-load speed still accelerates the car. Without levels the throttle index is 0.
     ///
-    /// This is how a driver with only these three throttle levels holds a speed, as a human with
-    /// a keyboard does; [`discretize`](Self::discretize) instead rounds the continuous throttle to
-    /// the nearest level, which on the F1TENTH drive (throttle ≈ no-load speed / 22.88 m/s) is
-    /// the lowest level at every speed below about 6 m/s, so that driver crawls at 2.3 m/s.
-    /// `speed` should be the car's true speed: the rear encoders read the wheels', which follow
-    /// the throttle and slip.
+    /// With the paper's levels ([`THROTTLE_LEVELS`](crate::THROTTLE_LEVELS)) and a target below
+    /// 11.44 m/s (the no-load speed of 0.5; the demonstrator's profiles stay below 8 m/s) that
+    /// is a bang-bang controller: 0.5 below the target, 0.1 (which brakes towards about 2.3 m/s)
+    /// above it; the top level is then never
+    /// used (it accelerates no faster: at either level the wheels spin and the tires' grip sets
+    /// the drive force; measured on Porto, the same lap within 0.1 %). The steer, on
+    /// `steer_levels` levels, is as in [`discretize`](Self::discretize).
+    ///
+    /// This is how a driver with only a few throttle levels holds a speed, as a human with a
+    /// keyboard does; [`discretize`](Self::discretize) instead rounds the continuous throttle to
+    /// the nearest level, which on the F1TENTH drive (throttle ≈ no-load speed / 22.88 m/s) with
+    /// the paper's levels is the lowest level at every speed below about 6 m/s, so that driver
+    /// crawls at 2.3 m/s. `speed` should be the car's true speed: the rear encoders read the
+    /// wheels', which follow the throttle and slip.
     pub fn discretize_on_speed(
         &self,
         speed: f64,
+        throttle_levels: &[f64],
+        drive_top_speed: f64,
         steer_levels: usize,
         deadband: f64,
     ) -> [usize; 2] {
-        let [_, steer] = self.discretize(steer_levels, deadband);
-        let throttle = if speed < self.target_speed { 1 } else { 0 };
+        let [_, steer] = self.discretize(throttle_levels, steer_levels, deadband);
+        let Some(last) = throttle_levels.len().checked_sub(1) else {
+            return [0, steer];
+        };
+        let no_load = |i: usize| throttle_levels[i] * drive_top_speed;
+        let throttle = if speed < self.target_speed {
+            (1..=last)
+                .find(|&i| no_load(i) >= self.target_speed)
+                .unwrap_or(last)
+        } else {
+            (0..=last)
+                .rev()
+                .find(|&i| no_load(i) <= self.target_speed)
+                .unwrap_or(0)
+        };
         [throttle, steer]
     }
 }
@@ -511,6 +540,7 @@ fn speed_profile(curvature: &[f64], ds: f64, c: &PurePursuitConfig) -> Vec<f64> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::THROTTLE_LEVELS;
 
     fn circle(r: f64) -> ClosedPath {
         ClosedPath::new(
@@ -590,11 +620,17 @@ mod tests {
             steer,
             target_speed: 0.0,
         };
-        assert_eq!(c(-0.5, 0.0).discretize(3, 0.1), [0, 1]);
-        assert_eq!(c(0.3, 0.05).discretize(3, 0.1), [0, 1]);
-        assert_eq!(c(0.31, 0.5).discretize(3, 0.1), [1, 2]);
-        assert_eq!(c(0.9, -0.5).discretize(3, 0.1), [2, 0]);
-        assert_eq!(c(0.9, -0.11).discretize(3, 0.1), [2, 0]);
+        assert_eq!(c(-0.5, 0.0).discretize(&THROTTLE_LEVELS, 3, 0.1), [0, 1]);
+        assert_eq!(c(0.3, 0.05).discretize(&THROTTLE_LEVELS, 3, 0.1), [0, 1]);
+        assert_eq!(c(0.31, 0.5).discretize(&THROTTLE_LEVELS, 3, 0.1), [1, 2]);
+        assert_eq!(c(0.9, -0.5).discretize(&THROTTLE_LEVELS, 3, 0.1), [2, 0]);
+        assert_eq!(c(0.9, -0.11).discretize(&THROTTLE_LEVELS, 3, 0.1), [2, 0]);
+        // The nearest of other levels.
+        let fine = [0.1, 0.15, 0.2, 0.25, 0.3, 0.5, 1.0];
+        assert_eq!(c(0.16, 0.0).discretize(&fine, 3, 0.1), [1, 1]);
+        assert_eq!(c(0.28, 0.0).discretize(&fine, 3, 0.1), [4, 1]);
+        assert_eq!(c(0.41, 0.0).discretize(&fine, 3, 0.1), [5, 1]);
+        assert_eq!(c(2.0, 0.0).discretize(&fine, 3, 0.1), [6, 1]);
     }
 
     #[test]
@@ -605,7 +641,7 @@ mod tests {
                 steer: s,
                 target_speed: 0.0,
             }
-            .discretize(5, 0.1)[1]
+            .discretize(&THROTTLE_LEVELS, 5, 0.1)[1]
         };
         // Levels −1, −0.5, 0, 0.5, 1.
         assert_eq!(steer(0.05), 2);
@@ -633,7 +669,11 @@ mod tests {
                     steer: crate::steer_level(index, levels),
                     target_speed: 0.0,
                 };
-                assert_eq!(command.discretize(levels, 0.0)[1], index, "{levels} levels");
+                assert_eq!(
+                    command.discretize(&THROTTLE_LEVELS, levels, 0.0)[1],
+                    index,
+                    "{levels} levels"
+                );
             }
         }
         // An even count is the odd one below it: the index stays inside the branch.
@@ -643,8 +683,8 @@ mod tests {
                 steer: s,
                 target_speed: 0.0,
             };
-            let index = command.discretize(4, 0.0)[1];
-            assert_eq!(index, command.discretize(3, 0.0)[1]);
+            let index = command.discretize(&THROTTLE_LEVELS, 4, 0.0)[1];
+            assert_eq!(index, command.discretize(&THROTTLE_LEVELS, 3, 0.0)[1]);
             assert_eq!(crate::steer_level(index, 4), crate::steer_level(index, 3));
         }
     }
@@ -656,8 +696,40 @@ mod tests {
             steer: -0.5,
             target_speed: 4.0,
         };
-        assert_eq!(c.discretize_on_speed(3.9, 3, 0.1), [1, 0]);
-        assert_eq!(c.discretize_on_speed(4.1, 3, 0.1), [0, 0]);
+        let paper = |speed| c.discretize_on_speed(speed, &THROTTLE_LEVELS, 22.88, 3, 0.1);
+        assert_eq!(paper(3.9), [1, 0]);
+        assert_eq!(paper(4.1), [0, 0]);
+        // Finer levels (no-load speeds 2.29, 3.43, 4.58, 5.72 and 22.9 m/s): below the target
+        // the slowest that reaches it, above it the fastest that does not exceed it.
+        let fine = [0.1, 0.15, 0.2, 0.25, 1.0];
+        let geared = |speed, target_speed| {
+            PursuitCommand { target_speed, ..c }.discretize_on_speed(speed, &fine, 22.88, 3, 0.1)[0]
+        };
+        assert_eq!(geared(3.9, 4.0), 2);
+        assert_eq!(geared(4.1, 4.0), 1);
+        assert_eq!(geared(3.0, 3.43), 1);
+        assert_eq!(geared(5.0, 8.0), 4);
+        assert_eq!(geared(9.0, 8.0), 3);
+        // The first level brakes: a target below its no-load speed still accelerates, above
+        // it the first level brakes.
+        assert_eq!(geared(1.0, 2.0), 1);
+        assert_eq!(geared(2.5, 2.0), 0);
+        // One level is the only choice; without levels the index is 0, as `discretize` gives.
+        for speed in [0.0, 5.0, f64::NAN] {
+            let one = c.discretize_on_speed(speed, &[0.3], 22.88, 3, 0.1);
+            assert_eq!(one[0], 0);
+            assert_eq!(c.discretize_on_speed(speed, &[], 22.88, 3, 0.1), [0, 0]);
+        }
+        assert_eq!(c.discretize(&[], 3, 0.1), [0, 0]);
+        // The paper's levels agree with the bang-bang driver below 0.5's 11.44 m/s.
+        for target_speed in [1.0, 2.3, 4.0, 8.0, 11.4] {
+            let command = PursuitCommand { target_speed, ..c };
+            for speed in [0.0, target_speed - 0.1, target_speed + 0.1, 15.0] {
+                let expected = usize::from(speed < target_speed);
+                let action = command.discretize_on_speed(speed, &THROTTLE_LEVELS, 22.88, 3, 0.1);
+                assert_eq!(action[0], expected, "{speed} m/s for {target_speed} m/s");
+            }
+        }
         // A straight into a tight circle: with a preview the target drops before the bend.
         let mut pts: Vec<Point2<f64>> = (0..100)
             .map(|k| Point2::new(f64::from(k) * 0.2 - 20.0, -2.0))

@@ -23,8 +23,12 @@ use crate::{
     Space, SpeedObservation, StepOutput,
 };
 
-/// Throttle of each index of the action's first branch (the paper's {0.1, 0.5, 1.0}).
+/// Throttle of each index of the action's first branch with the paper's levels
+/// ({0.1, 0.5, 1.0}); [`RacingConfig::throttle_levels`] can change them.
 pub const THROTTLE_LEVELS: [f64; 3] = [0.1, 0.5, 1.0];
+
+/// The most throttle levels [`RacingConfig::throttle_levels`] accepts.
+pub const MAX_THROTTLE_LEVELS: usize = 16;
 /// Normalised steer of each index of the action's second branch with the paper's three levels
 /// (positive = left); [`RacingConfig::steer_levels`] can make the branch finer ([`steer_level`]).
 pub const STEER_LEVELS: [f64; 3] = [-1.0, 0.0, 1.0];
@@ -249,6 +253,15 @@ pub struct RacingConfig {
     /// only by alternating, and each full-lock pulse slews the rate-limited steering (3.2 rad/s)
     /// towards the limit.
     pub steer_levels: usize,
+    /// Extension: the throttle of each index of the action's first branch, strictly increasing,
+    /// each in [0, 1], 2 to [`MAX_THROTTLE_LEVELS`] of them. With the F1TENTH drive's back-EMF a
+    /// throttle `u` holds the wheels at about `u · 22.88 m/s`, and its torque is far above what
+    /// the tires transmit, so every level above the car's speed accelerates it at the grip's
+    /// limit until that speed, and every level below brakes it as hard: the paper's levels
+    /// ([`THROTTLE_LEVELS`], the default) hold 2.29, 11.4 or 22.9 m/s and nothing between, so
+    /// a corner's exit speed is set by how long the policy holds 0.5, not by a level. Finer
+    /// levels (such as 0.1, 0.15, 0.2, 0.25, 0.3, 0.5, 1.0) give it speeds to hold in between.
+    pub throttle_levels: Vec<f64>,
     /// Extension: Gaussian noise on every LIDAR range, m (its standard deviation), drawn from
     /// the environment's generator at every scan (at a placement and at the LIDAR's rate); a
     /// noisy hit is clamped to [0, [`lidar_range`](Self::lidar_range)] and a miss stays a miss
@@ -289,6 +302,7 @@ impl Default for RacingConfig {
             opponent_observation: false,
             feedback_observation: false,
             steer_levels: STEER_LEVELS.len(),
+            throttle_levels: THROTTLE_LEVELS.to_vec(),
             lidar_noise_std: 0.0,
         }
     }
@@ -369,6 +383,19 @@ impl RacingConfig {
                 format!(
                     "an odd number from 3 to {MAX_STEER_LEVELS} (straight ahead is a level), got {}",
                     self.steer_levels
+                ),
+            );
+        }
+        let levels = &self.throttle_levels;
+        if levels.len() < 2
+            || levels.len() > MAX_THROTTLE_LEVELS
+            || !levels.iter().all(|u| (0.0..=1.0).contains(u))
+            || !levels.windows(2).all(|w| w[0] < w[1])
+        {
+            return bad(
+                "throttle_levels",
+                format!(
+                    "2 to {MAX_THROTTLE_LEVELS} throttles in [0, 1], strictly increasing, got {levels:?}"
                 ),
             );
         }
@@ -689,7 +716,8 @@ impl RayCast2d for LidarView<'_> {
 ///
 /// `MultiDiscrete([3, 3])`: throttle index into [`THROTTLE_LEVELS`] = {0.1, 0.5, 1.0} and steer
 /// index into [`STEER_LEVELS`] = {−1, 0, 1} (positive steers left; with
-/// [`RacingConfig::steer_levels`] `n`, `MultiDiscrete([3, n])` and [`steer_level`]), held through
+/// [`RacingConfig::throttle_levels`] of `m` levels and [`RacingConfig::steer_levels`] `n`,
+/// `MultiDiscrete([m, n])` and [`steer_level`]), held through
 /// [`Car::drive`] for `decision_period / physics_dt` physics steps (0.02 s / 0.01 s = 2).
 /// [`RacingEnv::step_controls`] takes continuous (throttle, steer) instead, for scripted drivers.
 ///
@@ -940,7 +968,10 @@ impl RacingEnv {
             agents: (0..n).map(|i| format!("car_{i}")).collect(),
             policies: (0..n).collect(),
             observation_space: Space::Box { low, high },
-            action_space: Space::MultiDiscrete(vec![THROTTLE_LEVELS.len(), config.steer_levels]),
+            action_space: Space::MultiDiscrete(vec![
+                config.throttle_levels.len(),
+                config.steer_levels,
+            ]),
         };
         let footprint = Footprint::f1tenth();
         let mut env = Self {
@@ -979,6 +1010,12 @@ impl RacingEnv {
     /// The configuration.
     pub fn config(&self) -> &RacingConfig {
         &self.config
+    }
+
+    /// The cars' drive top speed, m/s: the no-load wheel speed of a throttle of 1, so that a
+    /// throttle `u` holds the wheels at about `u` times it (22.88 m/s on the F1TENTH).
+    pub fn drive_top_speed(&self) -> f64 {
+        self.motor_top_speed
     }
 
     /// The track.
@@ -1704,7 +1741,7 @@ impl ParallelEnv for RacingEnv {
         for (i, c) in self.controls.iter_mut().enumerate() {
             let row = actions.discrete_row(i, 2);
             *c = [
-                THROTTLE_LEVELS[row[0]],
+                self.config.throttle_levels[row[0]],
                 steer_level(row[1], self.config.steer_levels),
             ];
         }

@@ -4,7 +4,7 @@
 //! ```text
 //! racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR] [--demo-friction F|F0,F1]
 //!                     [--speed-observation true|encoder] [--feedback-observation true|false]
-//!                     [--steer-levels N]
+//!                     [--steer-levels N] [--throttle-levels U,U,...]
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                     [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
 //!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
@@ -12,7 +12,7 @@
 //!                     [--top-speed-range LOW,HIGH] [--restart-together] [--respawn-ahead LOW,HIGH]
 //!                     [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
 //!                     [--opponent-observation] [--feedback-observation true|false]
-//!                     [--steer-levels N] [--resume]
+//!                     [--steer-levels N] [--throttle-levels U,U,...] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //!                     [--sample] [--races N] [--snapshots] [--final] [--pole C]
 //! racing export       --policy FILE [--out DIR]
@@ -20,33 +20,37 @@
 //!
 //! `record-demos` drives each car alone (a single-car session in its own grid slot) for 5 laps with
 //! the scripted pure-pursuit driver, with steer noise, a deliberately sub-optimal line and a
-//! cautious speed profile, in the racing action space (bang-bang throttle on the speed), and saves
-//! `demos_car0.json`, `demos_car1.json` in av-ppo's demonstration format. A lap that ends in a
-//! collision is thrown away and driven again, so the recording holds 5 clean laps per car.
+//! cautious speed profile, in the racing action space (the throttle level for its target speed),
+//! and saves `demos_car0.json`, `demos_car1.json` in av-ppo's demonstration format. A lap that
+//! ends in a collision is thrown away and driven again, so the recording holds 5 clean laps per
+//! car.
 //! `--demo-friction` sets the friction of the driver's speed profile (0.33 by default; one value
 //! for both cars, or one per car, so that the two drivers differ in pace). The original recorded
 //! 5 laps of **manual** driving per car; the noisy scripted driver stands in for the human here.
 //! The demonstrations observe what `train`'s policies observe by default (the true speed, the
 //! steering feedback and the yaw rate); `--speed-observation` and `--feedback-observation` match
-//! them to a `train` run with other settings, and `--steer-levels` to one with a finer steer
-//! branch. `demos.json` records all three, and `train --demos` refuses demonstrations recorded
-//! with other observations or steer levels than its own.
+//! them to a `train` run with other settings, and `--steer-levels` and `--throttle-levels` to one
+//! with other action levels. `demos.json` records them all, and `train --demos` refuses
+//! demonstrations recorded with other observations or levels than its own.
 //!
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
 //! epochs, 3 × 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config`
-//! gives an ML-Agents-style TOML or JSON trainer config. Four defaults deviate from the original,
+//! gives an ML-Agents-style TOML or JSON trainer config. Five defaults deviate from the original,
 //! each measured in examples/README.md and one flag away from it: the collision reward is −20
 //! (`--collision-penalty 1` for the paper's −1, see `DEFAULT_COLLISION_PENALTY`), the policies
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
 //! `DEFAULT_SPEED_OBSERVATION`) and, after the LIDAR's ranges, the steering feedback (where the
 //! rate-limited steering is, as a fraction of full lock) and the IMU's yaw rate
 //! (`--feedback-observation false` for the paper's observation without them, see
-//! `DEFAULT_FEEDBACK_OBSERVATION`), behavioural cloning fades out linearly over the run
-//! (`--bc-steps 0` for the original's constant strength; a `--config` file's own
-//! `behavioral_cloning.steps` is kept). Twelve extensions were measured and are off by default
-//! (examples/README.md's "What was tried and not kept" and examples/EXPERIMENTS.md have what
-//! each did):
+//! `DEFAULT_FEEDBACK_OBSERVATION`), the throttle branch has seven levels, 0.1, 0.15, 0.2, 0.25,
+//! 0.3, 0.5 and 1.0, instead of the paper's 0.1, 0.5 and 1.0 (`--throttle-levels 0.1,0.5,1.0`
+//! for the paper's, or any 2 to 16 increasing throttles in [0, 1]; see
+//! `DEFAULT_THROTTLE_LEVELS`; `race` reads a run's levels back), behavioural cloning fades out
+//! linearly over the run (`--bc-steps 0` for the original's constant strength; a `--config`
+//! file's own `behavioral_cloning.steps` is kept). Twelve extensions were measured and are off
+//! by default (examples/README.md's "What was tried and not kept" and examples/EXPERIMENTS.md
+//! have what each did):
 //! - `--shuffle-grid` draws the grid order at random at every standing start, so that each car
 //!   trains from pole and from behind (`RacingConfig::shuffle_grid`);
 //! - `--overtake-reward R` pays R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`);
@@ -151,14 +155,14 @@ use serde_json::json;
 const USAGE: &str = "usage:
   racing record-demos [--track DIR|porto] [--laps 5] [--seed S] [--out DIR] [--demo-friction F|F0,F1]
                       [--speed-observation true|encoder] [--feedback-observation true|false]
-                      [--steer-levels N] [--lidar-noise SIGMA]
+                      [--steer-levels N] [--throttle-levels U,U,...] [--lidar-noise SIGMA]
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
                       [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
                       [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together]
                       [--respawn-ahead LOW,HIGH] [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
                       [--opponent-observation] [--feedback-observation true|false] [--steer-levels N]
-                      [--lidar-noise SIGMA] [--resume]
+                      [--throttle-levels U,U,...] [--lidar-noise SIGMA] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
                       [--snapshots] [--final] [--pole C]
   racing export       --policy FILE [--out DIR]";
@@ -191,6 +195,18 @@ const DEFAULT_COLLISION_PENALTY: f64 = 20.0;
 /// without them 10 of 12 cars are clean alone, the series run at 0.0075–0.1175 and none meets
 /// it.
 const DEFAULT_FEEDBACK_OBSERVATION: bool = true;
+
+/// The throttle of each index of the action's throttle branch in `train` and `record-demos`
+/// unless `--throttle-levels` says otherwise (`RacingConfig::throttle_levels`): seven levels,
+/// where the paper has 0.1, 0.5 and 1.0. With the F1TENTH drive's back-EMF a throttle `u`
+/// holds the wheels at about `u` × 22.88 m/s, and its torque is far above what the tires
+/// transmit, so any level above the car's speed accelerates it at the tires' limit: the
+/// paper's levels hold 2.29 or 11.4 m/s and nothing between, and the policies came out of the
+/// C–G hairpin at the lowest level, floored 0.5 and ran onto the infield's end. The levels
+/// between hold 3.43–6.86 m/s, Porto's corner speeds. Measured over seeds 0–11 against the
+/// paper's levels, twice as many head-to-head series meet the target and the cars crash alone
+/// a fifteenth as often (examples/README.md, "Results with seven throttle levels").
+const DEFAULT_THROTTLE_LEVELS: [f64; 7] = [0.1, 0.15, 0.2, 0.25, 0.3, 0.5, 1.0];
 
 /// The speed observation `train` uses unless `--speed-observation` says otherwise: the true speed.
 /// On this drive model the rear encoders read about the commanded throttle level's wheel speed
@@ -257,8 +273,8 @@ fn saved_run(dir: &Path) -> Option<serde_json::Value> {
 /// (`speed_observation`, in [`SpeedObservation`]'s serde names; the encoders' if absent), the
 /// LIDAR beams (`lidar_beams`; the paper's 27 if absent), the nearest other car
 /// (`opponent_observation`; not if absent), the steering feedback with the yaw rate
-/// (`feedback_observation`; not if absent), and how they steer (`steer_levels`; the paper's 3 if
-/// absent).
+/// (`feedback_observation`; not if absent), how they steer (`steer_levels`; the paper's 3 if
+/// absent) and the throttle levels they choose from (`throttle_levels`; the paper's if absent).
 fn observe_as_run(race: &mut RacingConfig, run: &serde_json::Value) {
     let paper = RacingConfig::default();
     race.speed_observation =
@@ -271,11 +287,14 @@ fn observe_as_run(race: &mut RacingConfig, run: &serde_json::Value) {
     race.steer_levels = run["steer_levels"]
         .as_u64()
         .map_or(paper.steer_levels, |n| n as usize);
+    race.throttle_levels =
+        Vec::<f64>::deserialize(&run["throttle_levels"]).unwrap_or(paper.throttle_levels);
 }
 
 /// Sets in `race` the speed and feedback observations `--speed-observation` and
-/// `--feedback-observation` ask for, the steer levels of `--steer-levels` and the LIDAR noise of
-/// `--lidar-noise` (`train`'s defaults otherwise), as `train` and `record-demos` read them.
+/// `--feedback-observation` ask for, the steer levels of `--steer-levels`, the throttle levels of
+/// `--throttle-levels` and the LIDAR noise of `--lidar-noise` (`train`'s defaults otherwise), as
+/// `train` and `record-demos` read them.
 fn observe_as_asked(args: &Args, race: &mut RacingConfig) -> Result<(), CliError> {
     race.speed_observation = match args.value("--speed-observation")? {
         None => DEFAULT_SPEED_OBSERVATION,
@@ -294,29 +313,39 @@ fn observe_as_asked(args: &Args, race: &mut RacingConfig) -> Result<(), CliError
         })?,
     };
     race.steer_levels = args.parsed("--steer-levels", race.steer_levels)?;
+    race.throttle_levels = match args.value("--throttle-levels")? {
+        None => DEFAULT_THROTTLE_LEVELS.to_vec(),
+        Some(text) => parse_numbers(text).ok_or_else(|| {
+            CliError(format!(
+                "`--throttle-levels` takes throttles such as 0.1,0.5,1.0, got `{text}`"
+            ))
+        })?,
+    };
     race.lidar_noise_std = args.parsed("--lidar-noise", DEFAULT_LIDAR_NOISE)?;
     race.validate().map_err(CliError::new)?;
     Ok(())
 }
 
-/// What the demonstrations' observations read (with how much LIDAR noise) and how many steer
-/// levels their actions choose from, as `demos.json` records it.
+/// What the demonstrations' observations read (with how much LIDAR noise) and which steer and
+/// throttle levels their actions choose from, as `demos.json` records it.
 fn demo_observation(race: &RacingConfig) -> serde_json::Value {
     json!({
         "speed_observation": race.speed_observation,
         "feedback_observation": race.feedback_observation,
         "steer_levels": race.steer_levels,
+        "throttle_levels": race.throttle_levels,
         "lidar_noise_std": race.lidar_noise_std,
     })
 }
 
 /// Refuses demonstrations in `dir` recorded with another speed or feedback observation, other
-/// steer levels or another LIDAR noise than `race`'s, as their `demos.json` says: their inputs have the same
-/// width either way, and the policies would imitate other readings (or other actions) than
+/// steer or throttle levels or another LIDAR noise than `race`'s, as their `demos.json` says:
+/// their inputs have the same width either way, and the policies would imitate other readings (or other actions) than
 /// their own. A `demos.json` without the keys, written
 /// before they were, is not checked: `record-demos` then recorded the rear encoders' speed, but
 /// `train` recorded its own demonstrations with its own speed observation, and the file does not
-/// say which wrote it. A `demos.json` without `steer_levels` was recorded with the paper's three.
+/// say which wrote it. A `demos.json` without `steer_levels` (or `throttle_levels`) was recorded
+/// with the paper's levels.
 fn check_demo_observation(dir: &Path, race: &RacingConfig) -> Result<(), CliError> {
     let Ok(text) = std::fs::read_to_string(dir.join("demos.json")) else {
         return Ok(());
@@ -329,10 +358,14 @@ fn check_demo_observation(dir: &Path, race: &RacingConfig) -> Result<(), CliErro
     for (key, value) in recorded.as_object_mut().into_iter().flatten() {
         *value = summary[key.as_str()].clone();
     }
-    // Every recording made before `steer_levels` was a key chose among the paper's three, and
-    // every one before `lidar_noise_std` read exact ranges.
+    // Every recording made before `steer_levels` or `throttle_levels` was a key chose among the
+    // paper's levels, and every one before `lidar_noise_std` read exact ranges.
+    let paper = RacingConfig::default();
     if recorded["steer_levels"].is_null() {
-        recorded["steer_levels"] = json!(RacingConfig::default().steer_levels);
+        recorded["steer_levels"] = json!(paper.steer_levels);
+    }
+    if recorded["throttle_levels"].is_null() {
+        recorded["throttle_levels"] = json!(paper.throttle_levels);
     }
     if recorded["lidar_noise_std"].is_null() {
         recorded["lidar_noise_std"] = json!(0.0);
@@ -349,7 +382,8 @@ fn check_demo_observation(dir: &Path, race: &RacingConfig) -> Result<(), CliErro
     Err(CliError(format!(
         "the demonstrations in {} were recorded observing {recorded}, and this run observes \
          {own}: record them again with the same `--speed-observation`, \
-         `--feedback-observation`, `--steer-levels` and `--lidar-noise`, or drop `--demos` and `train` records \
+         `--feedback-observation`, `--steer-levels`, `--throttle-levels` and `--lidar-noise`, or drop \
+         `--demos` and `train` records \
          its own",
         dir.display(),
     )))
@@ -434,8 +468,9 @@ fn record_into(
     let mut summary = demo_observation(race);
     summary["driver"] = json!(format!(
         "pure pursuit of the centerline with steer noise {}, corner offset {} m, apex delay {} m, \
-         a speed profile for each car's friction, bang-bang throttle {{0.1, 0.5}} on the speed \
-         with a {} s preview (stands in for the original's manual driving)",
+         a speed profile for each car's friction, the throttle level for it on the speed (with \
+         the paper's levels bang-bang 0.1/0.5) with a {} s preview (stands in for the original's \
+         manual driving)",
         driver.steer_noise, driver.corner_offset, driver.apex_delay, driver.speed_preview
     ));
     summary["seed"] = json!(seed);
@@ -478,6 +513,7 @@ fn record_demos(args: &Args) -> Result<(), CliError> {
         "--speed-observation",
         "--feedback-observation",
         "--steer-levels",
+        "--throttle-levels",
         "--lidar-noise",
     ])?;
     let (source, track) = track(args)?;
@@ -610,7 +646,7 @@ fn range_option(args: &Args, flag: &str, unit: &str) -> Result<Option<[f64; 2]>,
 
 /// The `train` flags that `--resume` refuses: the run's own settings, read back from its
 /// `run.json` and checkpoints.
-const RESUME_REFUSES: [&str; 21] = [
+const RESUME_REFUSES: [&str; 22] = [
     "--steps",
     "--config",
     "--demos",
@@ -630,6 +666,7 @@ const RESUME_REFUSES: [&str; 21] = [
     "--opponent-observation",
     "--feedback-observation",
     "--steer-levels",
+    "--throttle-levels",
     "--lidar-noise",
     "--demo-friction",
 ];
@@ -664,7 +701,7 @@ fn train(args: &Args) -> Result<(), CliError> {
              `--top-speed-range`, \
              `--restart-together`, `--respawn-ahead`, `--rewind`, `--traffic`, `--lidar-beams`, \
              `--start-practice`, `--opponent-observation`, `--feedback-observation`, \
-             `--steer-levels`, `--lidar-noise` and `--demo-friction`"
+             `--steer-levels`, `--throttle-levels`, `--lidar-noise` and `--demo-friction`"
                 .into(),
         ));
     }
@@ -833,6 +870,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     if race.steer_levels != RacingConfig::default().steer_levels {
         run["steer_levels"] = json!(race.steer_levels);
     }
+    if race.throttle_levels != RacingConfig::default().throttle_levels {
+        run["throttle_levels"] = json!(race.throttle_levels);
+    }
     if race.lidar_noise_std > 0.0 {
         run["lidar_noise_std"] = json!(race.lidar_noise_std);
     }
@@ -935,7 +975,7 @@ fn train(args: &Args) -> Result<(), CliError> {
                     PpoError::Demo(DemoError::Mismatch { .. }) => {
                         " (`--lidar-beams`, `--opponent-observation` and \
                          `--feedback-observation` change the policies' inputs, `--steer-levels` \
-                         their actions: drop `--demos` and `train` records its own)"
+                         and `--throttle-levels` their actions: drop `--demos` and `train` records its own)"
                     }
                     _ => "",
                 };
@@ -1092,6 +1132,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "traffic_friction": &run["traffic_friction"],
         "lidar_beams": race.lidar_beams,
         "steer_levels": race.steer_levels,
+        "throttle_levels": race.throttle_levels,
         "lidar_noise_std": race.lidar_noise_std,
         "opponent_observation": race.opponent_observation,
         "feedback_observation": race.feedback_observation,
@@ -1287,10 +1328,11 @@ fn race(args: &Args) -> Result<(), CliError> {
         "discretised": {
             "driver": format!(
                 "the default settings with a {} s speed preview through the racing action space, \
-                 bang-bang throttle {{0.1, 0.5}} on the true speed, steering straight below {} of \
-                 full lock",
+                 the throttle level for the profile's speed on the true speed (with the paper's \
+                 levels bang-bang 0.1/0.5), steering straight below {} of full lock",
                 discretised.speed_preview, REFERENCE_STEER_DEADBAND
             ),
+            "throttle_levels": race.throttle_levels,
             "best_lap_s": reference_discrete.map(ms),
             "lap_times_s": ms_all(&baseline_discrete.lap_times),
             "collisions": baseline_discrete.collisions(),

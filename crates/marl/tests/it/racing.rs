@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use av_marl::{
     Actions, EpisodeStats, ParallelEnv, PurePursuit, PurePursuitConfig, RacingConfig, RacingEnv,
-    RacingRewards, StepBuffers, VecRunner,
+    RacingRewards, StepBuffers, THROTTLE_LEVELS, VecRunner,
 };
 use av_scenario::{
     CenterlinePoint, LapCounter, OccupancyGrid, Pose2, Track, TrackOptions, gate_name,
@@ -663,7 +663,11 @@ fn discretised_pure_pursuit_laps_porto_through_the_action_space() {
             let car = env.cars()[i].car();
             let p = car.pose();
             let command = driver.control(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed);
-            actions[2 * i..2 * i + 2].copy_from_slice(&command.discretize(3, 0.1));
+            actions[2 * i..2 * i + 2].copy_from_slice(&command.discretize(
+                &THROTTLE_LEVELS,
+                3,
+                0.1,
+            ));
         }
         env.step(Actions::discrete(&actions), b.output()).unwrap();
         ended += b.terminated.iter().filter(|&&t| t).count();
@@ -705,6 +709,59 @@ fn a_finer_steer_branch_holds_the_steering_at_its_level() {
 }
 
 #[test]
+fn a_throttle_level_holds_the_car_at_its_no_load_speed() {
+    // With a level of 0.15 the back-EMF holds the wheels, and so the car on a straight, at
+    // about 0.15 * 22.88 = 3.43 m/s; the paper's levels hold 2.29 or 11.4 m/s.
+    let mut config = RacingConfig {
+        throttle_levels: vec![0.1, 0.15, 0.5, 1.0],
+        ..RacingConfig::default()
+    };
+    let (mut env, mut b) = scene(config.clone());
+    assert_eq!(env.spec().action_space.branches(), &[4, 3]);
+    let held = 0.15 * env.drive_top_speed();
+    let mut top: f64 = 0.0;
+    for _ in 0..100 {
+        env.step(Actions::discrete(&[1, 1, 0, 1]), b.output())
+            .unwrap();
+        assert!(!b.terminated[0], "car 0 crashed");
+        top = top.max(env.cars()[0].car().vehicle().forward_speed());
+    }
+    let speed = env.cars()[0].car().vehicle().forward_speed();
+    assert!((speed - held).abs() < 0.15, "{speed} m/s, held {held} m/s");
+    assert!(top < held + 0.15, "overshoot to {top} m/s");
+    assert!(
+        env.step(Actions::discrete(&[4, 1, 0, 1]), b.output())
+            .is_err()
+    );
+    for bad in [
+        vec![0.5],
+        vec![0.5, 0.1],
+        vec![0.1, 0.1, 1.0],
+        vec![0.1, 1.5],
+        vec![-0.1, 0.5],
+        vec![0.1, f64::NAN],
+        (0..17).map(|k| f64::from(k) / 16.0).collect(),
+    ] {
+        config.throttle_levels = bad.clone();
+        let err = RacingEnv::with_track(config.clone(), rectangle_track()).unwrap_err();
+        assert!(
+            err.to_string().contains("throttle_levels"),
+            "{bad:?}: {err}"
+        );
+    }
+    // The most levels, from 0 (the holding brake) to 1, and the fewest.
+    for good in [
+        (0..16).map(|k| f64::from(k) / 15.0).collect(),
+        vec![0.0, 1.0],
+    ] {
+        config.throttle_levels = good;
+        let env = RacingEnv::with_track(config.clone(), rectangle_track()).unwrap();
+        let levels = env.config().throttle_levels.len();
+        assert_eq!(env.spec().action_space.branches(), &[levels, 3]);
+    }
+}
+
+#[test]
 fn bang_bang_throttle_laps_porto_faster_than_nearest_level_rounding() {
     // Rounding the pure-pursuit throttle to the nearest of {0.1, 0.5, 1.0} picks 0.1 nearly
     // everywhere on Porto (the drive's throttle is about the no-load speed / 22.88 m/s), so that
@@ -730,13 +787,19 @@ fn bang_bang_throttle_laps_porto_faster_than_nearest_level_rounding() {
             let pose = Pose2::new(p.x, p.y, p.yaw);
             let a = if bang_bang {
                 let v = car.state().forward_speed();
-                driver
-                    .control(&pose, v)
-                    .discretize_on_speed(v, 3, STEER_DEADBAND)
+                driver.control(&pose, v).discretize_on_speed(
+                    v,
+                    &THROTTLE_LEVELS,
+                    env.drive_top_speed(),
+                    3,
+                    STEER_DEADBAND,
+                )
             } else {
-                driver
-                    .control(&pose, car.readings().speed)
-                    .discretize(3, STEER_DEADBAND)
+                driver.control(&pose, car.readings().speed).discretize(
+                    &THROTTLE_LEVELS,
+                    3,
+                    STEER_DEADBAND,
+                )
             };
             env.step(Actions::discrete(&a), b.output()).unwrap();
             collisions += usize::from(b.terminated[0]);
@@ -785,7 +848,7 @@ fn noisy_sub_optimal_demonstration_laps_are_slower_but_clean() {
             let p = car.pose();
             let command =
                 driver.control_noisy(&Pose2::new(p.x, p.y, p.yaw), car.readings().speed, &mut rng);
-            let a = command.discretize(3, 0.1);
+            let a = command.discretize(&THROTTLE_LEVELS, 3, 0.1);
             actions.extend(a);
             env.step(Actions::discrete(&a), b.output()).unwrap();
             collisions += usize::from(b.terminated[0]);
