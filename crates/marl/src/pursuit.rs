@@ -149,8 +149,14 @@ impl PursuitCommand {
                     .total_cmp(&(b.1 - self.throttle).abs())
             })
             .map_or(0, |(i, _)| i);
+        [throttle, self.steer_index(steer_levels, deadband)]
+    }
+
+    /// The steer index of [`discretize`](Self::discretize): straight ahead within `deadband`,
+    /// else the first level at least as far over as the steer asks, on its side.
+    fn steer_index(&self, steer_levels: usize, deadband: f64) -> usize {
         let per_side = (steer_levels.max(3) - 1) / 2;
-        let steer = if self.steer.is_nan() || self.steer.abs() <= deadband {
+        if self.steer.is_nan() || self.steer.abs() <= deadband {
             per_side
         } else {
             // Less a rounding margin, so that a steer that is a level (`steer_level` computes
@@ -162,8 +168,7 @@ impl PursuitCommand {
             } else {
                 per_side - over
             }
-        };
-        [throttle, steer]
+        }
     }
 
     /// The racing action with the throttle as a speed controller on the car's speed `speed`,
@@ -197,7 +202,7 @@ impl PursuitCommand {
         steer_levels: usize,
         deadband: f64,
     ) -> [usize; 2] {
-        let [_, steer] = self.discretize(throttle_levels, steer_levels, deadband);
+        let steer = self.steer_index(steer_levels, deadband);
         let Some(last) = throttle_levels.len().checked_sub(1) else {
             return [0, steer];
         };
