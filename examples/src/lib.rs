@@ -2,6 +2,7 @@
 //! connects `av-marl`'s vectorised runner to `av-ppo`'s trainers, progress reporting and CSV logs.
 
 pub mod interrupt;
+pub mod pairing;
 pub mod plot;
 pub mod racing_support;
 pub mod selection;

@@ -1233,10 +1233,34 @@ pub fn deploy_from_current_state(
     Ok(result)
 }
 
+/// A policy that always picks `throttle` and `steer` (indices into the levels), sampled or
+/// not: the other choices' probabilities underflow to 0 in `f32` (logits 120 apart).
+#[cfg(test)]
+pub(crate) fn constant_policy(obs_dim: usize, throttle: usize, steer: usize) -> Policy {
+    let mut params = vec![0.0f32; obs_dim * 6];
+    let mut biases = [0.0f32; 6];
+    biases[throttle] = 120.0;
+    biases[3 + steer] = 120.0;
+    params.extend(biases);
+    let actor = av_ppo::nn::Mlp::from_data(av_ppo::nn::MlpData {
+        sizes: vec![obs_dim, 6],
+        hidden_activation: av_ppo::nn::Activation::Identity,
+        output_activation: av_ppo::nn::Activation::Identity,
+        params,
+    })
+    .unwrap();
+    Policy::new(
+        obs_dim,
+        ActionBranches::new(vec![3, 3]).unwrap(),
+        actor,
+        None,
+    )
+    .unwrap()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use av_ppo::nn::{Activation, Mlp, MlpData};
 
     proptest::proptest! {
         #[test]
@@ -1333,30 +1357,6 @@ mod tests {
         assert!((high - 0.5 - 0.0965).abs() < 1e-3, "{high}");
         assert_eq!(wilson_interval(0, 0), None);
         assert_eq!(wilson_interval(4, 3), None);
-    }
-
-    /// A policy that always picks `throttle` and `steer` (indices into the levels), sampled or
-    /// not: the other choices' probabilities underflow to 0 in `f32` (logits 120 apart).
-    fn constant_policy(obs_dim: usize, throttle: usize, steer: usize) -> Policy {
-        let mut params = vec![0.0f32; obs_dim * 6];
-        let mut biases = [0.0f32; 6];
-        biases[throttle] = 120.0;
-        biases[3 + steer] = 120.0;
-        params.extend(biases);
-        let actor = Mlp::from_data(MlpData {
-            sizes: vec![obs_dim, 6],
-            hidden_activation: Activation::Identity,
-            output_activation: Activation::Identity,
-            params,
-        })
-        .unwrap();
-        Policy::new(
-            obs_dim,
-            ActionBranches::new(vec![3, 3]).unwrap(),
-            actor,
-            None,
-        )
-        .unwrap()
     }
 
     #[test]

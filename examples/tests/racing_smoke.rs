@@ -126,10 +126,59 @@ fn record_train_race_and_solo_end_to_end() {
         s(&demos),
         "--select-every",
         "1024",
+        "--pair-races",
+        "1",
         "--out",
         s(&run),
     ]));
     assert_eq!(train["steps_per_car"], 2048);
+    // The pair was chosen from each car's clean validations (each car's best alone if it had
+    // none), and both cars' kept policies are the chosen pair's.
+    let pairs = &train["pair_selection"];
+    assert_eq!(train["pair_races"], 1);
+    assert_eq!(train["best_policies"], pairs["chosen"], "{pairs}");
+    assert_eq!(
+        json_file(&run.join("run.json"))["pair_races"],
+        1,
+        "a setting other than the default is part of the run's identity"
+    );
+    for car in 0..2 {
+        let candidates = pairs["candidates"][car].as_array().unwrap();
+        assert!(!candidates.is_empty(), "{pairs}");
+        assert!(
+            candidates.contains(&pairs["chosen"][car]["steps"]),
+            "{pairs}"
+        );
+    }
+    let raced = pairs["finals"].as_array().unwrap();
+    if raced.is_empty() {
+        // One candidate per car: nothing to race.
+        for car in 0..2 {
+            assert_eq!(
+                pairs["candidates"][car].as_array().unwrap().len(),
+                1,
+                "{pairs}"
+            );
+        }
+    } else {
+        assert_eq!(
+            raced[0]["steps"],
+            serde_json::json!([pairs["chosen"][0]["steps"], pairs["chosen"][1]["steps"]])
+        );
+        assert_eq!(raced[0]["series"]["races"], 5);
+    }
+    assert_eq!(&json_file(&run.join("pair_selection.json")), pairs);
+    // `choose-pair` chooses the same pair again from the run's candidates.
+    let again = ok(&racing(&["choose-pair", "--policies", s(&run)]));
+    assert_eq!(&again, pairs);
+    fails_cleanly(
+        &["choose-pair", "--policies", s(&run), "--pair-races", "0"],
+        "`--pair-races` must be at least 1",
+    );
+    fails_cleanly(
+        &["choose-pair", "--policies", s(&demos)],
+        "holds no racing run",
+    );
     // Best-policy selection validated both cars after each update and kept the better policy.
     for car in 0..2 {
         let validated: Vec<u64> = train["validations"][car]

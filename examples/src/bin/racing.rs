@@ -8,13 +8,14 @@
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                     [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
 //!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
-//!                     [--select-every N] [--overtake-reward R] [--shuffle-grid]
+//!                     [--select-every N] [--pair-races N] [--overtake-reward R] [--shuffle-grid]
 //!                     [--top-speed-range LOW,HIGH] [--restart-together] [--respawn-ahead LOW,HIGH]
 //!                     [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
 //!                     [--opponent-observation] [--feedback-observation true|false]
 //!                     [--steer-levels N] [--throttle-levels U,U,...] [--resume]
 //! racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo]
 //!                     [--sample] [--races N] [--snapshots] [--final] [--pole C]
+//! racing choose-pair  [--track DIR|porto] [--policies DIR] [--pair-races N] [--threads T]
 //! racing export       --policy FILE [--out DIR]
 //! ```
 //!
@@ -99,13 +100,20 @@
 //! `racing_support::validate_alone`),
 //! and the one with the fewest collisions and missing laps over them, then the fastest best lap,
 //! is kept as `best_policy_car0.json` /
-//! `best_policy_car1.json`. The default budget is 1M agent-steps per car, the original's
+//! `best_policy_car1.json`. Each clean validated policy (no collision, no missing lap) is also
+//! kept in `OUT/candidates`. At the end `train` chooses the two policies that race together
+//! (`--pair-races N`, 20; 0 keeps each car's own best; `av_examples::pairing`): every one of
+//! car 0's candidates (its 8 fastest) races every one of car 1's in N sampled 10-lap races,
+//! alternating the pole; the 4 best pairs race 5N more races of other seeds; and the first of
+//! those replaces both `best_policy_car{i}.json`: the likeliest to meet the head-to-head target
+//! from either grid order, then the one with the most races that meet it on their own
+//! (`SeriesScore::rank`). `pair_selection.json` (and `train.json`) have every series. The default budget is 1M agent-steps per car, the original's
 //! `max_steps` (4 minutes on the idle 2-core machine of the first measurements, 5–10 minutes on
 //! the slower VMs of later sessions; examples/README.md). Ctrl-C saves the checkpoints and
 //! exits cleanly; `--resume` continues from them with the run's own settings.
 //!
-//! `race` loads both policies (the best validated ones when the run kept them, the final ones with
-//! `--final`) and deploys them head to head from the phase-shifted start grid for K laps (10),
+//! `race` loads both policies (the pair `train` chose, or each car's best validated one when
+//! the run kept them; the final ones with `--final`) and deploys them head to head from the phase-shifted start grid for K laps (10),
 //! car C on pole and the other 1 m behind (`--pole`, car 0 by default, `RacingConfig::pole`;
 //! `--pole 1` reverses the grid, so that either car can start behind), greedily or with `--sample` sampling their actions
 //! (as ML-Agents' inference does),
@@ -119,6 +127,10 @@
 //! `--snapshots` draws the first overtake of the race (the paper's Fig. 6, see
 //! `overtake_snapshots`).
 //!
+//! `choose-pair` chooses a run's pair again from its candidates, as `train` does at the end, with
+//! `--pair-races` screening races per pair (the run's own number by default), and writes
+//! `pair_selection.json`.
+//!
 //! `export` writes one car's policy file (`policy_car0.json`, `best_policy_car1.json`, ...) as an
 //! ONNX model beside it (or into `--out`): raw observations in, logits and greedy actions out
 //! (`av_ppo::onnx`).
@@ -126,6 +138,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use av_examples::pairing::{FINAL_SERIES_FACTOR, MAX_CANDIDATES, PairResult, choose_pair};
 use av_examples::racing_support::{
     CLOSE_GAP_M, Collision, DEMO_FRICTION, DeployOptions, LapRecord, REFERENCE_STEER_DEADBAND,
     RaceResult, Traffic, Validation, best_policy_path, best_policy_score_path, check_policy,
@@ -159,12 +172,13 @@ const USAGE: &str = "usage:
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
                       [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
-                      [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together]
+                      [--pair-races N] [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together]
                       [--respawn-ahead LOW,HIGH] [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
                       [--opponent-observation] [--feedback-observation true|false] [--steer-levels N]
                       [--throttle-levels U,U,...] [--lidar-noise SIGMA] [--resume]
   racing race         [--track DIR|porto] [--policies DIR] [--laps K] [--seed S] [--out DIR] [--solo] [--sample] [--races N]
                       [--snapshots] [--final] [--pole C]
+  racing choose-pair  [--track DIR|porto] [--policies DIR] [--pair-races N] [--threads T]
   racing export       --policy FILE [--out DIR]";
 
 /// Cars in the race (one policy each).
@@ -236,6 +250,7 @@ fn main() {
         "train" => Some(train(args)),
         "export" => Some(av_examples::export_onnx(args)),
         "race" => Some(race(args)),
+        "choose-pair" => Some(choose_pair_again(args)),
         _ => None,
     });
 }
@@ -646,7 +661,7 @@ fn range_option(args: &Args, flag: &str, unit: &str) -> Result<Option<[f64; 2]>,
 
 /// The `train` flags that `--resume` refuses: the run's own settings, read back from its
 /// `run.json` and checkpoints.
-const RESUME_REFUSES: [&str; 22] = [
+const RESUME_REFUSES: [&str; 23] = [
     "--steps",
     "--config",
     "--demos",
@@ -654,6 +669,7 @@ const RESUME_REFUSES: [&str; 22] = [
     "--speed-observation",
     "--bc-steps",
     "--select-every",
+    "--pair-races",
     "--overtake-reward",
     "--shuffle-grid",
     "--top-speed-range",
@@ -697,7 +713,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         return Err(CliError(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
              `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
-             `--bc-steps`, `--select-every`, `--overtake-reward`, `--shuffle-grid`, \
+             `--bc-steps`, `--select-every`, `--pair-races`, `--overtake-reward`, `--shuffle-grid`, \
              `--top-speed-range`, \
              `--restart-together`, `--respawn-ahead`, `--rewind`, `--traffic`, `--lidar-beams`, \
              `--start-practice`, `--opponent-observation`, `--feedback-observation`, \
@@ -730,6 +746,12 @@ fn train(args: &Args) -> Result<(), CliError> {
     let select_every: u64 = match &saved {
         Some(run) => run["select_every"].as_u64().unwrap_or(DEFAULT_SELECT_EVERY),
         None => args.parsed("--select-every", DEFAULT_SELECT_EVERY)?,
+    };
+    let pair_races: usize = match &saved {
+        Some(run) => run["pair_races"]
+            .as_u64()
+            .map_or(DEFAULT_PAIR_RACES, |n| n as usize),
+        None => args.parsed("--pair-races", DEFAULT_PAIR_RACES)?,
     };
     // (A run without the key was trained with the paper's reward.)
     let paper = -av_marl::RacingRewards::default().collision;
@@ -857,6 +879,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     if select_every != DEFAULT_SELECT_EVERY {
         run["select_every"] = json!(select_every);
+    }
+    if pair_races != DEFAULT_PAIR_RACES {
+        run["pair_races"] = json!(pair_races);
     }
     if race.lidar_beams != RacingConfig::default().lidar_beams {
         run["lidar_beams"] = json!(race.lidar_beams);
@@ -1001,6 +1026,15 @@ fn train(args: &Args) -> Result<(), CliError> {
             )
         })
         .collect();
+    // Its existence tells `choose-pair` that this run kept candidates, even if none was clean.
+    let candidates = out.join(CANDIDATES_DIR);
+    if !resume {
+        let _ = std::fs::remove_dir_all(&candidates);
+    }
+    if select_every > 0 {
+        std::fs::create_dir_all(&candidates)
+            .map_err(|e| CliError(format!("{}: {e}", candidates.display())))?;
+    }
     let steps = if resume {
         trainers[0].config().max_steps
     } else {
@@ -1062,7 +1096,7 @@ fn train(args: &Args) -> Result<(), CliError> {
             }
             progress.report(trainers[0].steps(), tail.trim_end_matches(" | "));
             if selection[0].due(trainers[0].steps()) {
-                validate_cars(&mut selection, &trainers, &track, &race)?;
+                validate_cars(&mut selection, &trainers, &track, &race, &candidates)?;
             }
             if interrupt.requested() {
                 break;
@@ -1082,8 +1116,17 @@ fn train(args: &Args) -> Result<(), CliError> {
     // The last update rarely lands on an interval: the final policies are candidates too (after
     // the saves, so that a failed validation loses no training).
     if !interrupt.requested() && selection[0].final_due(trainers[0].steps()) {
-        validate_cars(&mut selection, &trainers, &track, &race)?;
+        validate_cars(&mut selection, &trainers, &track, &race, &candidates)?;
     }
+    let pairing_started = std::time::Instant::now();
+    let pair_selection = if !interrupt.requested() && select_every > 0 && pair_races > 0 {
+        let choice = select_pair(&out, &track, &race, pair_races, threads)?;
+        write_json(&out.join("pair_selection.json"), &choice)?;
+        Some(choice)
+    } else {
+        None
+    };
+    let pairing_s = pairing_started.elapsed().as_secs_f64();
     progress.finish();
     let wall = progress.elapsed();
     if interrupt.requested() {
@@ -1111,14 +1154,15 @@ fn train(args: &Args) -> Result<(), CliError> {
         .map_err(CliError::new)?;
     let per_car = trainers[0].steps();
     let total: u64 = trainers.iter().map(|t| t.steps() - first_step).sum();
-    let summary = json!({
+    let mut summary = json!({
         "track": track_label(&source, &track),
         "steps_per_car": per_car,
         "agent_steps": total,
         "updates_per_car": trainers[0].updates(),
         "wall_clock_s": wall,
-        "agent_steps_per_s": total as f64 / wall,
-        "steps_per_car_per_s": (per_car - first_step) as f64 / wall,
+        // The throughput of training: without the choice of the pair after it.
+        "agent_steps_per_s": total as f64 / (wall - pairing_s),
+        "steps_per_car_per_s": (per_car - first_step) as f64 / (wall - pairing_s),
         "resumed_at": resume.then_some(first_step),
         "seed": seed,
         "env_copies": copies,
@@ -1138,12 +1182,16 @@ fn train(args: &Args) -> Result<(), CliError> {
         "feedback_observation": race.feedback_observation,
         "start_practice": start_practice,
         "select_every": select_every,
+        "pair_races": pair_races,
         "speed_observation": race.speed_observation,
         "bc_steps": trainers[0].config().behavioral_cloning.as_ref().map(|bc| bc.steps),
         // Both null on a resumed run, as the demonstrations were made before it.
         "demo_friction": (demos_dir.is_some() && !args.has("--demos")).then_some(&frictions),
         "demonstrations": demos_dir.map(|d| d.display().to_string()),
-        "best_policies": selection.iter().map(|s| s.best().map(|v| v.to_json())).collect::<Vec<_>>(),
+        "best_policies": match &pair_selection {
+            Some(choice) => choice["chosen"].clone(),
+            None => json!(selection.iter().map(|s| s.best().map(|v| v.to_json())).collect::<Vec<_>>()),
+        },
         "validations": selection.iter().map(|s| s.history().iter().map(Score::to_json).collect::<Vec<_>>()).collect::<Vec<_>>(),
         "last_window": (0..CARS).map(|car| json!({
             "car": car,
@@ -1153,6 +1201,8 @@ fn train(args: &Args) -> Result<(), CliError> {
             "collision_rate": last[car].mean("collision"),
         })).collect::<Vec<_>>(),
     });
+    summary["pair_selection_s"] = json!(pair_selection.is_some().then_some(pairing_s));
+    summary["pair_selection"] = json!(pair_selection);
     write_json(&out.join("train.json"), &summary)?;
     print_json(&summary)
 }
@@ -1163,6 +1213,177 @@ const DEFAULT_SELECT_EVERY: u64 = 100_000;
 /// Laps of each validation session (see [`validate_alone`]).
 const VALIDATION_LAPS: usize = 10;
 
+/// Screening races per pair of candidates in the choice of the pair (`--pair-races`; 0: off,
+/// each car keeps its own best); see [`select_pair`].
+const DEFAULT_PAIR_RACES: usize = 20;
+
+/// The run folder's subfolder of every clean validated policy, the candidates of
+/// [`select_pair`].
+const CANDIDATES_DIR: &str = "candidates";
+
+/// The files of car `car`'s candidate policy after `steps` steps and of its validation score.
+fn candidate_paths(dir: &Path, car: usize, steps: u64) -> (PathBuf, PathBuf) {
+    (
+        dir.join(format!("policy_car{car}_{steps}.json")),
+        dir.join(format!("score_car{car}_{steps}.json")),
+    )
+}
+
+/// Car `car`'s candidates in `dir` with their scores, the [`MAX_CANDIDATES`] fastest (by the
+/// validation's best lap; a tie to the later policy) first.
+fn load_candidates(dir: &Path, car: usize) -> Result<Vec<(Validation, Policy)>, CliError> {
+    let prefix = format!("score_car{car}_");
+    let mut found = Vec::new();
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(_) => return Ok(found),
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(steps) = name
+            .to_str()
+            .and_then(|n| n.strip_prefix(&prefix))
+            .and_then(|n| n.strip_suffix(".json"))
+            .and_then(|n| n.parse::<u64>().ok())
+        else {
+            continue;
+        };
+        let (policy_file, score_file) = candidate_paths(dir, car, steps);
+        let text = std::fs::read_to_string(&score_file)
+            .map_err(|e| CliError(format!("{}: {e}", score_file.display())))?;
+        let score = serde_json::from_str(&text)
+            .ok()
+            .and_then(|value| Validation::from_json(&value))
+            .ok_or_else(|| CliError(format!("{}: not a validation score", score_file.display())))?;
+        let policy = Policy::load(&policy_file).map_err(CliError::new)?;
+        found.push((score, policy));
+    }
+    found.sort_by(|(a, _), (b, _)| {
+        a.best_lap_s
+            .total_cmp(&b.best_lap_s)
+            .then(b.steps.cmp(&a.steps))
+    });
+    found.truncate(MAX_CANDIDATES);
+    Ok(found)
+}
+
+/// `choose-pair`: [`select_pair`] for the run in `--policies`, with its own observations and
+/// actions, its LIDAR noise and (unless `--pair-races` says otherwise) its screening races.
+fn choose_pair_again(args: &Args) -> Result<(), CliError> {
+    args.only(&["--track", "--policies", "--pair-races", "--threads"])?;
+    let (source, track) = track(args)?;
+    let dir = PathBuf::from(args.value("--policies")?.unwrap_or("runs/racing"));
+    let run = saved_run(&dir)
+        .filter(|run| run["study"] == "racing")
+        .ok_or_else(|| {
+            CliError(format!(
+                "{} holds no racing run (its run.json is missing or from the other study)",
+                dir.display()
+            ))
+        })?;
+    if !dir.join(CANDIDATES_DIR).is_dir() {
+        return Err(CliError(format!(
+            "{} has no {CANDIDATES_DIR}/ folder: its `train` kept no candidates to choose from",
+            dir.display()
+        )));
+    }
+    let default = run["pair_races"]
+        .as_u64()
+        .map_or(DEFAULT_PAIR_RACES, |n| n as usize);
+    let races: usize = args.parsed("--pair-races", default)?;
+    if races == 0 {
+        return Err(CliError("`--pair-races` must be at least 1".into()));
+    }
+    let mut race = race_config(&source);
+    observe_as_run(&mut race, &run);
+    race.lidar_noise_std = run["lidar_noise_std"].as_f64().unwrap_or(0.0);
+    let choice = select_pair(&dir, &track, &race, races, args.parsed("--threads", 0)?)?;
+    write_json(&dir.join("pair_selection.json"), &choice)?;
+    print_json(&choice)
+}
+
+/// Chooses the pair of policies that races together ([`choose_pair`]) from each car's
+/// candidates, its clean validated policies in `out`'s [`CANDIDATES_DIR`] (a car without one
+/// brings its best policy alone), in `races` screening races per pair, and keeps it as both
+/// cars' `best_policy_car{i}.json` (with the candidate's validation score beside it). Pairs race
+/// on `threads` threads (0: one per core). Returns what was raced, for `train.json` and
+/// `pair_selection.json`.
+fn select_pair(
+    out: &Path,
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    races: usize,
+    threads: usize,
+) -> Result<serde_json::Value, CliError> {
+    let dir = out.join(CANDIDATES_DIR);
+    let mut candidates = Vec::new();
+    for car in 0..CARS {
+        let mut found = load_candidates(&dir, car)?;
+        if found.is_empty() {
+            let path = best_policy_path(out, car);
+            let score_file = best_policy_score_path(out, car);
+            let score = std::fs::read_to_string(&score_file)
+                .ok()
+                .and_then(|text| serde_json::from_str(&text).ok())
+                .and_then(|value| Validation::from_json(&value))
+                .ok_or_else(|| {
+                    CliError(format!(
+                        "{}: no validation score to choose a pair with",
+                        score_file.display()
+                    ))
+                })?;
+            found.push((score, Policy::load(&path).map_err(CliError::new)?));
+        }
+        candidates.push(found);
+    }
+    let pairs = candidates[0].len() * candidates[1].len();
+    if pairs > 1 {
+        av_examples::outln!(
+            "choosing the pair: {} x {} candidates race each other",
+            candidates[0].len(),
+            candidates[1].len()
+        );
+    }
+    let policies: Vec<Vec<Policy>> = candidates
+        .iter()
+        .map(|c| c.iter().map(|(_, p)| p.clone()).collect())
+        .collect();
+    let threads = if threads == 0 {
+        std::thread::available_parallelism().map_or(1, usize::from)
+    } else {
+        threads
+    };
+    let choice = choose_pair(track, race, [&policies[0], &policies[1]], races, threads)?;
+    for (car, &index) in choice.chosen.iter().enumerate() {
+        let (score, policy) = &candidates[car][index];
+        let path = best_policy_path(out, car);
+        policy
+            .save(&path)
+            .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+        write_json(&best_policy_score_path(out, car), &score.to_json())?;
+    }
+    let steps = |pair: [usize; 2]| {
+        [
+            candidates[0][pair[0]].0.steps,
+            candidates[1][pair[1]].0.steps,
+        ]
+    };
+    let rows = |results: &[PairResult]| {
+        results
+            .iter()
+            .map(|r| json!({ "steps": steps(r.candidates), "series": r.score.to_json() }))
+            .collect::<Vec<_>>()
+    };
+    Ok(json!({
+        "candidates": candidates.iter().map(|c| c.iter().map(|(s, _)| s.steps).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "screening_races_per_pair": races,
+        "final_races_per_pair": races * FINAL_SERIES_FACTOR,
+        "screening": rows(&choice.screening),
+        "finals": rows(&choice.finals),
+        "chosen": choice.chosen.iter().enumerate().map(|(car, &i)| candidates[car][i].0.to_json()).collect::<Vec<_>>(),
+    }))
+}
+
 /// Validates each car's current policy alone ([`validate_alone`]) and offers it to that car's
 /// selection, which keeps the best so far as `best_policy_car{i}.json` with its score in
 /// `best_policy_score_car{i}.json` (`train` does this every `--select-every` steps per car and at
@@ -1172,6 +1393,7 @@ fn validate_cars(
     trainers: &[Trainer],
     track: &Arc<Track>,
     race: &RacingConfig,
+    candidates: &Path,
 ) -> Result<(), CliError> {
     // One thread per car: the sessions are independent, and training waits for them.
     let validations: Vec<_> = std::thread::scope(|scope| {
@@ -1194,8 +1416,19 @@ fn validate_cars(
             })
             .collect()
     });
-    for ((trainer, selection), validation) in trainers.iter().zip(selection).zip(validations) {
-        selection.offer(trainer.policy(), validation?)?;
+    for (car, ((trainer, selection), validation)) in
+        trainers.iter().zip(selection).zip(validations).enumerate()
+    {
+        let validation = validation?;
+        selection.offer(trainer.policy(), validation)?;
+        if validation.collisions + validation.missing_laps == 0 {
+            let (policy_file, score_file) = candidate_paths(candidates, car, validation.steps);
+            trainer
+                .policy()
+                .save(&policy_file)
+                .map_err(|e| CliError(format!("{}: {e}", policy_file.display())))?;
+            write_json(&score_file, &validation.to_json())?;
+        }
     }
     Ok(())
 }

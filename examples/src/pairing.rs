@@ -1,0 +1,498 @@
+//! Choosing the two racing policies together, by racing them against each other.
+//!
+//! Each car's validation ([`validate_alone`](crate::racing_support::validate_alone)) drives it
+//! alone, so it says nothing of how two policies behave side by side: the pair of each car's own
+//! best can collide four times as often as another pair of the same run's clean policies (seed
+//! 0 of the seven-level runs: 0.071 collisions per lap with the per-car bests, 0.011 with car 0's
+//! last policy and car 1's best; examples/EXPERIMENTS.md). A pair's collisions in one series of
+//! sampled races also predict its collisions in another series of other seeds closely. So `train`
+//! keeps every clean validated policy as a candidate, races every pair of candidates in a short
+//! series of head-to-head races ([`choose_pair`]), races the best few pairs in a longer series of
+//! fresh seeds, and keeps the pair that ranks first there ([`SeriesScore::rank`]).
+//!
+//! Races alternate the grid: even races put car 0 on pole, odd ones car 1, so that the pair
+//! chosen races well from either order. The series' seeds are their own: no validation, default
+//! race or documented series uses them.
+
+use std::cmp::Ordering;
+use std::sync::Arc;
+
+use av_marl::{RacingConfig, RacingEnv};
+use av_ppo::Policy;
+use av_scenario::Track;
+use rand::{Rng, SeedableRng};
+use serde_json::json;
+
+use crate::CliError;
+use crate::racing_support::{
+    BOOTSTRAP_RESAMPLES, DeployOptions, collisions_per_lap_interval, deploy, four_decimals,
+    meets_race_target,
+};
+
+/// Laps of every race of a pair's series: the study's head-to-head races.
+pub const PAIR_RACE_LAPS: usize = 10;
+
+/// Pairs that race the longer series after the screening one.
+pub const FINALISTS: usize = 4;
+
+/// How many times as many races the finalists' series has as the screening one.
+pub const FINAL_SERIES_FACTOR: usize = 5;
+
+/// Candidates per car at most: its best-scoring clean validations, so that the screening races
+/// at most 64 pairs.
+pub const MAX_CANDIDATES: usize = 8;
+
+/// Seed of the screening series' first race (the others follow it).
+const SCREENING_SEED: u64 = 0x9a12_0000;
+
+/// Seed of the finalists' series' first race.
+const FINAL_SEED: u64 = 0x9a12_8000;
+
+/// Seed of the bootstraps of a series.
+const BOOTSTRAP_SEED: u64 = 0xb007;
+
+/// The grid orders a series alternates: either car on pole.
+const GRID_ORDERS: usize = 2;
+
+/// The outcome of one pair's series of sampled head-to-head races.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeriesScore {
+    /// Races in the series.
+    pub races: usize,
+    /// Collisions of both cars over the series.
+    pub collisions: usize,
+    /// Laps both cars completed over the series.
+    pub laps_driven: usize,
+    /// Overtakes over the series.
+    pub overtakes: usize,
+    /// Races with at least one overtake.
+    pub races_with_an_overtake: usize,
+    /// Races that meet the study's target on their own (no collision and an overtake, in 10 laps).
+    pub races_meeting_target: usize,
+    /// The upper end of the 95 % bootstrap interval of collisions per lap, over races
+    /// ([`collisions_per_lap_interval`]).
+    pub collisions_per_lap_upper: f64,
+    /// An estimate of the chance that another series of these policies meets the study's
+    /// target from either grid order: the product, over the two orders, of the share of
+    /// [`BOOTSTRAP_RESAMPLES`] series drawn with replacement from the races of that order (as
+    /// many as there are) that meet it.
+    pub chance_of_meeting_target: f64,
+}
+
+impl SeriesScore {
+    /// From `(collisions, laps driven, overtakes)` per race, the races alternating the grid as
+    /// [`race_series`]'s do: car 0 on pole in the even ones, car 1 in the odd ones.
+    pub fn from_races(races: &[(usize, usize, usize)]) -> Self {
+        let per_race: Vec<(usize, usize)> = races.iter().map(|&(c, l, _)| (c, l)).collect();
+        Self {
+            races: races.len(),
+            collisions: races.iter().map(|r| r.0).sum(),
+            laps_driven: races.iter().map(|r| r.1).sum(),
+            overtakes: races.iter().map(|r| r.2).sum(),
+            races_with_an_overtake: races.iter().filter(|r| r.2 > 0).count(),
+            races_meeting_target: races
+                .iter()
+                .filter(|&&(c, l, o)| meets_race_target(c, l, o))
+                .count(),
+            collisions_per_lap_upper: collisions_per_lap_interval(&per_race, BOOTSTRAP_SEED)
+                .map_or(f64::INFINITY, |[_, high]| high),
+            chance_of_meeting_target: (0..GRID_ORDERS)
+                .map(|order| {
+                    let of_order: Vec<_> = races
+                        .iter()
+                        .copied()
+                        .skip(order)
+                        .step_by(GRID_ORDERS)
+                        .collect();
+                    chance_of_meeting_target(&of_order)
+                })
+                .product(),
+        }
+    }
+
+    /// Collisions per lap driven (infinite without a lap).
+    pub fn collisions_per_lap(&self) -> f64 {
+        if self.laps_driven == 0 {
+            f64::INFINITY
+        } else {
+            self.collisions as f64 / self.laps_driven as f64
+        }
+    }
+
+    /// Whether the series meets the study's head-to-head target: collisions in at most 5 % of
+    /// the laps and at least one overtake.
+    pub fn meets_target(&self) -> bool {
+        meets_race_target(self.collisions, self.laps_driven, self.overtakes)
+    }
+
+    /// How `self` ranks against `other` (`Less`: ahead): the greater chance of meeting the
+    /// target, then the more races meeting it on their own (a clean race with a pass, which
+    /// rewards safety and passing at once; the chance saturates at 1 for many pairs), then the
+    /// fewer collisions per lap.
+    pub fn rank(&self, other: &Self) -> Ordering {
+        other
+            .chance_of_meeting_target
+            .total_cmp(&self.chance_of_meeting_target)
+            .then(other.races_meeting_target.cmp(&self.races_meeting_target))
+            .then(
+                self.collisions_per_lap()
+                    .total_cmp(&other.collisions_per_lap()),
+            )
+    }
+
+    /// As JSON (`train.json`'s `pair_selection`).
+    pub fn to_json(&self) -> serde_json::Value {
+        json!({
+            "races": self.races,
+            "collisions": self.collisions,
+            "laps_driven": self.laps_driven,
+            "collisions_per_lap": self.collisions_per_lap().is_finite().then(|| four_decimals(self.collisions_per_lap())),
+            "collisions_per_lap_95_upper": self.collisions_per_lap_upper.is_finite().then(|| four_decimals(self.collisions_per_lap_upper)),
+            "overtakes": self.overtakes,
+            "races_with_an_overtake": self.races_with_an_overtake,
+            "races_meeting_target": self.races_meeting_target,
+            "meets_target": self.meets_target(),
+            "chance_of_meeting_target": four_decimals(self.chance_of_meeting_target),
+        })
+    }
+}
+
+/// The share of [`BOOTSTRAP_RESAMPLES`] draws of `races.len()` races from `races` (collisions,
+/// laps driven, overtakes) with replacement that meet the study's target together
+/// ([`meets_race_target`]); 0 without races. Seeded: the same races give the same share.
+fn chance_of_meeting_target(races: &[(usize, usize, usize)]) -> f64 {
+    if races.is_empty() {
+        return 0.0;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(BOOTSTRAP_SEED);
+    let meeting = (0..BOOTSTRAP_RESAMPLES)
+        .filter(|_| {
+            let (c, l, o) = (0..races.len())
+                .map(|_| races[rng.random_range(0..races.len())])
+                .fold((0, 0, 0), |(c, l, o), (dc, dl, doo)| {
+                    (c + dc, l + dl, o + doo)
+                });
+            meets_race_target(c, l, o)
+        })
+        .count();
+    meeting as f64 / BOOTSTRAP_RESAMPLES as f64
+}
+
+/// Races `policies` (one per car) head to head in `races` sampled races of `laps` laps from
+/// seeds `first_seed`, `first_seed + 1`, ..., car 0 on pole in even races and car 1 in odd
+/// ones, with a time cap of 30 s per lap, as the validation's. The races keep `race`'s
+/// observations, actions and LIDAR noise but none of training's restarts: the grid is not
+/// shuffled, nor the top speed governed, and only a car that collides restarts, as in `race`.
+///
+/// # Errors
+/// A [`CliError`] if the environment refuses `race` or a policy does not fit it.
+pub fn race_series(
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    policies: &[Policy],
+    races: usize,
+    laps: usize,
+    first_seed: u64,
+) -> Result<SeriesScore, CliError> {
+    let max_time = 30.0 * laps as f64;
+    let mut envs = (0..GRID_ORDERS)
+        .map(|pole| {
+            RacingEnv::with_track(
+                RacingConfig {
+                    time_limit_s: max_time + 10.0,
+                    pole,
+                    shuffle_grid: false,
+                    top_speed_range: None,
+                    restart_together: false,
+                    respawn_ahead: None,
+                    rewind_s: None,
+                    ..race.clone()
+                },
+                track.clone(),
+            )
+            .map_err(CliError::new)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut policies = policies.to_vec();
+    let options = DeployOptions {
+        sample: true,
+        record_poses: false,
+    };
+    let mut outcomes = Vec::with_capacity(races);
+    for i in 0..races {
+        let env = &mut envs[i % GRID_ORDERS];
+        let seed = first_seed.wrapping_add(i as u64);
+        let result = deploy(env, &mut policies, laps, max_time, seed, options)?;
+        let (collisions, laps_driven) = result.collisions_and_laps();
+        outcomes.push((collisions, laps_driven, result.overtake_log.len()));
+    }
+    Ok(SeriesScore::from_races(&outcomes))
+}
+
+/// One pair of candidates and its series.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairResult {
+    /// Index of each car's candidate in [`choose_pair`]'s `candidates`.
+    pub candidates: [usize; 2],
+    /// The series.
+    pub score: SeriesScore,
+}
+
+/// What [`choose_pair`] raced and chose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairChoice {
+    /// Every pair's screening series, ranked (empty when there were at most [`FINALISTS`] pairs,
+    /// which go straight to the final series).
+    pub screening: Vec<PairResult>,
+    /// The finalists' series, ranked; the first is the pair chosen (empty when each car had one
+    /// candidate: there was nothing to choose).
+    pub finals: Vec<PairResult>,
+    /// Index of each car's chosen candidate.
+    pub chosen: [usize; 2],
+}
+
+/// Races every pair of `candidates` (car 0's, car 1's) in `races` sampled races of
+/// [`PAIR_RACE_LAPS`] laps, the [`FINALISTS`] best of them ([`SeriesScore::rank`]) again in
+/// `races` × [`FINAL_SERIES_FACTOR`] races of other seeds, and chooses the pair that ranks first
+/// in that second series (the screening's ranks carry its winners' luck, the fresh series does
+/// not). Pairs race on up to `threads` threads; the choice does not depend on how many.
+///
+/// # Errors
+/// A [`CliError`] if a car has no candidate, `races` is 0, or a race fails.
+pub fn choose_pair(
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    candidates: [&[Policy]; 2],
+    races: usize,
+    threads: usize,
+) -> Result<PairChoice, CliError> {
+    if candidates.iter().any(|c| c.is_empty()) || races == 0 {
+        return Err(CliError(
+            "choosing a pair needs a candidate per car and at least one race".into(),
+        ));
+    }
+    let pairs: Vec<[usize; 2]> = (0..candidates[0].len())
+        .flat_map(|i| (0..candidates[1].len()).map(move |j| [i, j]))
+        .collect();
+    if pairs.len() == 1 {
+        return Ok(PairChoice {
+            screening: Vec::new(),
+            finals: Vec::new(),
+            chosen: [0, 0],
+        });
+    }
+    let race_pairs = |pairs: &[[usize; 2]], races: usize, seed: u64| {
+        race_pairs(track, race, candidates, pairs, races, seed, threads)
+    };
+    let (screening, finalists) = if pairs.len() <= FINALISTS {
+        (Vec::new(), pairs)
+    } else {
+        let screening = race_pairs(&pairs, races, SCREENING_SEED)?;
+        let finalists = screening
+            .iter()
+            .take(FINALISTS)
+            .map(|r| r.candidates)
+            .collect::<Vec<_>>();
+        (screening, finalists)
+    };
+    let finals = race_pairs(&finalists, races * FINAL_SERIES_FACTOR, FINAL_SEED)?;
+    Ok(PairChoice {
+        chosen: finals[0].candidates,
+        screening,
+        finals,
+    })
+}
+
+/// Races each of `pairs` in a series from `seed` on up to `threads` threads (at least one),
+/// ranked best first (ties keep the order of `pairs`).
+fn race_pairs(
+    track: &Arc<Track>,
+    race: &RacingConfig,
+    candidates: [&[Policy]; 2],
+    pairs: &[[usize; 2]],
+    races: usize,
+    seed: u64,
+    threads: usize,
+) -> Result<Vec<PairResult>, CliError> {
+    let threads = threads.clamp(1, pairs.len().max(1));
+    let series = |pair: [usize; 2]| {
+        let policies = [
+            candidates[0][pair[0]].clone(),
+            candidates[1][pair[1]].clone(),
+        ];
+        race_series(track, race, &policies, races, PAIR_RACE_LAPS, seed)
+    };
+    let mut scores: Vec<Option<Result<SeriesScore, CliError>>> =
+        pairs.iter().map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|worker| {
+                let series = &series;
+                scope.spawn(move || {
+                    (worker..pairs.len())
+                        .step_by(threads)
+                        .map(|k| (k, series(pairs[k])))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for handle in handles {
+            match handle.join() {
+                Ok(done) => {
+                    for (k, score) in done {
+                        scores[k] = Some(score);
+                    }
+                }
+                Err(_) => return Err(CliError("a pair-selection thread panicked".into())),
+            }
+        }
+        Ok(())
+    })?;
+    let mut results = pairs
+        .iter()
+        .zip(scores)
+        .map(|(&pair, score)| {
+            let score = score.unwrap_or_else(|| Err(CliError("a pair was not raced".into())))?;
+            Ok(PairResult {
+                candidates: pair,
+                score,
+            })
+        })
+        .collect::<Result<Vec<_>, CliError>>()?;
+    results.sort_by(|a, b| a.score.rank(&b.score));
+    Ok(results)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::racing_support::{constant_policy, load_track};
+    use av_marl::ParallelEnv;
+
+    /// A series of `n` 10-lap races, `clean` of them without a collision and the rest with one,
+    /// the first `passing` of them (clean ones first) with an overtake.
+    fn series(n: usize, clean: usize, passing: usize) -> SeriesScore {
+        let races: Vec<_> = (0..n)
+            .map(|i| (usize::from(i >= clean), 20, usize::from(i < passing)))
+            .collect();
+        SeriesScore::from_races(&races)
+    }
+
+    #[test]
+    fn a_series_counts_its_races() {
+        let s = SeriesScore::from_races(&[(0, 20, 1), (2, 20, 0), (0, 18, 3)]);
+        assert_eq!(
+            (s.races, s.collisions, s.laps_driven, s.overtakes),
+            (3, 2, 58, 4)
+        );
+        assert_eq!((s.races_with_an_overtake, s.races_meeting_target), (2, 2));
+        assert!((s.collisions_per_lap() - 2.0 / 58.0).abs() < 1e-12);
+        assert!(s.meets_target());
+        assert!(s.collisions_per_lap_upper >= s.collisions_per_lap());
+        let none = SeriesScore::from_races(&[(1, 0, 0)]);
+        assert!(none.collisions_per_lap().is_infinite() && !none.meets_target());
+        assert!(none.to_json()["collisions_per_lap"].is_null());
+    }
+
+    #[test]
+    fn ranks_by_the_chance_of_meeting_the_target_then_by_the_races_meeting_it() {
+        // 100 races, 2,000 laps: 3 collisions (0.0015/lap) and 40 clean races with a pass.
+        let safe_passing = series(100, 97, 40);
+        // Safer, but with passes in three races from car 0's pole and two from car 1's, 5 % and
+        // 13 % of the draws from those races miss one: 0.955 × 0.870.
+        let safe_few_passes = series(100, 99, 5);
+        // 0.0405/lap, all in nine races of nine collisions each, five from car 0's pole and
+        // four from car 1's: the draws from either order's 50 races that take more than five of
+        // those miss the target (38 % and 22 % of them).
+        let near_the_bound = SeriesScore::from_races(
+            &(0..100)
+                .map(|i| (if i < 9 { 9 } else { 0 }, 20, 1))
+                .collect::<Vec<_>>(),
+        );
+        // One pass in 100 races, from car 0's pole: car 1's never pass.
+        let one_pass = series(100, 100, 1);
+        let no_pass = series(100, 100, 0);
+        // Two collisions in every race: twice the target.
+        let crashing = SeriesScore::from_races(&[(2, 20, 1); 100]);
+        assert_eq!(safe_passing.chance_of_meeting_target, 1.0);
+        let few = safe_few_passes.chance_of_meeting_target;
+        assert!((few - 0.831).abs() < 0.04, "{few}");
+        let near = near_the_bound.chance_of_meeting_target;
+        assert!(
+            near_the_bound.meets_target() && (0.35..0.6).contains(&near),
+            "{near}"
+        );
+        assert!(one_pass.meets_target());
+        assert_eq!(one_pass.chance_of_meeting_target, 0.0);
+        assert_eq!(no_pass.chance_of_meeting_target, 0.0);
+        let mut ranked = [
+            crashing,
+            no_pass,
+            one_pass,
+            near_the_bound,
+            safe_few_passes,
+            safe_passing,
+        ];
+        ranked.sort_by(SeriesScore::rank);
+        assert_eq!(
+            ranked,
+            [
+                safe_passing,
+                safe_few_passes,
+                near_the_bound,
+                one_pass,
+                no_pass,
+                crashing
+            ]
+        );
+        assert_eq!(SeriesScore::from_races(&[]).chance_of_meeting_target, 0.0);
+    }
+
+    #[test]
+    fn screens_every_pair_and_chooses_the_first_finalist_on_any_number_of_threads() {
+        let race = RacingConfig::default();
+        let track = load_track(&race.track).unwrap();
+        let d = RacingEnv::with_track(race.clone(), track.clone())
+            .unwrap()
+            .spec()
+            .obs_dim();
+        // Into the wall at once, straight on flat out, straight on slowly; and two for car 1.
+        let car0 = [(0, 2), (2, 1), (0, 1)].map(|(u, s)| constant_policy(d, u, s));
+        let car1 = [(0, 1), (1, 0)].map(|(u, s)| constant_policy(d, u, s));
+        let choose = |threads| choose_pair(&track, &race, [&car0, &car1], 1, threads).unwrap();
+        let choice = choose(2);
+        assert_eq!(choice.screening.len(), 6, "every pair screened");
+        assert!(choice.screening.iter().all(|r| r.score.races == 1));
+        let finalists: Vec<_> = choice.screening[..FINALISTS]
+            .iter()
+            .map(|r| r.candidates)
+            .collect();
+        let mut finals: Vec<_> = choice.finals.iter().map(|r| r.candidates).collect();
+        finals.sort();
+        let mut expected = finalists.clone();
+        expected.sort();
+        assert_eq!(finals, expected, "the screening's best race the finals");
+        assert!(
+            choice
+                .finals
+                .iter()
+                .all(|r| r.score.races == FINAL_SERIES_FACTOR)
+        );
+        for ranked in [&choice.screening, &choice.finals] {
+            assert!(
+                ranked
+                    .windows(2)
+                    .all(|w| w[0].score.rank(&w[1].score) != Ordering::Greater),
+                "{ranked:?}"
+            );
+        }
+        assert_eq!(choice.chosen, choice.finals[0].candidates);
+        assert_eq!(choose(1), choice, "the same choice on one thread");
+
+        let alone = choose_pair(&track, &race, [&car0[..1], &car1[..1]], 20, 2).unwrap();
+        assert!(alone.screening.is_empty() && alone.finals.is_empty());
+        assert_eq!(alone.chosen, [0, 0], "one pair: nothing to race");
+        assert!(choose_pair(&track, &race, [&car0, &[]], 1, 2).is_err());
+        assert!(choose_pair(&track, &race, [&car0, &car1], 0, 2).is_err());
+    }
+}
