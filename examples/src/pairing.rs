@@ -2,16 +2,17 @@
 //!
 //! Each car's validation ([`validate_alone`](crate::racing_support::validate_alone)) drives it
 //! alone, so it says nothing of how two policies behave side by side: the pair of each car's own
-//! best can collide four times as often as another pair of the same run's clean policies (seed
-//! 0 of the seven-level runs: 0.071 collisions per lap with the per-car bests, 0.011 with car 0's
-//! last policy and car 1's best; examples/EXPERIMENTS.md). A pair's collisions in one series of
+//! best can collide six times as often as another pair of the same run's clean policies (seed
+//! 0 of the seven-level runs, 100 sampled races: 0.0715 collisions per lap with the per-car
+//! bests, 0.0105 with car 0's last policy and car 1's best; examples/EXPERIMENTS.md). A pair's collisions in one series of
 //! sampled races also predict its collisions in another series of other seeds closely. So `train`
 //! keeps every clean validated policy as a candidate, races every pair of candidates in a short
 //! series of head-to-head races ([`choose_pair`]), races the best few pairs in a longer series of
 //! fresh seeds, and keeps the pair that ranks first there ([`SeriesScore::rank`]).
 //!
-//! Races alternate the grid: even races put car 0 on pole, odd ones car 1, so that the pair
-//! chosen races well from either order. The series' seeds are their own: no validation, default
+//! Races alternate the grid: even races put car 0 on pole, odd ones car 1, and a pair ranks by
+//! its chance of meeting the target from both orders. They run on the exact twin, as `race`
+//! deploys (a run's training LIDAR noise is left out). The series' seeds are their own: no validation, default
 //! race or documented series uses them.
 
 use std::cmp::Ordering;
@@ -37,6 +38,10 @@ pub const FINALISTS: usize = 4;
 
 /// How many times as many races the finalists' series has as the screening one.
 pub const FINAL_SERIES_FACTOR: usize = 5;
+
+/// Screening races per pair at most (so that the final series' seeds stay clear of the
+/// screening's).
+pub const MAX_PAIR_RACES: usize = 1000;
 
 /// Candidates per car at most: its best-scoring clean validations, so that the screening races
 /// at most 64 pairs.
@@ -73,7 +78,7 @@ pub struct SeriesScore {
     /// ([`collisions_per_lap_interval`]).
     pub collisions_per_lap_upper: f64,
     /// An estimate of the chance that another series of these policies meets the study's
-    /// target from either grid order: the product, over the two orders, of the share of
+    /// target from both grid orders: the product, over the two orders, of the share of
     /// [`BOOTSTRAP_RESAMPLES`] series drawn with replacement from the races of that order (as
     /// many as there are) that meet it.
     pub chance_of_meeting_target: f64,
@@ -181,8 +186,9 @@ fn chance_of_meeting_target(races: &[(usize, usize, usize)]) -> f64 {
 /// Races `policies` (one per car) head to head in `races` sampled races of `laps` laps from
 /// seeds `first_seed`, `first_seed + 1`, ..., car 0 on pole in even races and car 1 in odd
 /// ones, with a time cap of 30 s per lap, as the validation's. The races keep `race`'s
-/// observations, actions and LIDAR noise but none of training's restarts: the grid is not
-/// shuffled, nor the top speed governed, and only a car that collides restarts, as in `race`.
+/// observations and actions but none of training's restarts nor its LIDAR noise: the grid is
+/// not shuffled, nor the top speed governed, the sensor is exact, and only a car that collides
+/// restarts, as the `racing race` command deploys.
 ///
 /// # Errors
 /// A [`CliError`] if the environment refuses `race` or a policy does not fit it.
@@ -206,6 +212,7 @@ pub fn race_series(
                     restart_together: false,
                     respawn_ahead: None,
                     rewind_s: None,
+                    lidar_noise_std: 0.0,
                     ..race.clone()
                 },
                 track.clone(),
@@ -258,7 +265,8 @@ pub struct PairChoice {
 /// not). Pairs race on up to `threads` threads; the choice does not depend on how many.
 ///
 /// # Errors
-/// A [`CliError`] if a car has no candidate, `races` is 0, or a race fails.
+/// A [`CliError`] if a car has no candidate, `races` is 0 or above [`MAX_PAIR_RACES`], or a
+/// race fails.
 pub fn choose_pair(
     track: &Arc<Track>,
     race: &RacingConfig,
@@ -266,10 +274,10 @@ pub fn choose_pair(
     races: usize,
     threads: usize,
 ) -> Result<PairChoice, CliError> {
-    if candidates.iter().any(|c| c.is_empty()) || races == 0 {
-        return Err(CliError(
-            "choosing a pair needs a candidate per car and at least one race".into(),
-        ));
+    if candidates.iter().any(|c| c.is_empty()) || !(1..=MAX_PAIR_RACES).contains(&races) {
+        return Err(CliError(format!(
+            "choosing a pair needs a candidate per car and 1 to {MAX_PAIR_RACES} races per pair"
+        )));
     }
     let pairs: Vec<[usize; 2]> = (0..candidates[0].len())
         .flat_map(|i| (0..candidates[1].len()).map(move |j| [i, j]))
@@ -281,13 +289,13 @@ pub fn choose_pair(
             chosen: [0, 0],
         });
     }
-    let race_pairs = |pairs: &[[usize; 2]], races: usize, seed: u64| {
+    let series_of = |pairs: &[[usize; 2]], races: usize, seed: u64| {
         race_pairs(track, race, candidates, pairs, races, seed, threads)
     };
     let (screening, finalists) = if pairs.len() <= FINALISTS {
         (Vec::new(), pairs)
     } else {
-        let screening = race_pairs(&pairs, races, SCREENING_SEED)?;
+        let screening = series_of(&pairs, races, SCREENING_SEED)?;
         let finalists = screening
             .iter()
             .take(FINALISTS)
@@ -295,7 +303,7 @@ pub fn choose_pair(
             .collect::<Vec<_>>();
         (screening, finalists)
     };
-    let finals = race_pairs(&finalists, races * FINAL_SERIES_FACTOR, FINAL_SEED)?;
+    let finals = series_of(&finalists, races * FINAL_SERIES_FACTOR, FINAL_SEED)?;
     Ok(PairChoice {
         chosen: finals[0].candidates,
         screening,
@@ -336,6 +344,8 @@ fn race_pairs(
                 })
             })
             .collect();
+        // Every thread is joined before an error is reported.
+        let mut panicked = false;
         for handle in handles {
             match handle.join() {
                 Ok(done) => {
@@ -343,10 +353,14 @@ fn race_pairs(
                         scores[k] = Some(score);
                     }
                 }
-                Err(_) => return Err(CliError("a pair-selection thread panicked".into())),
+                Err(_) => panicked = true,
             }
         }
-        Ok(())
+        if panicked {
+            Err(CliError("a pair-selection thread panicked".into()))
+        } else {
+            Ok(())
+        }
     })?;
     let mut results = pairs
         .iter()
@@ -488,11 +502,25 @@ mod tests {
         }
         assert_eq!(choice.chosen, choice.finals[0].candidates);
         assert_eq!(choose(1), choice, "the same choice on one thread");
+        assert_eq!(
+            choose(4),
+            choice,
+            "and on four, which split the pairs unevenly"
+        );
+
+        // Two pairs go straight to the final series.
+        let two = choose_pair(&track, &race, [&car0[..2], &car1[..1]], 1, 2).unwrap();
+        assert!(two.screening.is_empty());
+        let mut raced: Vec<_> = two.finals.iter().map(|r| r.candidates).collect();
+        raced.sort();
+        assert_eq!(raced, [[0, 0], [1, 0]]);
+        assert_eq!(two.chosen, two.finals[0].candidates);
 
         let alone = choose_pair(&track, &race, [&car0[..1], &car1[..1]], 20, 2).unwrap();
         assert!(alone.screening.is_empty() && alone.finals.is_empty());
         assert_eq!(alone.chosen, [0, 0], "one pair: nothing to race");
         assert!(choose_pair(&track, &race, [&car0, &[]], 1, 2).is_err());
         assert!(choose_pair(&track, &race, [&car0, &car1], 0, 2).is_err());
+        assert!(choose_pair(&track, &race, [&car0, &car1], MAX_PAIR_RACES + 1, 2).is_err());
     }
 }

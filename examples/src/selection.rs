@@ -30,6 +30,19 @@ pub trait Score: Copy {
     fn from_json(value: &serde_json::Value) -> Option<Self>;
 }
 
+/// The score saved in `path` (by [`BestPolicy`], or beside any policy file).
+///
+/// # Errors
+/// A [`CliError`] naming `path` if it cannot be read or holds no score of this kind.
+pub fn read_score<S: Score>(path: &std::path::Path) -> Result<S, CliError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+    serde_json::from_str(&text)
+        .ok()
+        .and_then(|value| S::from_json(&value))
+        .ok_or_else(|| CliError(format!("{}: not a validation score", path.display())))
+}
+
 /// The validation schedule, every score so far and the best policy of one trainer.
 #[derive(Debug)]
 pub struct BestPolicy<S: Score> {
@@ -56,10 +69,7 @@ impl<S: Score> BestPolicy<S> {
         resume: bool,
     ) -> Self {
         let best = if resume {
-            std::fs::read_to_string(&score_file)
-                .ok()
-                .and_then(|text| serde_json::from_str(&text).ok())
-                .and_then(|value| S::from_json(&value))
+            read_score(&score_file).ok()
         } else {
             let _ = std::fs::remove_file(&policy_file);
             let _ = std::fs::remove_file(&score_file);

@@ -173,13 +173,14 @@ fn record_train_race_and_solo_end_to_end() {
     assert_eq!(&again, pairs);
     fails_cleanly(
         &["choose-pair", "--policies", s(&run), "--pair-races", "0"],
-        "`--pair-races` must be at least 1",
+        "`--pair-races` takes 1 to 1000 races per pair",
     );
     fails_cleanly(
         &["choose-pair", "--policies", s(&demos)],
         "holds no racing run",
     );
-    // Best-policy selection validated both cars after each update and kept the better policy.
+    // Best-policy selection validated both cars after each update; the kept policies are the
+    // pair's choice among the clean ones (each car's best when it has no clean one).
     for car in 0..2 {
         let validated: Vec<u64> = train["validations"][car]
             .as_array()

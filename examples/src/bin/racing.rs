@@ -138,7 +138,9 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use av_examples::pairing::{FINAL_SERIES_FACTOR, MAX_CANDIDATES, PairResult, choose_pair};
+use av_examples::pairing::{
+    FINAL_SERIES_FACTOR, MAX_CANDIDATES, MAX_PAIR_RACES, PairResult, choose_pair,
+};
 use av_examples::racing_support::{
     CLOSE_GAP_M, Collision, DEMO_FRICTION, DeployOptions, LapRecord, REFERENCE_STEER_DEADBAND,
     RaceResult, Traffic, Validation, best_policy_path, best_policy_score_path, check_policy,
@@ -147,7 +149,7 @@ use av_examples::racing_support::{
     record_demonstrations, solo_config, track_source, tuned_baseline, validate_alone,
     wilson_interval,
 };
-use av_examples::selection::{BestPolicy, Score};
+use av_examples::selection::{BestPolicy, Score, read_score};
 use av_examples::tensorboard::EventWriter;
 use av_examples::{
     Args, CliError, CsvLog, EpisodeWindow, Progress, act, check_run, interrupt, load_config,
@@ -753,6 +755,11 @@ fn train(args: &Args) -> Result<(), CliError> {
             .map_or(DEFAULT_PAIR_RACES, |n| n as usize),
         None => args.parsed("--pair-races", DEFAULT_PAIR_RACES)?,
     };
+    if pair_races > MAX_PAIR_RACES {
+        return Err(CliError(format!(
+            "`--pair-races` takes 0 (off) to {MAX_PAIR_RACES} races per pair"
+        )));
+    }
     // (A run without the key was trained with the paper's reward.)
     let paper = -av_marl::RacingRewards::default().collision;
     let penalty = reward_setting(
@@ -1028,7 +1035,9 @@ fn train(args: &Args) -> Result<(), CliError> {
         .collect();
     // Its existence tells `choose-pair` that this run kept candidates, even if none was clean.
     let candidates = out.join(CANDIDATES_DIR);
-    if !resume {
+    if resume {
+        forget_candidates_after(&candidates, trainers[0].steps())?;
+    } else {
         let _ = std::fs::remove_dir_all(&candidates);
     }
     if select_every > 0 {
@@ -1118,9 +1127,17 @@ fn train(args: &Args) -> Result<(), CliError> {
     if !interrupt.requested() && selection[0].final_due(trainers[0].steps()) {
         validate_cars(&mut selection, &trainers, &track, &race, &candidates)?;
     }
+    // A Ctrl-C during the choice of the pair takes effect after it: training is complete.
+    let interrupted = interrupt.requested();
     let pairing_started = std::time::Instant::now();
-    let pair_selection = if !interrupt.requested() && select_every > 0 && pair_races > 0 {
-        let choice = select_pair(&out, &track, &race, pair_races, threads)?;
+    let pair_selection = if !interrupted && select_every > 0 && pair_races > 0 {
+        let choice = select_pair(&out, &track, &race, pair_races, threads).map_err(|e| {
+            CliError(format!(
+                "choosing the pair: {e} (training is saved: `racing choose-pair --policies {}` \
+                 tries again)",
+                out.display()
+            ))
+        })?;
         write_json(&out.join("pair_selection.json"), &choice)?;
         Some(choice)
     } else {
@@ -1129,7 +1146,7 @@ fn train(args: &Args) -> Result<(), CliError> {
     let pairing_s = pairing_started.elapsed().as_secs_f64();
     progress.finish();
     let wall = progress.elapsed();
-    if interrupt.requested() {
+    if interrupted {
         av_examples::outln!(
             "interrupted at {} steps per car: checkpoints saved to {}; continue with `{}`",
             trainers[0].steps(),
@@ -1229,17 +1246,21 @@ fn candidate_paths(dir: &Path, car: usize, steps: u64) -> (PathBuf, PathBuf) {
     )
 }
 
-/// Car `car`'s candidates in `dir` with their scores, the [`MAX_CANDIDATES`] fastest (by the
-/// validation's best lap; a tie to the later policy) first.
+/// Car `car`'s candidates in `dir` with their scores: the [`MAX_CANDIDATES`] fastest (by the
+/// validation's best lap; a tie to the later policy), fastest first. None if `dir` does not
+/// exist.
 fn load_candidates(dir: &Path, car: usize) -> Result<Vec<(Validation, Policy)>, CliError> {
-    let prefix = format!("score_car{car}_");
-    let mut found = Vec::new();
     let entries = match std::fs::read_dir(dir) {
         Ok(entries) => entries,
-        Err(_) => return Ok(found),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(CliError(format!("{}: {e}", dir.display()))),
     };
-    for entry in entries.flatten() {
-        let name = entry.file_name();
+    let prefix = format!("score_car{car}_");
+    let mut scores = Vec::new();
+    for entry in entries {
+        let name = entry
+            .map_err(|e| CliError(format!("{}: {e}", dir.display())))?
+            .file_name();
         let Some(steps) = name
             .to_str()
             .and_then(|n| n.strip_prefix(&prefix))
@@ -1248,27 +1269,51 @@ fn load_candidates(dir: &Path, car: usize) -> Result<Vec<(Validation, Policy)>, 
         else {
             continue;
         };
-        let (policy_file, score_file) = candidate_paths(dir, car, steps);
-        let text = std::fs::read_to_string(&score_file)
-            .map_err(|e| CliError(format!("{}: {e}", score_file.display())))?;
-        let score = serde_json::from_str(&text)
-            .ok()
-            .and_then(|value| Validation::from_json(&value))
-            .ok_or_else(|| CliError(format!("{}: not a validation score", score_file.display())))?;
-        let policy = Policy::load(&policy_file).map_err(CliError::new)?;
-        found.push((score, policy));
+        let score: Validation = read_score(&candidate_paths(dir, car, steps).1)?;
+        scores.push(score);
     }
-    found.sort_by(|(a, _), (b, _)| {
+    scores.sort_by(|a, b| {
         a.best_lap_s
             .total_cmp(&b.best_lap_s)
             .then(b.steps.cmp(&a.steps))
     });
-    found.truncate(MAX_CANDIDATES);
-    Ok(found)
+    scores.truncate(MAX_CANDIDATES);
+    scores
+        .into_iter()
+        .map(|score| {
+            let policy_file = candidate_paths(dir, car, score.steps).0;
+            let policy = Policy::load(&policy_file)
+                .map_err(|e| CliError(format!("{}: {e}", policy_file.display())))?;
+            Ok((score, policy))
+        })
+        .collect()
+}
+
+/// Deletes the candidates of more than `steps` steps from `dir`: after a resume from a
+/// checkpoint at `steps`, validations past it belong to training that was lost.
+fn forget_candidates_after(dir: &Path, steps: u64) -> Result<(), CliError> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let later = name
+            .to_str()
+            .and_then(|n| n.strip_suffix(".json"))
+            .and_then(|n| n.rsplit('_').next())
+            .and_then(|n| n.parse::<u64>().ok())
+            .is_some_and(|s| s > steps);
+        if later {
+            std::fs::remove_file(entry.path())
+                .map_err(|e| CliError(format!("{}: {e}", entry.path().display())))?;
+        }
+    }
+    Ok(())
 }
 
 /// `choose-pair`: [`select_pair`] for the run in `--policies`, with its own observations and
-/// actions, its LIDAR noise and (unless `--pair-races` says otherwise) its screening races.
+/// actions and (unless `--pair-races` says otherwise) its screening races; it updates the run's
+/// `train.json` to the new pair.
 fn choose_pair_again(args: &Args) -> Result<(), CliError> {
     args.only(&["--track", "--policies", "--pair-races", "--threads"])?;
     let (source, track) = track(args)?;
@@ -1287,18 +1332,38 @@ fn choose_pair_again(args: &Args) -> Result<(), CliError> {
             dir.display()
         )));
     }
+    if run["track"] != track_label(&source, &track) {
+        return Err(CliError(format!(
+            "{} was trained on {}: give its track with `--track`",
+            dir.display(),
+            run["track"]
+        )));
+    }
+    // A run trained with the choice off (0) chooses with the default number.
     let default = run["pair_races"]
         .as_u64()
+        .filter(|&n| n > 0)
         .map_or(DEFAULT_PAIR_RACES, |n| n as usize);
     let races: usize = args.parsed("--pair-races", default)?;
-    if races == 0 {
-        return Err(CliError("`--pair-races` must be at least 1".into()));
+    if !(1..=MAX_PAIR_RACES).contains(&races) {
+        return Err(CliError(format!(
+            "`--pair-races` takes 1 to {MAX_PAIR_RACES} races per pair"
+        )));
     }
     let mut race = race_config(&source);
     observe_as_run(&mut race, &run);
-    race.lidar_noise_std = run["lidar_noise_std"].as_f64().unwrap_or(0.0);
     let choice = select_pair(&dir, &track, &race, races, args.parsed("--threads", 0)?)?;
     write_json(&dir.join("pair_selection.json"), &choice)?;
+    // `train.json` describes the policies kept: the new pair.
+    let summary_file = dir.join("train.json");
+    if let Some(mut summary) = std::fs::read_to_string(&summary_file)
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+    {
+        summary["best_policies"] = choice["chosen"].clone();
+        summary["pair_selection"] = choice.clone();
+        write_json(&summary_file, &summary)?;
+    }
     print_json(&choice)
 }
 
@@ -1321,18 +1386,10 @@ fn select_pair(
         let mut found = load_candidates(&dir, car)?;
         if found.is_empty() {
             let path = best_policy_path(out, car);
-            let score_file = best_policy_score_path(out, car);
-            let score = std::fs::read_to_string(&score_file)
-                .ok()
-                .and_then(|text| serde_json::from_str(&text).ok())
-                .and_then(|value| Validation::from_json(&value))
-                .ok_or_else(|| {
-                    CliError(format!(
-                        "{}: no validation score to choose a pair with",
-                        score_file.display()
-                    ))
-                })?;
-            found.push((score, Policy::load(&path).map_err(CliError::new)?));
+            let score = read_score(&best_policy_score_path(out, car))?;
+            let policy =
+                Policy::load(&path).map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+            found.push((score, policy));
         }
         candidates.push(found);
     }
@@ -1387,7 +1444,8 @@ fn select_pair(
 /// Validates each car's current policy alone ([`validate_alone`]) and offers it to that car's
 /// selection, which keeps the best so far as `best_policy_car{i}.json` with its score in
 /// `best_policy_score_car{i}.json` (`train` does this every `--select-every` steps per car and at
-/// the end).
+/// the end). A clean validation's policy and score also go into `candidates` (the folder of
+/// [`CANDIDATES_DIR`]), for [`select_pair`].
 fn validate_cars(
     selection: &mut [BestPolicy<Validation>],
     trainers: &[Trainer],
