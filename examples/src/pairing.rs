@@ -21,13 +21,13 @@ use std::sync::Arc;
 use av_marl::{RacingConfig, RacingEnv};
 use av_ppo::Policy;
 use av_scenario::Track;
-use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
 use serde_json::json;
 
 use crate::CliError;
 use crate::racing_support::{
-    BOOTSTRAP_RESAMPLES, DeployOptions, collisions_per_lap_interval, deploy, four_decimals,
-    meets_race_target,
+    BOOTSTRAP_RESAMPLES, DeployOptions, bootstrap_sums, collisions_per_lap_interval, deploy,
+    four_decimals, meets_race_target,
 };
 
 /// Laps of every race of a pair's series: the study's head-to-head races.
@@ -166,19 +166,8 @@ impl SeriesScore {
 /// laps driven, overtakes) with replacement that meet the study's target together
 /// ([`meets_race_target`]); 0 without races. Seeded: the same races give the same share.
 fn chance_of_meeting_target(races: &[(usize, usize, usize)]) -> f64 {
-    if races.is_empty() {
-        return 0.0;
-    }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(BOOTSTRAP_SEED);
-    let meeting = (0..BOOTSTRAP_RESAMPLES)
-        .filter(|_| {
-            let (c, l, o) = (0..races.len())
-                .map(|_| races[rng.random_range(0..races.len())])
-                .fold((0, 0, 0), |(c, l, o), (dc, dl, doo)| {
-                    (c + dc, l + dl, o + doo)
-                });
-            meets_race_target(c, l, o)
-        })
+    let meeting = bootstrap_sums(races, BOOTSTRAP_SEED)
+        .filter(|&(c, l, o)| meets_race_target(c, l, o))
         .count();
     meeting as f64 / BOOTSTRAP_RESAMPLES as f64
 }
@@ -195,7 +184,7 @@ fn chance_of_meeting_target(races: &[(usize, usize, usize)]) -> f64 {
 pub fn race_series(
     track: &Arc<Track>,
     race: &RacingConfig,
-    policies: &[Policy],
+    mut policies: Vec<Policy>,
     races: usize,
     laps: usize,
     first_seed: u64,
@@ -220,7 +209,6 @@ pub fn race_series(
             .map_err(CliError::new)
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let mut policies = policies.to_vec();
     let options = DeployOptions {
         sample: true,
         record_poses: false,
@@ -262,7 +250,8 @@ pub struct PairChoice {
 /// [`PAIR_RACE_LAPS`] laps, the [`FINALISTS`] best of them ([`SeriesScore::rank`]) again in
 /// `races` × [`FINAL_SERIES_FACTOR`] races of other seeds, and chooses the pair that ranks first
 /// in that second series (the screening's ranks carry its winners' luck, the fresh series does
-/// not). Pairs race on up to `threads` threads; the choice does not depend on how many.
+/// not). Pairs race on `threads` threads (0: one per core); the choice does not depend on how
+/// many.
 ///
 /// # Errors
 /// A [`CliError`] if a car has no candidate, `races` is 0 or above [`MAX_PAIR_RACES`], or a
@@ -311,8 +300,8 @@ pub fn choose_pair(
     })
 }
 
-/// Races each of `pairs` in a series from `seed` on up to `threads` threads (at least one),
-/// ranked best first (ties keep the order of `pairs`).
+/// Races each of `pairs` in a series from `seed` on `threads` threads (0: one per core, as
+/// `av_marl::VecRunner`), ranked best first (ties keep the order of `pairs`).
 fn race_pairs(
     track: &Arc<Track>,
     race: &RacingConfig,
@@ -322,57 +311,30 @@ fn race_pairs(
     seed: u64,
     threads: usize,
 ) -> Result<Vec<PairResult>, CliError> {
-    let threads = threads.clamp(1, pairs.len().max(1));
-    let series = |pair: [usize; 2]| {
-        let policies = [
-            candidates[0][pair[0]].clone(),
-            candidates[1][pair[1]].clone(),
-        ];
-        race_series(track, race, &policies, races, PAIR_RACE_LAPS, seed)
-    };
-    let mut scores: Vec<Option<Result<SeriesScore, CliError>>> =
-        pairs.iter().map(|_| None).collect();
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|worker| {
-                let series = &series;
-                scope.spawn(move || {
-                    (worker..pairs.len())
-                        .step_by(threads)
-                        .map(|k| (k, series(pairs[k])))
-                        .collect::<Vec<_>>()
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| {
+            CliError(format!(
+                "cannot start {threads} pair-selection threads: {e}"
+            ))
+        })?;
+    let mut results = pool.install(|| {
+        pairs
+            .par_iter()
+            .map(|&pair| {
+                let policies = vec![
+                    candidates[0][pair[0]].clone(),
+                    candidates[1][pair[1]].clone(),
+                ];
+                let score = race_series(track, race, policies, races, PAIR_RACE_LAPS, seed)?;
+                Ok(PairResult {
+                    candidates: pair,
+                    score,
                 })
             })
-            .collect();
-        // Every thread is joined before an error is reported.
-        let mut panicked = false;
-        for handle in handles {
-            match handle.join() {
-                Ok(done) => {
-                    for (k, score) in done {
-                        scores[k] = Some(score);
-                    }
-                }
-                Err(_) => panicked = true,
-            }
-        }
-        if panicked {
-            Err(CliError("a pair-selection thread panicked".into()))
-        } else {
-            Ok(())
-        }
+            .collect::<Result<Vec<_>, CliError>>()
     })?;
-    let mut results = pairs
-        .iter()
-        .zip(scores)
-        .map(|(&pair, score)| {
-            let score = score.unwrap_or_else(|| Err(CliError("a pair was not raced".into())))?;
-            Ok(PairResult {
-                candidates: pair,
-                score,
-            })
-        })
-        .collect::<Result<Vec<_>, CliError>>()?;
     results.sort_by(|a, b| a.score.rank(&b.score));
     Ok(results)
 }

@@ -501,6 +501,11 @@ pub struct Validation {
 }
 
 impl Validation {
+    /// Whether the policy drove every lap without a collision.
+    pub fn is_clean(&self) -> bool {
+        self.collisions + self.missing_laps == 0
+    }
+
     /// Collisions and missing laps per lap asked for (so that scores over different numbers of
     /// laps compare).
     fn faults_per_lap(&self) -> f64 {
@@ -936,8 +941,31 @@ pub fn meets_race_target(collisions: usize, laps_driven: usize, overtakes: usize
     laps_driven > 0 && 20 * collisions <= laps_driven && overtakes >= 1
 }
 
-/// Draws of [`collisions_per_lap_interval`]'s bootstrap.
+/// Draws of [`collisions_per_lap_interval`]'s bootstrap (and of [`bootstrap_sums`]'s).
 pub const BOOTSTRAP_RESAMPLES: usize = 2000;
+
+/// [`BOOTSTRAP_RESAMPLES`] draws of `races.len()` races from `races` with replacement, seeded by
+/// `seed`, each given as the sum of its races' `(collisions, laps, overtakes)`: the resampling
+/// of [`collisions_per_lap_interval`] and of the pair choice's chance of meeting the target.
+/// Empty without races.
+pub fn bootstrap_sums(
+    races: &[(usize, usize, usize)],
+    seed: u64,
+) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let draws = if races.is_empty() {
+        0
+    } else {
+        BOOTSTRAP_RESAMPLES
+    };
+    (0..draws).map(move |_| {
+        (0..races.len())
+            .map(|_| races[rng.random_range(0..races.len())])
+            .fold((0, 0, 0), |(c, l, o), (dc, dl, d_o)| {
+                (c + dc, l + dl, o + d_o)
+            })
+    })
+}
 
 /// A 95 % interval for a series' collisions per lap: a percentile bootstrap over its races,
 /// given as `(collisions, laps driven)` per race. [`BOOTSTRAP_RESAMPLES`] times, as many races as
@@ -951,14 +979,9 @@ pub fn collisions_per_lap_interval(races: &[(usize, usize)], seed: u64) -> Optio
     if races.iter().all(|&(_, laps)| laps == 0) {
         return None;
     }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut ratios: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
-        .map(|_| {
-            let (collisions, laps) = (0..races.len())
-                .map(|_| races[rng.random_range(0..races.len())])
-                .fold((0, 0), |(c, l), (dc, dl)| (c + dc, l + dl));
-            collisions as f64 / laps.max(1) as f64
-        })
+    let races: Vec<_> = races.iter().map(|&(c, l)| (c, l, 0)).collect();
+    let mut ratios: Vec<f64> = bootstrap_sums(&races, seed)
+        .map(|(collisions, laps, _)| collisions as f64 / laps.max(1) as f64)
         .collect();
     ratios.sort_by(f64::total_cmp);
     Some([percentile(&ratios, 0.025), percentile(&ratios, 0.975)])

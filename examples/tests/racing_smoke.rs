@@ -62,6 +62,81 @@ fn resume_in(run: &Path, envs: &str) -> serde_json::Value {
     ]))
 }
 
+/// `choose-pair` in a copy of `run` whose candidates are made up: two clean ones per car (its
+/// best policy, and the other car's final one, which fits as both cars observe and act alike).
+/// The four pairs go straight to the final series; the pair that ranks first there is kept as
+/// both cars' files, byte for byte, with its scores, and `train.json` follows.
+fn choose_among_made_up_candidates(run: &Path) {
+    let copy = run.with_file_name("run_made_up_candidates");
+    let _ = std::fs::remove_dir_all(&copy);
+    let candidates = copy.join("candidates");
+    std::fs::create_dir_all(&candidates).unwrap();
+    for file in ["run.json", "train.json"] {
+        std::fs::copy(run.join(file), copy.join(file)).unwrap();
+    }
+    for car in 0..2 {
+        let sources = [
+            (1024, run.join(format!("best_policy_car{car}.json")), 11.0),
+            (2048, run.join(format!("policy_car{}.json", 1 - car)), 11.1),
+        ];
+        for (steps, source, best_lap_s) in sources {
+            std::fs::copy(
+                source,
+                candidates.join(format!("policy_car{car}_{steps}.json")),
+            )
+            .unwrap();
+            let score = serde_json::json!({
+                "steps": steps, "laps": 100, "collisions": 0, "missing_laps": 0,
+                "best_lap_s": best_lap_s,
+            });
+            std::fs::write(
+                candidates.join(format!("score_car{car}_{steps}.json")),
+                score.to_string(),
+            )
+            .unwrap();
+        }
+    }
+    let choice = ok(&racing(&[
+        "choose-pair",
+        "--policies",
+        s(&copy),
+        "--pair-races",
+        "1",
+        "--threads",
+        "2",
+    ]));
+    assert_eq!(
+        choice["candidates"],
+        serde_json::json!([[1024, 2048], [1024, 2048]]),
+        "the faster first"
+    );
+    assert!(
+        choice["screening"].as_array().unwrap().is_empty(),
+        "{choice}"
+    );
+    let finals = choice["finals"].as_array().unwrap();
+    assert_eq!(finals.len(), 4, "{choice}");
+    assert!(finals.iter().all(|f| f["series"]["races"] == 5), "{choice}");
+    let steps = finals[0]["steps"].as_array().unwrap();
+    for car in 0..2 {
+        assert_eq!(choice["chosen"][car]["steps"], steps[car], "{choice}");
+        let kept = std::fs::read(copy.join(format!("best_policy_car{car}.json"))).unwrap();
+        let candidate =
+            std::fs::read(candidates.join(format!("policy_car{car}_{}.json", steps[car]))).unwrap();
+        assert!(
+            kept == candidate,
+            "car {car} keeps the chosen candidate's policy"
+        );
+        assert_eq!(
+            json_file(&copy.join(format!("best_policy_score_car{car}.json"))),
+            choice["chosen"][car]
+        );
+    }
+    let summary = json_file(&copy.join("train.json"));
+    assert_eq!(summary["best_policies"], choice["chosen"]);
+    assert_eq!(summary["pair_selection"], choice);
+}
+
 /// `race` with the policies of `run`, `laps` laps and its output written into `run`, plus
 /// `flags`; its JSON summary.
 fn race_in(run: &Path, laps: &str, flags: &[&str]) -> serde_json::Value {
@@ -136,7 +211,6 @@ fn record_train_race_and_solo_end_to_end() {
     // none), and both cars' kept policies are the chosen pair's.
     let pairs = &train["pair_selection"];
     assert_eq!(train["pair_races"], 1);
-    assert_eq!(train["best_policies"], pairs["chosen"], "{pairs}");
     assert_eq!(
         json_file(&run.join("run.json"))["pair_races"],
         1,
@@ -179,6 +253,7 @@ fn record_train_race_and_solo_end_to_end() {
         &["choose-pair", "--policies", s(&demos)],
         "holds no racing run",
     );
+    choose_among_made_up_candidates(&run);
     // Best-policy selection validated both cars after each update; the kept policies are the
     // pair's choice among the clean ones (each car's best when it has no clean one).
     for car in 0..2 {

@@ -1246,66 +1246,74 @@ fn candidate_paths(dir: &Path, car: usize, steps: u64) -> (PathBuf, PathBuf) {
     )
 }
 
-/// Car `car`'s candidates in `dir` with their scores: the [`MAX_CANDIDATES`] fastest (by the
-/// validation's best lap; a tie to the later policy), fastest first. None if `dir` does not
-/// exist.
-fn load_candidates(dir: &Path, car: usize) -> Result<Vec<(Validation, Policy)>, CliError> {
+/// The steps of car `car`'s candidates in `dir` (from their score files' names); none if `dir`
+/// does not exist.
+fn candidate_steps(dir: &Path, car: usize) -> Result<Vec<u64>, CliError> {
     let entries = match std::fs::read_dir(dir) {
         Ok(entries) => entries,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(CliError(format!("{}: {e}", dir.display()))),
     };
     let prefix = format!("score_car{car}_");
-    let mut scores = Vec::new();
+    let mut steps = Vec::new();
     for entry in entries {
         let name = entry
             .map_err(|e| CliError(format!("{}: {e}", dir.display())))?
             .file_name();
-        let Some(steps) = name
+        if let Some(s) = name
             .to_str()
             .and_then(|n| n.strip_prefix(&prefix))
             .and_then(|n| n.strip_suffix(".json"))
             .and_then(|n| n.parse::<u64>().ok())
-        else {
-            continue;
-        };
-        let score: Validation = read_score(&candidate_paths(dir, car, steps).1)?;
-        scores.push(score);
+        {
+            steps.push(s);
+        }
     }
+    Ok(steps)
+}
+
+/// Car `car`'s candidates in `dir`: the [`MAX_CANDIDATES`] fastest (by the validation's best
+/// lap; a tie to the later policy), fastest first, as their scores and their policies.
+fn load_candidates(dir: &Path, car: usize) -> Result<(Vec<Validation>, Vec<Policy>), CliError> {
+    let mut scores = candidate_steps(dir, car)?
+        .into_iter()
+        .map(|steps| read_score::<Validation>(&candidate_paths(dir, car, steps).1))
+        .collect::<Result<Vec<_>, _>>()?;
     scores.sort_by(|a, b| {
         a.best_lap_s
             .total_cmp(&b.best_lap_s)
             .then(b.steps.cmp(&a.steps))
     });
     scores.truncate(MAX_CANDIDATES);
-    scores
-        .into_iter()
-        .map(|score| {
-            let policy_file = candidate_paths(dir, car, score.steps).0;
-            let policy = Policy::load(&policy_file)
-                .map_err(|e| CliError(format!("{}: {e}", policy_file.display())))?;
-            Ok((score, policy))
-        })
-        .collect()
+    let policies = scores
+        .iter()
+        .map(|score| load_policy(&candidate_paths(dir, car, score.steps).0))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((scores, policies))
+}
+
+/// The policy in `path`; the error names the file.
+fn load_policy(path: &Path) -> Result<Policy, CliError> {
+    Policy::load(path).map_err(|e| CliError(format!("{}: {e}", path.display())))
 }
 
 /// Deletes the candidates of more than `steps` steps from `dir`: after a resume from a
 /// checkpoint at `steps`, validations past it belong to training that was lost.
 fn forget_candidates_after(dir: &Path, steps: u64) -> Result<(), CliError> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Ok(());
-    };
-    for entry in entries.flatten() {
-        let name = entry.file_name();
-        let later = name
-            .to_str()
-            .and_then(|n| n.strip_suffix(".json"))
-            .and_then(|n| n.rsplit('_').next())
-            .and_then(|n| n.parse::<u64>().ok())
-            .is_some_and(|s| s > steps);
-        if later {
-            std::fs::remove_file(entry.path())
-                .map_err(|e| CliError(format!("{}: {e}", entry.path().display())))?;
+    for car in 0..CARS {
+        for later in candidate_steps(dir, car)?
+            .into_iter()
+            .filter(|&s| s > steps)
+        {
+            let (policy_file, score_file) = candidate_paths(dir, car, later);
+            for file in [policy_file, score_file] {
+                std::fs::remove_file(&file)
+                    .or_else(|e| match e.kind() {
+                        std::io::ErrorKind::NotFound => Ok(()),
+                        _ => Err(e),
+                    })
+                    .map_err(|e| CliError(format!("{}: {e}", file.display())))?;
+            }
         }
     }
     Ok(())
@@ -1381,50 +1389,35 @@ fn select_pair(
     threads: usize,
 ) -> Result<serde_json::Value, CliError> {
     let dir = out.join(CANDIDATES_DIR);
-    let mut candidates = Vec::new();
+    let (mut scores, mut policies) = (Vec::new(), Vec::new());
     for car in 0..CARS {
-        let mut found = load_candidates(&dir, car)?;
+        let (mut found, mut loaded) = load_candidates(&dir, car)?;
         if found.is_empty() {
-            let path = best_policy_path(out, car);
-            let score = read_score(&best_policy_score_path(out, car))?;
-            let policy =
-                Policy::load(&path).map_err(|e| CliError(format!("{}: {e}", path.display())))?;
-            found.push((score, policy));
+            found.push(read_score(&best_policy_score_path(out, car))?);
+            loaded.push(load_policy(&best_policy_path(out, car))?);
         }
-        candidates.push(found);
+        scores.push(found);
+        policies.push(loaded);
     }
-    let pairs = candidates[0].len() * candidates[1].len();
-    if pairs > 1 {
+    if scores[0].len() * scores[1].len() > 1 {
         av_examples::outln!(
             "choosing the pair: {} x {} candidates race each other",
-            candidates[0].len(),
-            candidates[1].len()
+            scores[0].len(),
+            scores[1].len()
         );
     }
-    let policies: Vec<Vec<Policy>> = candidates
-        .iter()
-        .map(|c| c.iter().map(|(_, p)| p.clone()).collect())
-        .collect();
-    let threads = if threads == 0 {
-        std::thread::available_parallelism().map_or(1, usize::from)
-    } else {
-        threads
-    };
     let choice = choose_pair(track, race, [&policies[0], &policies[1]], races, threads)?;
     for (car, &index) in choice.chosen.iter().enumerate() {
-        let (score, policy) = &candidates[car][index];
         let path = best_policy_path(out, car);
-        policy
+        policies[car][index]
             .save(&path)
             .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
-        write_json(&best_policy_score_path(out, car), &score.to_json())?;
+        write_json(
+            &best_policy_score_path(out, car),
+            &scores[car][index].to_json(),
+        )?;
     }
-    let steps = |pair: [usize; 2]| {
-        [
-            candidates[0][pair[0]].0.steps,
-            candidates[1][pair[1]].0.steps,
-        ]
-    };
+    let steps = |pair: [usize; 2]| [scores[0][pair[0]].steps, scores[1][pair[1]].steps];
     let rows = |results: &[PairResult]| {
         results
             .iter()
@@ -1432,12 +1425,12 @@ fn select_pair(
             .collect::<Vec<_>>()
     };
     Ok(json!({
-        "candidates": candidates.iter().map(|c| c.iter().map(|(s, _)| s.steps).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "candidates": scores.iter().map(|c| c.iter().map(|s| s.steps).collect::<Vec<_>>()).collect::<Vec<_>>(),
         "screening_races_per_pair": races,
         "final_races_per_pair": races * FINAL_SERIES_FACTOR,
         "screening": rows(&choice.screening),
         "finals": rows(&choice.finals),
-        "chosen": choice.chosen.iter().enumerate().map(|(car, &i)| candidates[car][i].0.to_json()).collect::<Vec<_>>(),
+        "chosen": choice.chosen.iter().enumerate().map(|(car, &i)| scores[car][i].to_json()).collect::<Vec<_>>(),
     }))
 }
 
@@ -1479,7 +1472,7 @@ fn validate_cars(
     {
         let validation = validation?;
         selection.offer(trainer.policy(), validation)?;
-        if validation.collisions + validation.missing_laps == 0 {
+        if validation.is_clean() {
             let (policy_file, score_file) = candidate_paths(candidates, car, validation.steps);
             trainer
                 .policy()
