@@ -27,7 +27,7 @@ use serde_json::json;
 use crate::CliError;
 use crate::racing_support::{
     BOOTSTRAP_RESAMPLES, DeployOptions, bootstrap_sums, collisions_per_lap_interval, deploy,
-    four_decimals, meets_race_target,
+    four_decimals, meets_race_target, within_collision_target,
 };
 
 /// Laps of every race of a pair's series: the study's head-to-head races.
@@ -56,6 +56,10 @@ const FINAL_SEED: u64 = 0x9a12_8000;
 /// Seed of the bootstraps of a series.
 const BOOTSTRAP_SEED: u64 = 0xb007;
 
+/// Races per grid order of the series whose chance of meeting the target a pair ranks by: the
+/// documented series' 100 sampled races with either car on pole (examples/README.md).
+pub const PREDICTED_SERIES_RACES: usize = 100;
+
 /// The grid orders a series alternates: either car on pole.
 const GRID_ORDERS: usize = 2;
 
@@ -77,10 +81,11 @@ pub struct SeriesScore {
     /// The upper end of the 95 % bootstrap interval of collisions per lap, over races
     /// ([`collisions_per_lap_interval`]).
     pub collisions_per_lap_upper: f64,
-    /// An estimate of the chance that another series of these policies meets the study's
-    /// target from both grid orders: the product, over the two orders, of the share of
-    /// [`BOOTSTRAP_RESAMPLES`] series drawn with replacement from the races of that order (as
-    /// many as there are) that meet it.
+    /// An estimate of the chance that another series of these policies, of
+    /// [`PREDICTED_SERIES_RACES`] races from either grid order, meets the study's target from
+    /// both: the product, over the two orders, of that order's chance of collisions within the
+    /// target (a bootstrap of its races) and of an overtake (a Jeffreys posterior of its races
+    /// with one).
     pub chance_of_meeting_target: f64,
 }
 
@@ -162,14 +167,40 @@ impl SeriesScore {
     }
 }
 
-/// The share of [`BOOTSTRAP_RESAMPLES`] draws of `races.len()` races from `races` (collisions,
-/// laps driven, overtakes) with replacement that meet the study's target together
-/// ([`meets_race_target`]); 0 without races. Seeded: the same races give the same share.
+/// An estimate of the chance that a series of [`PREDICTED_SERIES_RACES`] more races from one
+/// grid order meets the study's target, from that order's `races` (collisions, laps driven,
+/// overtakes); 0 without races. The product of two chances, taken as independent:
+/// - collisions within the target: the share of [`BOOTSTRAP_RESAMPLES`] draws of `races.len()`
+///   races with replacement whose collisions are within 5 % of their laps
+///   ([`within_collision_target`]). The race is the unit, since collisions cluster in races
+///   (as in [`collisions_per_lap_interval`]). Seeded: the same races give the same share.
+/// - an overtake in one race at least ([`chance_of_a_pass`]). Resampling cannot estimate it: a
+///   short series without a pass would give 0, and a pair that passes in one race of ten would
+///   count as sure to pass in ten races, not in a hundred.
 fn chance_of_meeting_target(races: &[(usize, usize, usize)]) -> f64 {
-    let meeting = bootstrap_sums(races, BOOTSTRAP_SEED)
-        .filter(|&(c, l, o)| meets_race_target(c, l, o))
+    if races.is_empty() {
+        return 0.0;
+    }
+    let within = bootstrap_sums(races, BOOTSTRAP_SEED)
+        .filter(|&(c, l, _)| within_collision_target(c, l))
         .count();
-    meeting as f64 / BOOTSTRAP_RESAMPLES as f64
+    let passing = races.iter().filter(|r| r.2 > 0).count();
+    within as f64 / BOOTSTRAP_RESAMPLES as f64
+        * chance_of_a_pass(passing, races.len(), PREDICTED_SERIES_RACES)
+}
+
+/// The chance that at least one of `future` races has an overtake, after `passing` of `raced`
+/// races had one: 1 − E[(1 − p)^future] for the share p of races with an overtake, under its
+/// posterior from the Jeffreys prior Beta(½, ½), Beta(a = passing + ½, b = raced − passing + ½),
+/// whose moment is E[(1 − p)^n] = Π_{j < n} (b + j) / (a + b + j). So 0 passes in 10 races give
+/// 0.695 for 100 races, 1 pass 0.974, and 0 in 50 give 0.422.
+fn chance_of_a_pass(passing: usize, raced: usize, future: usize) -> f64 {
+    let a = passing as f64 + 0.5;
+    let b = raced.saturating_sub(passing) as f64 + 0.5;
+    let none: f64 = (0..future)
+        .map(|j| (b + j as f64) / (a + b + j as f64))
+        .product();
+    1.0 - none
 }
 
 /// Races `policies` (one per car) head to head in `races` sampled races of `laps` laps from
@@ -374,8 +405,8 @@ mod tests {
     fn ranks_by_the_chance_of_meeting_the_target_then_by_the_races_meeting_it() {
         // 100 races, 2,000 laps: 3 collisions (0.0015/lap) and 40 clean races with a pass.
         let safe_passing = series(100, 97, 40);
-        // Safer, but with passes in three races from car 0's pole and two from car 1's, 5 % and
-        // 13 % of the draws from those races miss one: 0.955 × 0.870.
+        // Safer, but with passes in three races from car 0's pole and two from car 1's: a
+        // Jeffreys posterior puts the chance of a pass in 100 more races at 0.980 and 0.938.
         let safe_few_passes = series(100, 99, 5);
         // 0.0405/lap, all in nine races of nine collisions each, five from car 0's pole and
         // four from car 1's: the draws from either order's 50 races that take more than five of
@@ -385,22 +416,28 @@ mod tests {
                 .map(|i| (if i < 9 { 9 } else { 0 }, 20, 1))
                 .collect::<Vec<_>>(),
         );
-        // One pass in 100 races, from car 0's pole: car 1's never pass.
+        // One pass in 100 races, from car 0's pole: 0.809 from that order, 0.422 from the
+        // other, where 50 races had none.
         let one_pass = series(100, 100, 1);
         let no_pass = series(100, 100, 0);
         // Two collisions in every race: twice the target.
         let crashing = SeriesScore::from_races(&[(2, 20, 1); 100]);
-        assert_eq!(safe_passing.chance_of_meeting_target, 1.0);
-        let few = safe_few_passes.chance_of_meeting_target;
-        assert!((few - 0.831).abs() < 0.04, "{few}");
-        let near = near_the_bound.chance_of_meeting_target;
+        let chance = |s: &SeriesScore| s.chance_of_meeting_target;
+        assert!(
+            chance(&safe_passing) > 0.999_999,
+            "{}",
+            chance(&safe_passing)
+        );
+        assert!((chance(&safe_few_passes) - 0.9799 * 0.9375).abs() < 1e-3);
+        let near = chance(&near_the_bound);
         assert!(
             near_the_bound.meets_target() && (0.35..0.6).contains(&near),
             "{near}"
         );
         assert!(one_pass.meets_target());
-        assert_eq!(one_pass.chance_of_meeting_target, 0.0);
-        assert_eq!(no_pass.chance_of_meeting_target, 0.0);
+        assert!((chance(&one_pass) - 0.8085 * 0.4217).abs() < 1e-3);
+        assert!((chance(&no_pass) - 0.4217 * 0.4217).abs() < 1e-3);
+        assert_eq!(chance(&crashing), 0.0);
         let mut ranked = [
             crashing,
             no_pass,
@@ -422,6 +459,31 @@ mod tests {
             ]
         );
         assert_eq!(SeriesScore::from_races(&[]).chance_of_meeting_target, 0.0);
+    }
+
+    #[test]
+    fn the_chance_of_a_pass_grows_with_the_passes_seen_and_the_races_to_come() {
+        // One race ahead, the chance is the posterior mean (passing + ½) / (raced + 1): the
+        // prior's ½ with no race seen.
+        assert!((chance_of_a_pass(0, 0, 1) - 0.5).abs() < 1e-12);
+        assert!((chance_of_a_pass(3, 10, 1) - 3.5 / 11.0).abs() < 1e-12);
+        assert_eq!(chance_of_a_pass(2, 10, 0), 0.0);
+        assert!((chance_of_a_pass(0, 10, 100) - 0.695).abs() < 1e-3);
+        assert!((chance_of_a_pass(1, 10, 100) - 0.9735).abs() < 1e-3);
+        for raced in [0, 10, 50] {
+            for future in [1, 10, 100] {
+                let by_passes: Vec<f64> = (0..=raced)
+                    .map(|passing| chance_of_a_pass(passing, raced, future))
+                    .collect();
+                // Strictly, until it rounds to 1 (28 passes in 50 races, 100 ahead).
+                assert!(
+                    by_passes.windows(2).all(|w| w[0] < w[1] || w[0] == 1.0),
+                    "{by_passes:?}"
+                );
+                let longer = chance_of_a_pass(0, raced, future + 1);
+                assert!(by_passes[0] < longer && longer < 1.0);
+            }
+        }
     }
 
     #[test]

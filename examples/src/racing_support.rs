@@ -938,7 +938,13 @@ pub struct RaceResult {
 /// Whether a race, or a series of them, meets the study's head-to-head target: laps driven,
 /// collisions in at most 5 % of them, and at least one overtake.
 pub fn meets_race_target(collisions: usize, laps_driven: usize, overtakes: usize) -> bool {
-    laps_driven > 0 && 20 * collisions <= laps_driven && overtakes >= 1
+    within_collision_target(collisions, laps_driven) && overtakes >= 1
+}
+
+/// Whether collisions stay within the study's head-to-head target: laps driven, and collisions
+/// in at most 5 % of them (the target's other half is an overtake; [`meets_race_target`]).
+pub fn within_collision_target(collisions: usize, laps_driven: usize) -> bool {
+    laps_driven > 0 && 20 * collisions <= laps_driven
 }
 
 /// Draws of [`collisions_per_lap_interval`]'s bootstrap (and of [`bootstrap_sums`]'s).
@@ -1637,6 +1643,8 @@ mod tests {
         assert!(!meets_race_target(6, 100, 3));
         assert!(!meets_race_target(0, 20, 0), "no overtake");
         assert!(!meets_race_target(0, 0, 1), "no lap driven");
+        assert!(within_collision_target(1, 20) && within_collision_target(0, 20));
+        assert!(!within_collision_target(2, 20) && !within_collision_target(0, 0));
     }
 
     #[test]
