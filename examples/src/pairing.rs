@@ -85,7 +85,8 @@ pub struct SeriesScore {
     /// [`PREDICTED_SERIES_RACES`] races from either grid order, meets the study's target from
     /// both: the product, over the two orders, of that order's chance of collisions within the
     /// target (a bootstrap of its races) and of an overtake (a Jeffreys posterior of its races
-    /// with one).
+    /// with one). Rounded to four decimals, as `pair_selection.json` shows it: chances closer
+    /// than that tie, and [`rank`](Self::rank) orders them by what comes next.
     pub chance_of_meeting_target: f64,
 }
 
@@ -106,17 +107,19 @@ impl SeriesScore {
                 .count(),
             collisions_per_lap_upper: collisions_per_lap_interval(&per_race, BOOTSTRAP_SEED)
                 .map_or(f64::INFINITY, |[_, high]| high),
-            chance_of_meeting_target: (0..GRID_ORDERS)
-                .map(|order| {
-                    let of_order: Vec<_> = races
-                        .iter()
-                        .copied()
-                        .skip(order)
-                        .step_by(GRID_ORDERS)
-                        .collect();
-                    chance_of_meeting_target(&of_order)
-                })
-                .product(),
+            chance_of_meeting_target: four_decimals(
+                (0..GRID_ORDERS)
+                    .map(|order| {
+                        let of_order: Vec<_> = races
+                            .iter()
+                            .copied()
+                            .skip(order)
+                            .step_by(GRID_ORDERS)
+                            .collect();
+                        chance_of_meeting_target(&of_order)
+                    })
+                    .product(),
+            ),
         }
     }
 
@@ -136,9 +139,10 @@ impl SeriesScore {
     }
 
     /// How `self` ranks against `other` (`Less`: ahead): the greater chance of meeting the
-    /// target, then the more races meeting it on their own (a clean race with a pass, which
-    /// rewards safety and passing at once; the chance saturates at 1 for many pairs), then the
-    /// fewer collisions per lap.
+    /// target (to four decimals), then the more races meeting it on their own (a clean race
+    /// with a pass, which rewards safety and passing at once; it orders the pairs whose chance
+    /// rounds to the same value, such as the many at 0 that collide far above the target),
+    /// then the fewer collisions per lap.
     pub fn rank(&self, other: &Self) -> Ordering {
         other
             .chance_of_meeting_target
@@ -173,10 +177,14 @@ impl SeriesScore {
 /// - collisions within the target: the share of [`BOOTSTRAP_RESAMPLES`] draws of `races.len()`
 ///   races with replacement whose collisions are within 5 % of their laps
 ///   ([`within_collision_target`]). The race is the unit, since collisions cluster in races
-///   (as in [`collisions_per_lap_interval`]). Seeded: the same races give the same share.
+///   (as in [`collisions_per_lap_interval`]). Seeded: the same races give the same share. The
+///   draws are as long as the series raced, not [`PREDICTED_SERIES_RACES`]: their spread is
+///   that of the collision rate's estimate, which is wider than a longer series' own, so a pair
+///   near the bound scores lower than it would with the rate known.
 /// - an overtake in one race at least ([`chance_of_a_pass`]). Resampling cannot estimate it: a
-///   short series without a pass would give 0, and a pair that passes in one race of ten would
-///   count as sure to pass in ten races, not in a hundred.
+///   short series without a pass would give 0 whatever its collisions, and one with a pass in
+///   one race of ten would take that share as known and judge only ten races (1 − 0.9¹⁰, 0.65,
+///   where 100 races give 0.97).
 fn chance_of_meeting_target(races: &[(usize, usize, usize)]) -> f64 {
     if races.is_empty() {
         return 0.0;
@@ -195,6 +203,7 @@ fn chance_of_meeting_target(races: &[(usize, usize, usize)]) -> f64 {
 /// whose moment is E[(1 − p)^n] = Π_{j < n} (b + j) / (a + b + j). So 0 passes in 10 races give
 /// 0.695 for 100 races, 1 pass 0.974, and 0 in 50 give 0.422.
 fn chance_of_a_pass(passing: usize, raced: usize, future: usize) -> f64 {
+    debug_assert!(passing <= raced, "{passing} races with a pass of {raced}");
     let a = passing as f64 + 0.5;
     let b = raced.saturating_sub(passing) as f64 + 0.5;
     let none: f64 = (0..future)
@@ -406,7 +415,7 @@ mod tests {
         // 100 races, 2,000 laps: 3 collisions (0.0015/lap) and 40 clean races with a pass.
         let safe_passing = series(100, 97, 40);
         // Safer, but with passes in three races from car 0's pole and two from car 1's: a
-        // Jeffreys posterior puts the chance of a pass in 100 more races at 0.980 and 0.938.
+        // Jeffreys posterior puts the chance of a pass in 100 more races at 0.980 and 0.937.
         let safe_few_passes = series(100, 99, 5);
         // 0.0405/lap, all in nine races of nine collisions each, five from car 0's pole and
         // four from car 1's: the draws from either order's 50 races that take more than five of
@@ -438,6 +447,18 @@ mod tests {
         assert!((chance(&one_pass) - 0.8085 * 0.4217).abs() < 1e-3);
         assert!((chance(&no_pass) - 0.4217 * 0.4217).abs() < 1e-3);
         assert_eq!(chance(&crashing), 0.0);
+        // Twice the target in every race but the first, which meets it on its own: the same
+        // chance as `crashing`, 0, and ahead of it on the races meeting the target.
+        let crashing_after_one_clean_pass = SeriesScore::from_races(
+            &(0..100)
+                .map(|i| if i == 0 { (0, 20, 1) } else { (2, 20, 1) })
+                .collect::<Vec<_>>(),
+        );
+        assert_eq!(chance(&crashing_after_one_clean_pass), 0.0);
+        assert_eq!(
+            crashing_after_one_clean_pass.rank(&crashing),
+            Ordering::Less
+        );
         let mut ranked = [
             crashing,
             no_pass,
