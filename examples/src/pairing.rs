@@ -11,8 +11,8 @@
 //! fresh seeds, and keeps the pair that ranks first there ([`SeriesScore::rank`]).
 //!
 //! Races alternate the grid: even races put car 0 on pole, odd ones car 1, and a pair ranks by
-//! its chance of meeting the target from both orders. They run on the exact twin, as `race`
-//! deploys (a run's training LIDAR noise is left out). The series' seeds are their own: no validation, default
+//! its chance of meeting the target from both orders. They run as `race` deploys, on the exact
+//! twin without training's extensions. The series' seeds are their own: no validation, default
 //! race or documented series uses them.
 
 use std::cmp::Ordering;
@@ -186,9 +186,6 @@ impl SeriesScore {
 ///   one race of ten would take that share as known and judge only ten races (1 − 0.9¹⁰, 0.65,
 ///   where 100 races give 0.97).
 fn chance_of_meeting_target(races: &[(usize, usize, usize)]) -> f64 {
-    if races.is_empty() {
-        return 0.0;
-    }
     let within = bootstrap_sums(races, BOOTSTRAP_SEED)
         .filter(|&(c, l, _)| within_collision_target(c, l))
         .count();
@@ -214,10 +211,10 @@ fn chance_of_a_pass(passing: usize, raced: usize, future: usize) -> f64 {
 
 /// Races `policies` (one per car) head to head in `races` sampled races of `laps` laps from
 /// seeds `first_seed`, `first_seed + 1`, ..., car 0 on pole in even races and car 1 in odd
-/// ones, with a time cap of 30 s per lap, as the validation's. The races keep `race`'s
-/// observations and actions but none of training's restarts nor its LIDAR noise: the grid is
-/// not shuffled, nor the top speed governed, the sensor is exact, and only a car that collides
-/// restarts, as the `racing race` command deploys.
+/// ones, with a time cap of 30 s per lap, as the validation's. `race` is the deployed race (as
+/// the `racing race` command builds it, with the run's observations and actions and none of
+/// training's extensions: no shuffled grid, top-speed governor, restarts ahead or rewinds, an
+/// exact sensor); the series sets only the pole and the time limit.
 ///
 /// # Errors
 /// A [`CliError`] if the environment refuses `race` or a policy does not fit it.
@@ -236,12 +233,6 @@ pub fn race_series(
                 RacingConfig {
                     time_limit_s: max_time + 10.0,
                     pole,
-                    shuffle_grid: false,
-                    top_speed_range: None,
-                    restart_together: false,
-                    respawn_ahead: None,
-                    rewind_s: None,
-                    lidar_noise_std: 0.0,
                     ..race.clone()
                 },
                 track.clone(),

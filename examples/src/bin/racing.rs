@@ -1131,13 +1131,14 @@ fn train(args: &Args) -> Result<(), CliError> {
     let interrupted = interrupt.requested();
     let pairing_started = std::time::Instant::now();
     let pair_selection = if !interrupted && select_every > 0 && pair_races > 0 {
-        let choice = select_pair(&out, &track, &race, pair_races, threads).map_err(|e| {
-            CliError(format!(
-                "choosing the pair: {e} (training is saved: `racing choose-pair --policies {}` \
+        let choice =
+            select_pair(&out, &source, &track, &run, pair_races, threads).map_err(|e| {
+                CliError(format!(
+                    "choosing the pair: {e} (training is saved: `racing choose-pair --policies {}` \
                  tries again)",
-                out.display()
-            ))
-        })?;
+                    out.display()
+                ))
+            })?;
         write_json(&out.join("pair_selection.json"), &choice)?;
         Some(choice)
     } else {
@@ -1358,9 +1359,14 @@ fn choose_pair_again(args: &Args) -> Result<(), CliError> {
             "`--pair-races` takes 1 to {MAX_PAIR_RACES} races per pair"
         )));
     }
-    let mut race = race_config(&source);
-    observe_as_run(&mut race, &run);
-    let choice = select_pair(&dir, &track, &race, races, args.parsed("--threads", 0)?)?;
+    let choice = select_pair(
+        &dir,
+        &source,
+        &track,
+        &run,
+        races,
+        args.parsed("--threads", 0)?,
+    )?;
     write_json(&dir.join("pair_selection.json"), &choice)?;
     // `train.json` describes the policies kept: the new pair.
     let summary_file = dir.join("train.json");
@@ -1378,16 +1384,21 @@ fn choose_pair_again(args: &Args) -> Result<(), CliError> {
 /// Chooses the pair of policies that races together ([`choose_pair`]) from each car's
 /// candidates, its clean validated policies in `out`'s [`CANDIDATES_DIR`] (a car without one
 /// brings its best policy alone), in `races` screening races per pair, and keeps it as both
-/// cars' `best_policy_car{i}.json` (with the candidate's validation score beside it). Pairs race
-/// on `threads` threads (0: one per core). Returns what was raced, for `train.json` and
-/// `pair_selection.json`.
+/// cars' `best_policy_car{i}.json` (with the candidate's validation score beside it). The pairs
+/// race as `race` deploys the run whose identity is `run` (its `run.json`): its observations
+/// and actions on `track`, none of training's extensions, so that `train` and `choose-pair`
+/// choose alike. Pairs race on `threads` threads (0: one per core). Returns what was raced,
+/// for `train.json` and `pair_selection.json`.
 fn select_pair(
     out: &Path,
+    source: &TrackSource,
     track: &Arc<Track>,
-    race: &RacingConfig,
+    run: &serde_json::Value,
     races: usize,
     threads: usize,
 ) -> Result<serde_json::Value, CliError> {
+    let mut race = race_config(source);
+    observe_as_run(&mut race, run);
     let dir = out.join(CANDIDATES_DIR);
     let (mut scores, mut policies) = (Vec::new(), Vec::new());
     for car in 0..CARS {
@@ -1406,7 +1417,7 @@ fn select_pair(
             scores[1].len()
         );
     }
-    let choice = choose_pair(track, race, [&policies[0], &policies[1]], races, threads)?;
+    let choice = choose_pair(track, &race, [&policies[0], &policies[1]], races, threads)?;
     for (car, &index) in choice.chosen.iter().enumerate() {
         let path = best_policy_path(out, car);
         policies[car][index]
