@@ -65,15 +65,17 @@ fn resume_in(run: &Path, envs: &str) -> serde_json::Value {
 /// `choose-pair` in a copy of `run` whose candidates are made up: two clean ones per car (its
 /// best policy, and the other car's final one, which fits as both cars observe and act alike).
 /// The four pairs go straight to the final series; the pair that ranks first there is kept as
-/// both cars' files, byte for byte, with its scores, and `train.json` follows.
+/// both cars' files, byte for byte, with its scores, and `train.json` follows (with the new choice's time).
 fn choose_among_made_up_candidates(run: &Path) {
     let copy = run.with_file_name("run_made_up_candidates");
     let _ = std::fs::remove_dir_all(&copy);
     let candidates = copy.join("candidates");
     std::fs::create_dir_all(&candidates).unwrap();
-    for file in ["run.json", "train.json"] {
-        std::fs::copy(run.join(file), copy.join(file)).unwrap();
-    }
+    std::fs::copy(run.join("run.json"), copy.join("run.json")).unwrap();
+    // A time no choice takes, so that the one `choose-pair` writes shows.
+    let mut summary = json_file(&run.join("train.json"));
+    summary["pair_selection_s"] = serde_json::json!(-1.0);
+    std::fs::write(copy.join("train.json"), summary.to_string()).unwrap();
     for car in 0..2 {
         let sources = [
             (1024, run.join(format!("best_policy_car{car}.json")), 11.0),
@@ -135,6 +137,8 @@ fn choose_among_made_up_candidates(run: &Path) {
     let summary = json_file(&copy.join("train.json"));
     assert_eq!(summary["best_policies"], choice["chosen"]);
     assert_eq!(summary["pair_selection"], choice);
+    let pairing_s = summary["pair_selection_s"].as_f64().unwrap();
+    assert!(pairing_s >= 0.0, "the new choice's time, got {pairing_s}");
 }
 
 /// `race` with the policies of `run`, `laps` laps and its output written into `run`, plus
@@ -340,7 +344,11 @@ fn record_train_race_and_solo_end_to_end() {
     assert_eq!(train["lidar_beams"], 27);
     assert_eq!(train["start_practice"], 0);
     assert_eq!(train["opponent_observation"], false);
-    assert_eq!(json_file(&run.join("train.json")), train);
+    // `choose-pair` above chose again, the same pair in a time of its own.
+    let mut written = json_file(&run.join("train.json"));
+    assert!(written["pair_selection_s"].as_f64().is_some(), "{written}");
+    written["pair_selection_s"] = train["pair_selection_s"].clone();
+    assert_eq!(written, train);
     for car in 0..2 {
         let policy = Policy::load(run.join(format!("policy_car{car}.json"))).unwrap();
         assert_eq!(policy.obs_dim(), 30);

@@ -129,7 +129,8 @@
 //!
 //! `choose-pair` chooses a run's pair again from its candidates, as `train` does at the end, with
 //! `--pair-races` screening races per pair (the run's own number by default), and writes
-//! `pair_selection.json`.
+//! `pair_selection.json`; `train.json` takes the new pair and the new choice's time
+//! (`pair_selection_s`).
 //!
 //! `export` writes one car's policy file (`policy_car0.json`, `best_policy_car1.json`, ...) as an
 //! ONNX model beside it (or into `--out`): raw observations in, logits and greedy actions out
@@ -1359,16 +1360,13 @@ fn choose_pair_again(args: &Args) -> Result<(), CliError> {
             "`--pair-races` takes 1 to {MAX_PAIR_RACES} races per pair"
         )));
     }
-    let choice = select_pair(
-        &dir,
-        &source,
-        &track,
-        &run,
-        races,
-        args.parsed("--threads", 0)?,
-    )?;
+    let threads = args.parsed("--threads", 0)?;
+    let started = std::time::Instant::now();
+    let choice = select_pair(&dir, &source, &track, &run, races, threads)?;
+    let pairing_s = started.elapsed().as_secs_f64();
     write_json(&dir.join("pair_selection.json"), &choice)?;
-    // `train.json` describes the policies kept: the new pair.
+    // `train.json` describes the policies kept: the new pair, and how long its choice took
+    // (`wall_clock_s` stays training's own, with its first choice).
     let summary_file = dir.join("train.json");
     if let Some(mut summary) = std::fs::read_to_string(&summary_file)
         .ok()
@@ -1376,6 +1374,7 @@ fn choose_pair_again(args: &Args) -> Result<(), CliError> {
     {
         summary["best_policies"] = choice["chosen"].clone();
         summary["pair_selection"] = choice.clone();
+        summary["pair_selection_s"] = json!(pairing_s);
         write_json(&summary_file, &summary)?;
     }
     print_json(&choice)
