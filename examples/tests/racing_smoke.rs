@@ -310,12 +310,13 @@ fn record_train_race_and_solo_end_to_end() {
     assert_eq!(std::fs::read(&model).unwrap()[..2], [0x08, 7]);
     assert_eq!(train["updates_per_car"], 2);
     assert!(train["agent_steps_per_s"].as_f64().unwrap() > 0.0);
+    // Training shuffles the grid by default, and the run says so.
+    assert_eq!(train["shuffle_grid"], true);
+    let identity = json_file(&run.join("run.json"));
+    assert_eq!(identity["shuffle_grid"], true);
     // The measured extensions are off by default and stay out of the run's identity.
     assert_eq!(train["overtake_reward"], 0.0);
-    assert_eq!(train["shuffle_grid"], false);
-    let identity = json_file(&run.join("run.json"));
     assert!(identity.get("overtake_reward").is_none(), "{identity}");
-    assert!(identity.get("shuffle_grid").is_none(), "{identity}");
     assert!(train["top_speed_range"].is_null(), "{train}");
     assert!(identity.get("top_speed_range").is_none(), "{identity}");
     assert_eq!(train["restart_together"], false);
@@ -622,6 +623,7 @@ fn train_records_its_own_demonstrations() {
         "--envs",
         "1",
         "--shuffle-grid",
+        "false",
         "--overtake-reward",
         "0.5",
         "--top-speed-range",
@@ -639,10 +641,10 @@ fn train_records_its_own_demonstrations() {
         s(&dir),
     ]));
     assert_eq!(train["updates_per_car"], 1);
-    assert_eq!(train["shuffle_grid"], true);
+    assert_eq!(train["shuffle_grid"], false);
     assert_eq!(train["overtake_reward"], 0.5);
     let identity = json_file(&dir.join("run.json"));
-    assert_eq!(identity["shuffle_grid"], true);
+    assert!(identity.get("shuffle_grid").is_none(), "{identity}");
     assert_eq!(identity["overtake_reward"], 0.5);
     assert_eq!(train["top_speed_range"], serde_json::json!([3.5, 6.0]));
     assert_eq!(identity["top_speed_range"], serde_json::json!([3.5, 6.0]));
@@ -999,6 +1001,14 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--feedback-observation", "yes", "--out", s(&out)],
         "`--feedback-observation` takes `true` or `false`, got `yes`",
+    );
+    fails_cleanly(
+        &["train", "--shuffle-grid", "--out", s(&out)],
+        "`--shuffle-grid` needs a value",
+    );
+    fails_cleanly(
+        &["train", "--shuffle-grid", "yes", "--out", s(&out)],
+        "`--shuffle-grid` takes `true` or `false`, got `yes`",
     );
     fails_cleanly(
         &["train", "--start-practice", "9", "--out", s(&out)],

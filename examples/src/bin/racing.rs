@@ -8,7 +8,7 @@
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                     [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
 //!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
-//!                     [--select-every N] [--pair-races N] [--overtake-reward R] [--shuffle-grid]
+//!                     [--select-every N] [--pair-races N] [--overtake-reward R] [--shuffle-grid true|false]
 //!                     [--top-speed-range LOW,HIGH] [--restart-together] [--respawn-ahead LOW,HIGH]
 //!                     [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
 //!                     [--opponent-observation] [--feedback-observation true|false]
@@ -37,7 +37,7 @@
 //! `train` trains both cars, one policy each, in `M` copies of the two-car race stepped together,
 //! with the original's trainer settings (`PpoConfig::racing()`: PPO batch 64, buffer 1024, 3
 //! epochs, 3 × 128 policy; BC 0.5, GAIL 0.01, curiosity 0.02; PARAMETERS.md) unless `--config`
-//! gives an ML-Agents-style TOML or JSON trainer config. Five defaults deviate from the original,
+//! gives an ML-Agents-style TOML or JSON trainer config. Six defaults deviate from the original,
 //! each measured in examples/README.md and one flag away from it: the collision reward is −20
 //! (`--collision-penalty 1` for the paper's −1, see `DEFAULT_COLLISION_PENALTY`), the policies
 //! observe their true speed (`--speed-observation encoder` for the rear encoders', see
@@ -49,11 +49,12 @@
 //! for the paper's, or any 2 to 16 increasing throttles in [0, 1]; see
 //! `DEFAULT_THROTTLE_LEVELS`; `race` reads a run's levels back), behavioural cloning fades out
 //! linearly over the run (`--bc-steps 0` for the original's constant strength; a `--config`
-//! file's own `behavioral_cloning.steps` is kept). Twelve extensions were measured and are off
-//! by default (examples/README.md's "What was tried and not kept" and examples/EXPERIMENTS.md
-//! have what each did):
-//! - `--shuffle-grid` draws the grid order at random at every standing start, so that each car
-//!   trains from pole and from behind (`RacingConfig::shuffle_grid`);
+//! file's own `behavioral_cloning.steps` is kept), and training draws the grid order at random
+//! at every standing start, so that each car trains from pole and from behind
+//! (`--shuffle-grid false` for the original's fixed order, car 0 on pole; see
+//! `DEFAULT_SHUFFLE_GRID`; validation, the choice of the pair and `race` keep their own grids).
+//! Twelve extensions were measured and are off by default (examples/README.md's "What was tried
+//! and not kept" and examples/EXPERIMENTS.md have what each did):
 //! - `--overtake-reward R` pays R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`);
 //! - `--top-speed-range LOW,HIGH` gives each car a top-speed governor (m/s) drawn at every restart
 //!   of training (`RacingConfig::top_speed_range`; validation and `race` run without it);
@@ -175,7 +176,7 @@ const USAGE: &str = "usage:
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
                       [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
-                      [--pair-races N] [--overtake-reward R] [--shuffle-grid] [--top-speed-range LOW,HIGH] [--restart-together]
+                      [--pair-races N] [--overtake-reward R] [--shuffle-grid true|false] [--top-speed-range LOW,HIGH] [--restart-together]
                       [--respawn-ahead LOW,HIGH] [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
                       [--opponent-observation] [--feedback-observation true|false] [--steer-levels N]
                       [--throttle-levels U,U,...] [--lidar-noise SIGMA] [--resume]
@@ -239,6 +240,18 @@ const DEFAULT_SPEED_OBSERVATION: SpeedObservation = SpeedObservation::True;
 /// lap on average (0.042), and two cars of twelve hit a wall alone (none); with 0.02 also one, at
 /// 0.062 (seed 2's pair collides from the start), and one car hit a wall alone.
 const DEFAULT_LIDAR_NOISE: f64 = 0.0;
+
+/// Whether `train` draws the grid order at random at every standing start
+/// (`RacingConfig::shuffle_grid`) unless `--shuffle-grid false` says otherwise: it does. With
+/// the original's fixed order car 0 starts every standing start on pole, and is behind the other
+/// car only after its own restarts, so it hardly learns to start from behind, and the pair
+/// chosen by races passes from one grid order only (173 of 190 passes of the seven levels'
+/// runs were car 1's from behind). Measured over seeds 0–11 against the fixed order, each run's
+/// pair chosen by races and raced 100 times from each pole in two series of race seeds
+/// (examples/README.md): 33 of the 48 series meet the head-to-head target (29), the cars pass
+/// 3.5 times as often (735 overtakes, 255), a series' verdict agrees with the other series' on
+/// 23 of 24 seed-and-pole cells (19), at 0.030 collisions per lap (0.026).
+const DEFAULT_SHUFFLE_GRID: bool = true;
 
 /// The overtake reward `train` uses unless `--overtake-reward` says otherwise: none, as in the
 /// paper. Measured with 1 per pass (about 0.7 s of the speed term at Porto's pace, a tenth of the
@@ -780,7 +793,14 @@ fn train(args: &Args) -> Result<(), CliError> {
     race.rewards.overtake = overtake;
     race.shuffle_grid = match &saved {
         Some(run) => run["shuffle_grid"].as_bool().unwrap_or(false),
-        None => args.has("--shuffle-grid"),
+        None => match args.value("--shuffle-grid")? {
+            None => DEFAULT_SHUFFLE_GRID,
+            Some(value) => value.parse().map_err(|_| {
+                CliError(format!(
+                    "`--shuffle-grid` takes `true` or `false`, got `{value}`"
+                ))
+            })?,
+        },
     };
     race.restart_together = match &saved {
         Some(run) => run["restart_together"].as_bool().unwrap_or(false),
