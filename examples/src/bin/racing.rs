@@ -131,7 +131,8 @@
 //! `choose-pair` chooses a run's pair again from its candidates, as `train` does at the end, with
 //! `--pair-races` screening races per pair (the run's own number by default), and writes
 //! `pair_selection.json`; `train.json` takes the new pair and the new choice's time
-//! (`pair_selection_s`).
+//! (`pair_selection_s`), while `wall_clock_s` stays the training run's, its first choice
+//! included.
 //!
 //! `export` writes one car's policy file (`policy_car0.json`, `best_policy_car1.json`, ...) as an
 //! ONNX model beside it (or into `--out`): raw observations in, logits and greedy actions out
@@ -244,12 +245,13 @@ const DEFAULT_LIDAR_NOISE: f64 = 0.0;
 /// Whether `train` draws the grid order at random at every standing start
 /// (`RacingConfig::shuffle_grid`) unless `--shuffle-grid false` says otherwise: it does. With
 /// the original's fixed order car 0 starts every standing start on pole, and is behind the other
-/// car only after its own restarts, so it hardly learns to start from behind, and the pair
-/// chosen by races passes from one grid order only (173 of 190 passes of the seven levels'
-/// runs were car 1's from behind). Measured over seeds 0–11 against the fixed order, each run's
+/// car only after its own restarts: each car trains its starts from one slot, while the races
+/// are decided at the start and the evaluation races from both poles. With it the pairs chosen
+/// by races passed rarely from one grid order at least (at most four times in 100 races on 11
+/// of 12 seeds). Measured over seeds 0–11 against the fixed order, each run's
 /// pair chosen by races and raced 100 times from each pole in two series of race seeds
 /// (examples/README.md): 33 of the 48 series meet the head-to-head target (29), the cars pass
-/// 3.5 times as often (735 overtakes, 255), a series' verdict agrees with the other series' on
+/// 2.9 times as often (735 overtakes, 255), a series' verdict agrees with the other series' on
 /// 23 of 24 seed-and-pole cells (19), at 0.030 collisions per lap (0.026).
 const DEFAULT_SHUFFLE_GRID: bool = true;
 
