@@ -120,6 +120,16 @@ impl Args {
                 .map_err(|_| CliError(format!("`{flag}` expects a number, got `{v}`"))),
         }
     }
+
+    /// The value of `flag`, `true` or `false`, or `default` if the flag is not given.
+    pub fn switch(&self, flag: &str, default: bool) -> Result<bool, CliError> {
+        match self.value(flag)? {
+            None => Ok(default),
+            Some(v) => v
+                .parse()
+                .map_err(|_| CliError(format!("`{flag}` takes `true` or `false`, got `{v}`"))),
+        }
+    }
 }
 
 /// A comma-separated list of numbers such as `0,0.5,1` (spaces around the items allowed), the
@@ -698,6 +708,24 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
         let missing = check_run(&dir, &asked).unwrap_err().0;
         assert!(missing.contains("holds no training run"), "{missing}");
+    }
+
+    #[test]
+    fn a_switch_takes_true_or_false_and_needs_a_value() {
+        let given = ["--on", "true", "--off", "false", "--bare", "--odd", "yes"];
+        let args = Args::parse(given.map(String::from)).unwrap();
+        assert!(args.switch("--on", false).unwrap());
+        assert!(!args.switch("--off", true).unwrap());
+        assert!(args.switch("--absent", true).unwrap());
+        assert!(!args.switch("--absent", false).unwrap());
+        assert_eq!(
+            args.switch("--bare", true).unwrap_err().0,
+            "`--bare` needs a value"
+        );
+        assert_eq!(
+            args.switch("--odd", true).unwrap_err().0,
+            "`--odd` takes `true` or `false`, got `yes`"
+        );
     }
 
     #[test]

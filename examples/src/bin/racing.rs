@@ -337,14 +337,8 @@ fn observe_as_asked(args: &Args, race: &mut RacingConfig) -> Result<(), CliError
             ))
         })?,
     };
-    race.feedback_observation = match args.value("--feedback-observation")? {
-        None => DEFAULT_FEEDBACK_OBSERVATION,
-        Some(value) => value.parse().map_err(|_| {
-            CliError(format!(
-                "`--feedback-observation` takes `true` or `false`, got `{value}`"
-            ))
-        })?,
-    };
+    race.feedback_observation =
+        args.switch("--feedback-observation", DEFAULT_FEEDBACK_OBSERVATION)?;
     race.steer_levels = args.parsed("--steer-levels", race.steer_levels)?;
     race.throttle_levels = match args.value("--throttle-levels")? {
         None => DEFAULT_THROTTLE_LEVELS.to_vec(),
@@ -795,14 +789,7 @@ fn train(args: &Args) -> Result<(), CliError> {
     race.rewards.overtake = overtake;
     race.shuffle_grid = match &saved {
         Some(run) => run["shuffle_grid"].as_bool().unwrap_or(false),
-        None => match args.value("--shuffle-grid")? {
-            None => DEFAULT_SHUFFLE_GRID,
-            Some(value) => value.parse().map_err(|_| {
-                CliError(format!(
-                    "`--shuffle-grid` takes `true` or `false`, got `{value}`"
-                ))
-            })?,
-        },
+        None => args.switch("--shuffle-grid", DEFAULT_SHUFFLE_GRID)?,
     };
     race.restart_together = match &saved {
         Some(run) => run["restart_together"].as_bool().unwrap_or(false),
