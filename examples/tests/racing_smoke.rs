@@ -383,7 +383,7 @@ fn record_train_race_and_solo_end_to_end() {
     fails_cleanly(&["train", "--resume", "--out", s(&run)], "cannot resume");
     fails_cleanly(
         &["train", "--resume", "--steps", "5", "--out", s(&run)],
-        "drop `--steps`",
+        "drop any of `--steps`",
     );
     fails_cleanly(
         &["train", "--resume", "--select-every", "5", "--out", s(&run)],
@@ -689,7 +689,7 @@ fn train_records_its_own_demonstrations() {
             "--out",
             s(&dir),
         ],
-        "and `--demo-friction`",
+        ", `--demo-friction`",
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -728,9 +728,13 @@ fn train_with_traffic_and_more_beams_then_race() {
         "0.02",
         "--rewind",
         "1.5",
+        "--contact-penalty",
+        "5",
         "--out",
         s(&dir),
     ]));
+    assert_eq!(train["contact_penalty"], 5.0);
+    assert_eq!(json_file(&dir.join("run.json"))["contact_penalty"], 5.0);
     assert_eq!(train["traffic_friction"], serde_json::json!([0.2, 0.3]));
     assert_eq!(train["rewind_s"], 1.5);
     assert_eq!(json_file(&dir.join("run.json"))["rewind_s"], 1.5);
@@ -800,6 +804,7 @@ fn train_with_traffic_and_more_beams_then_race() {
         "lidar_noise_std",
         "respawn_ahead",
         "rewind_s",
+        "contact_penalty",
     ] {
         assert_eq!(resumed[key], train[key], "{key}");
     }
@@ -866,6 +871,10 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
     fails_cleanly(
         &["train", "--overtake-reward", "-1", "--out", s(&out)],
         "`--overtake-reward` must be a non-negative number",
+    );
+    fails_cleanly(
+        &["train", "--contact-penalty", "nan", "--out", s(&out)],
+        "`--contact-penalty` must be a non-negative number",
     );
     fails_cleanly(
         &["record-demos", "--demo-friction", "0", "--out", s(&out)],

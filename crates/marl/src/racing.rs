@@ -121,6 +121,10 @@ pub struct RacingRewards {
     pub best_lap: f64,
     /// On a collision with a wall or another car (paper: −1).
     pub collision: f64,
+    /// Extension: added to [`collision`](Self::collision) on a contact with another car, paid to
+    /// both cars of the contact (the paper has none: 0). Negative makes contacts cost more than
+    /// walls, so that a car learns to keep clear of the other one without fearing the walls more.
+    pub contact: f64,
     /// Per m/s of speed on every step without a collision (paper: 0.01·v).
     pub speed: f64,
     /// Extension: per overtake, paid to the car that moved ahead (the paper has none: 0). Counted
@@ -137,6 +141,7 @@ impl Default for RacingRewards {
             lap: 0.1,
             best_lap: 0.7,
             collision: -1.0,
+            contact: 0.0,
             speed: 0.01,
             overtake: 0.0,
         }
@@ -452,6 +457,7 @@ impl RacingConfig {
             ("rewards.lap", r.lap),
             ("rewards.best_lap", r.best_lap),
             ("rewards.collision", r.collision),
+            ("rewards.contact", r.contact),
             ("rewards.speed", r.speed),
             ("rewards.overtake", r.overtake),
         ] {
@@ -727,10 +733,11 @@ impl RayCast2d for LidarView<'_> {
 ///
 /// ```text
 /// r_t = 0.01·(gates passed) + 0.1·(laps completed) + 0.7·(new best laps) − 1·[collision]
-///       + 0.01·v_t·[no collision] + overtake·(overtakes made)
+///       + contact·[contact with a car] + 0.01·v_t·[no collision] + overtake·(overtakes made)
 /// ```
 ///
-/// (`overtake` is an extension and 0 by default: the paper pays nothing for passing.)
+/// (`contact` and `overtake` are extensions and 0 by default: the paper penalises a contact as
+/// a wall and pays nothing for passing.)
 ///
 /// All terms that occur in the same step **add**: a step that passes gate A, completes a lap and
 /// sets a best lap earns 0.01 + 0.1 + 0.7 + 0.01·v. The speed term is the "otherwise" of the paper:
@@ -1528,6 +1535,9 @@ impl RacingEnv {
                 + rewards.overtake * f64::from(car.step.overtakes);
             if collided {
                 reward += rewards.collision;
+                if car.collided_car {
+                    reward += rewards.contact;
+                }
             } else {
                 reward += rewards.speed * speed;
             }

@@ -8,7 +8,7 @@
 //! racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
 //!                     [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
 //!                     [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N]
-//!                     [--select-every N] [--pair-races N] [--overtake-reward R] [--shuffle-grid true|false]
+//!                     [--select-every N] [--pair-races N] [--overtake-reward R] [--contact-penalty P] [--shuffle-grid true|false]
 //!                     [--top-speed-range LOW,HIGH] [--restart-together] [--respawn-ahead LOW,HIGH]
 //!                     [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
 //!                     [--opponent-observation] [--feedback-observation true|false]
@@ -56,6 +56,9 @@
 //! Twelve extensions were measured and are off by default (examples/README.md's "What was tried
 //! and not kept" and examples/EXPERIMENTS.md have what each did):
 //! - `--overtake-reward R` pays R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`);
+//! - `--contact-penalty P` costs both cars of a contact P more than the collision penalty, so
+//!   that a contact costs more than a wall (`RacingRewards::contact`; see
+//!   `DEFAULT_CONTACT_PENALTY`);
 //! - `--top-speed-range LOW,HIGH` gives each car a top-speed governor (m/s) drawn at every restart
 //!   of training (`RacingConfig::top_speed_range`; validation and `race` run without it);
 //! - `--restart-together` sends both cars back to the grid whenever one collides
@@ -177,7 +180,7 @@ const USAGE: &str = "usage:
   racing train        [--track DIR|porto] [--steps N] [--seed S] [--out DIR] [--config FILE]
                       [--demos DIR | --demo-friction F|F0,F1] [--envs M] [--threads T]
                       [--collision-penalty P] [--speed-observation true|encoder] [--bc-steps N] [--select-every N]
-                      [--pair-races N] [--overtake-reward R] [--shuffle-grid true|false] [--top-speed-range LOW,HIGH] [--restart-together]
+                      [--pair-races N] [--overtake-reward R] [--contact-penalty P] [--shuffle-grid true|false] [--top-speed-range LOW,HIGH] [--restart-together]
                       [--respawn-ahead LOW,HIGH] [--rewind S] [--traffic F|LOW,HIGH] [--start-practice K] [--lidar-beams N]
                       [--opponent-observation] [--feedback-observation true|false] [--steer-levels N]
                       [--throttle-levels U,U,...] [--lidar-noise SIGMA] [--resume]
@@ -261,6 +264,11 @@ const DEFAULT_SHUFFLE_GRID: bool = true;
 /// in traffic, and on seed 3 a greedy pass ended in a contact at gate G after every restart
 /// (examples/EXPERIMENTS.md; with the current defaults examples/README.md).
 const DEFAULT_OVERTAKE_REWARD: f64 = 0.0;
+
+/// The contact penalty `train` adds to the collision penalty on a contact between the cars
+/// unless `--contact-penalty` says otherwise: none, as in the paper, where a contact costs what a
+/// wall does (`RacingRewards::contact`).
+const DEFAULT_CONTACT_PENALTY: f64 = 0.0;
 
 fn main() {
     av_examples::run_cli("racing", USAGE, |command, args| match command {
@@ -673,7 +681,7 @@ fn range_option(args: &Args, flag: &str, unit: &str) -> Result<Option<[f64; 2]>,
 
 /// The `train` flags that `--resume` refuses: the run's own settings, read back from its
 /// `run.json` and checkpoints.
-const RESUME_REFUSES: [&str; 23] = [
+const RESUME_REFUSES: [&str; 24] = [
     "--steps",
     "--config",
     "--demos",
@@ -683,6 +691,7 @@ const RESUME_REFUSES: [&str; 23] = [
     "--select-every",
     "--pair-races",
     "--overtake-reward",
+    "--contact-penalty",
     "--shuffle-grid",
     "--top-speed-range",
     "--restart-together",
@@ -722,16 +731,12 @@ fn train(args: &Args) -> Result<(), CliError> {
         ));
     }
     if resume && RESUME_REFUSES.iter().any(|f| args.has(f)) {
-        return Err(CliError(
+        let flags: Vec<String> = RESUME_REFUSES.iter().map(|f| format!("`{f}`")).collect();
+        return Err(CliError(format!(
             "`--resume` continues the saved run with its own settings and demonstrations: drop \
-             `--steps`, `--config`, `--demos`, `--collision-penalty`, `--speed-observation`, \
-             `--bc-steps`, `--select-every`, `--pair-races`, `--overtake-reward`, `--shuffle-grid`, \
-             `--top-speed-range`, \
-             `--restart-together`, `--respawn-ahead`, `--rewind`, `--traffic`, `--lidar-beams`, \
-             `--start-practice`, `--opponent-observation`, `--feedback-observation`, \
-             `--steer-levels`, `--throttle-levels`, `--lidar-noise` and `--demo-friction`"
-                .into(),
-        ));
+             any of {}",
+            flags.join(", ")
+        )));
     }
     let (source, track) = track(args)?;
     let seed: u64 = args.parsed("--seed", 0)?;
@@ -787,6 +792,13 @@ fn train(args: &Args) -> Result<(), CliError> {
         ("--overtake-reward", DEFAULT_OVERTAKE_REWARD),
     )?;
     race.rewards.overtake = overtake;
+    let contact = reward_setting(
+        args,
+        saved.as_ref(),
+        ("contact_penalty", 0.0),
+        ("--contact-penalty", DEFAULT_CONTACT_PENALTY),
+    )?;
+    race.rewards.contact = -contact;
     race.shuffle_grid = match &saved {
         Some(run) => run["shuffle_grid"].as_bool().unwrap_or(false),
         None => args.switch("--shuffle-grid", DEFAULT_SHUFFLE_GRID)?,
@@ -872,6 +884,9 @@ fn train(args: &Args) -> Result<(), CliError> {
     }
     if overtake != 0.0 {
         run["overtake_reward"] = json!(overtake);
+    }
+    if contact != 0.0 {
+        run["contact_penalty"] = json!(contact);
     }
     if race.shuffle_grid {
         run["shuffle_grid"] = json!(true);
@@ -1196,6 +1211,7 @@ fn train(args: &Args) -> Result<(), CliError> {
         "env_copies": copies,
         "collision_penalty": penalty,
         "overtake_reward": overtake,
+        "contact_penalty": contact,
         "shuffle_grid": race.shuffle_grid,
         "top_speed_range": race.top_speed_range,
         "restart_together": race.restart_together,

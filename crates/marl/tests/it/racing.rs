@@ -1074,6 +1074,67 @@ fn the_overtake_reward_pays_the_passing_car_once_per_pass() {
     assert_eq!(c.total_reward, plain_c.total_reward);
 }
 
+/// The rewards of the step in which car 0, driving at 2 m/s, runs into car 1 standing across
+/// the corridor ahead of it, and of the step in which car 0 hits a wall.
+fn contact_and_wall_rewards(rewards: RacingRewards) -> ([f32; 2], f32) {
+    let (mut env, mut b) = scene(RacingConfig {
+        rewards,
+        ..RacingConfig::default()
+    });
+    env.place_car(1, Pose2::new(19.6, 1.0, 0.0), 0.0, counter_at(&env, 4.6));
+    env.place_car(0, Pose2::new(18.0, 1.0, 0.0), 2.0, counter_at(&env, 3.0));
+    let mut contact = None;
+    for _ in 0..200 {
+        env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
+            .unwrap();
+        if b.terminated[0] {
+            assert!(b.terminated[1], "both cars of a contact terminate");
+            let stats = b.infos[0].episode.as_ref().unwrap();
+            assert_eq!(stats.metric("collision_opponent"), Some(1.0));
+            contact = Some([b.rewards[0], b.rewards[1]]);
+            break;
+        }
+    }
+    let (mut env, mut b) = scene(RacingConfig {
+        rewards,
+        ..RacingConfig::default()
+    });
+    drive_car_0_into_the_lower_wall(&mut env, &mut b);
+    assert!(b.terminated[0] && !b.terminated[1]);
+    (contact.expect("car 0 reaches car 1"), b.rewards[0])
+}
+
+#[test]
+fn the_contact_penalty_adds_to_the_collision_for_both_cars_of_a_contact_only() {
+    let (plain_contact, plain_wall) = contact_and_wall_rewards(RacingRewards::default());
+    let (contact, wall) = contact_and_wall_rewards(RacingRewards {
+        contact: -3.0,
+        ..RacingRewards::default()
+    });
+    for car in 0..2 {
+        assert!(
+            (contact[car] - plain_contact[car] + 3.0).abs() < 1e-5,
+            "car {car}: {contact:?} vs {plain_contact:?}"
+        );
+        // The collision term (-1) and no speed term on the step of the contact.
+        assert!(plain_contact[car] <= -1.0 + 0.011, "{plain_contact:?}");
+    }
+    assert_eq!(wall, plain_wall, "a wall costs the collision penalty only");
+    let e = RacingEnv::with_track(
+        RacingConfig {
+            rewards: RacingRewards {
+                contact: f64::NAN,
+                ..RacingRewards::default()
+            },
+            ..RacingConfig::default()
+        },
+        rectangle_track(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("rewards.contact"), "{e}");
+}
+
 #[test]
 fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
     let track = rectangle_track();
