@@ -317,6 +317,8 @@ fn record_train_race_and_solo_end_to_end() {
     // The measured extensions are off by default and stay out of the run's identity.
     assert_eq!(train["overtake_reward"], 0.0);
     assert!(identity.get("overtake_reward").is_none(), "{identity}");
+    assert_eq!(train["contact_penalty"], 0.0);
+    assert!(identity.get("contact_penalty").is_none(), "{identity}");
     assert!(train["top_speed_range"].is_null(), "{train}");
     assert!(identity.get("top_speed_range").is_none(), "{identity}");
     assert_eq!(train["restart_together"], false);

@@ -124,6 +124,8 @@ pub struct RacingRewards {
     /// Extension: added to [`collision`](Self::collision) on a contact with another car, paid to
     /// both cars of the contact (the paper has none: 0). Negative makes contacts cost more than
     /// walls, so that a car learns to keep clear of the other one without fearing the walls more.
+    /// A decision with a wall and a contact pays `collision` once plus `contact`; a car stopped
+    /// by a wall and then hit by another car in the same decision is in a contact too.
     pub contact: f64,
     /// Per m/s of speed on every step without a collision (paper: 0.01·v).
     pub speed: f64,
@@ -741,8 +743,8 @@ impl RayCast2d for LidarView<'_> {
 ///
 /// All terms that occur in the same step **add**: a step that passes gate A, completes a lap and
 /// sets a best lap earns 0.01 + 0.1 + 0.7 + 0.01·v. The speed term is the "otherwise" of the paper:
-/// it is paid on every step that does not end in a collision; a collision step pays −1 plus any gate
-/// or lap earned in that step. (The original's Unity code set the reward with overwrite semantics,
+/// it is paid on every step that does not end in a collision; a collision step pays −1 (plus
+/// `contact` if it was a contact with a car) plus any gate or lap earned in that step. (The original's Unity code set the reward with overwrite semantics,
 /// so a checkpoint passed on the same step as the speed reward was lost; ours is not.)
 ///
 /// * Gates are the track's 19 checkpoints A..S ([`Checkpoints`](av_scenario::Checkpoints)),

@@ -56,9 +56,6 @@
 //! Twelve extensions were measured and are off by default (examples/README.md's "What was tried
 //! and not kept" and examples/EXPERIMENTS.md have what each did):
 //! - `--overtake-reward R` pays R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`);
-//! - `--contact-penalty P` costs both cars of a contact P more than the collision penalty, so
-//!   that a contact costs more than a wall (`RacingRewards::contact`; see
-//!   `DEFAULT_CONTACT_PENALTY`);
 //! - `--top-speed-range LOW,HIGH` gives each car a top-speed governor (m/s) drawn at every restart
 //!   of training (`RacingConfig::top_speed_range`; validation and `race` run without it);
 //! - `--restart-together` sends both cars back to the grid whenever one collides

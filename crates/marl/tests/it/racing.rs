@@ -1074,33 +1074,50 @@ fn the_overtake_reward_pays_the_passing_car_once_per_pass() {
     assert_eq!(c.total_reward, plain_c.total_reward);
 }
 
-/// The rewards of the step in which car 0, driving at 2 m/s, runs into car 1 standing across
-/// the corridor ahead of it, and of the step in which car 0 hits a wall.
-fn contact_and_wall_rewards(rewards: RacingRewards) -> ([f32; 2], f32) {
-    let (mut env, mut b) = scene(RacingConfig {
+/// The rewards of the step in which car 0, driving at 2 m/s, runs into car 1 standing on the
+/// lower straight ahead of it (car 2 parked on the upper straight), and of the step in which car
+/// 0 hits a wall.
+fn contact_and_wall_rewards(rewards: RacingRewards) -> ([f32; 3], f32) {
+    let config = RacingConfig {
+        cars: 3,
         rewards,
         ..RacingConfig::default()
-    });
+    };
+    let park_car_2 = |env: &mut RacingEnv| {
+        env.place_car(
+            2,
+            Pose2::new(5.0, 11.0, std::f64::consts::PI),
+            0.0,
+            LapCounter::new(),
+        );
+    };
+    let (mut env, mut b) = scene(config.clone());
+    park_car_2(&mut env);
     env.place_car(1, Pose2::new(19.6, 1.0, 0.0), 0.0, counter_at(&env, 4.6));
     env.place_car(0, Pose2::new(18.0, 1.0, 0.0), 2.0, counter_at(&env, 3.0));
     let mut contact = None;
     for _ in 0..200 {
-        env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
+        env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0], [0.0, 0.0]], b.output())
             .unwrap();
         if b.terminated[0] {
-            assert!(b.terminated[1], "both cars of a contact terminate");
+            assert!(b.terminated[1] && !b.terminated[2]);
             let stats = b.infos[0].episode.as_ref().unwrap();
             assert_eq!(stats.metric("collision_opponent"), Some(1.0));
-            contact = Some([b.rewards[0], b.rewards[1]]);
+            contact = Some([b.rewards[0], b.rewards[1], b.rewards[2]]);
             break;
         }
     }
-    let (mut env, mut b) = scene(RacingConfig {
-        rewards,
-        ..RacingConfig::default()
-    });
-    drive_car_0_into_the_lower_wall(&mut env, &mut b);
-    assert!(b.terminated[0] && !b.terminated[1]);
+    let (mut env, mut b) = scene(config);
+    park_car_2(&mut env);
+    env.place_car(
+        0,
+        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
+        2.0,
+        LapCounter::new(),
+    );
+    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0], [0.0, 0.0]], b.output())
+        .unwrap();
+    assert!(b.terminated[0] && !b.terminated[1] && !b.terminated[2]);
     (contact.expect("car 0 reaches car 1"), b.rewards[0])
 }
 
@@ -1119,6 +1136,10 @@ fn the_contact_penalty_adds_to_the_collision_for_both_cars_of_a_contact_only() {
         // The collision term (-1) and no speed term on the step of the contact.
         assert!(plain_contact[car] <= -1.0 + 0.011, "{plain_contact:?}");
     }
+    assert_eq!(
+        contact[2], plain_contact[2],
+        "a car outside the contact pays nothing"
+    );
     assert_eq!(wall, plain_wall, "a wall costs the collision penalty only");
     let e = RacingEnv::with_track(
         RacingConfig {
