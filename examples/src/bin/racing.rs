@@ -53,9 +53,11 @@
 //! at every standing start, so that each car trains from pole and from behind
 //! (`--shuffle-grid false` for the original's fixed order, car 0 on pole; see
 //! `DEFAULT_SHUFFLE_GRID`; validation, the choice of the pair and `race` keep their own grids).
-//! Twelve extensions were measured and are off by default (examples/README.md's "What was tried
+//! Thirteen extensions were measured and are off by default (examples/README.md's "What was tried
 //! and not kept" and examples/EXPERIMENTS.md have what each did):
 //! - `--overtake-reward R` pays R per pass to the passing car (see `DEFAULT_OVERTAKE_REWARD`);
+//! - `--contact-penalty P` costs both cars of a contact between them P more than the collision
+//!   penalty (`RacingRewards::contact`; see `DEFAULT_CONTACT_PENALTY`);
 //! - `--top-speed-range LOW,HIGH` gives each car a top-speed governor (m/s) drawn at every restart
 //!   of training (`RacingConfig::top_speed_range`; validation and `race` run without it);
 //! - `--restart-together` sends both cars back to the grid whenever one collides
@@ -264,7 +266,9 @@ const DEFAULT_OVERTAKE_REWARD: f64 = 0.0;
 
 /// The contact penalty `train` adds to the collision penalty on a contact between the cars
 /// unless `--contact-penalty` says otherwise: none, as in the paper, where a contact costs what a
-/// wall does (`RacingRewards::contact`).
+/// wall does (`RacingRewards::contact`). Measured with 20 (a contact costing 40) on seeds 11, 9,
+/// 6, 5, 1 and 4: 10 of 24 series met the head-to-head target (11 without), at 0.047 collisions
+/// per lap (0.036), and the contacts grew on five of the six seeds (examples/EXPERIMENTS.md).
 const DEFAULT_CONTACT_PENALTY: f64 = 0.0;
 
 fn main() {
