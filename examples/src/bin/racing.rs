@@ -76,7 +76,9 @@
 //!   LOW,HIGH` spreads the frictions evenly over the copies, from LOW in the first to HIGH in the
 //!   last, so that the learners meet cars of several paces;
 //! - `--start-practice K` makes K of the M copies practise standing starts: every car goes back
-//!   to a grid drawn again on every collision and every 15 s (no restarts ahead in those copies);
+//!   to a grid drawn again on every collision and every 15 s (no restarts ahead in those copies;
+//!   with 2 of 8 on the shuffled grid, seeds 0–11: a fifth fewer collisions, but 31 of 48 series
+//!   meet the head-to-head target against 33, the car behind passing less);
 //! - `--lidar-beams N` gives the policies N LIDAR beams over the same 270° instead of the paper's
 //!   27 (10.4° apart: from 1.5 m away a car's 0.27 m width fits between two of them); `race`
 //!   reads the count back from the run;
