@@ -735,11 +735,12 @@ fn train_with_traffic_and_more_beams_then_race() {
         "--out",
         s(&dir),
     ]));
+    let identity = json_file(&dir.join("run.json"));
     assert_eq!(train["contact_penalty"], 5.0);
-    assert_eq!(json_file(&dir.join("run.json"))["contact_penalty"], 5.0);
+    assert_eq!(identity["contact_penalty"], 5.0);
     assert_eq!(train["traffic_friction"], serde_json::json!([0.2, 0.3]));
     assert_eq!(train["rewind_s"], 1.5);
-    assert_eq!(json_file(&dir.join("run.json"))["rewind_s"], 1.5);
+    assert_eq!(identity["rewind_s"], 1.5);
     assert_eq!(train["lidar_noise_std"], 0.02);
     // The demonstrations `train` recorded read the same noisy LIDAR.
     assert_eq!(
@@ -748,7 +749,6 @@ fn train_with_traffic_and_more_beams_then_race() {
     );
     assert_eq!(train["start_practice"], 1);
     assert_eq!(train["lidar_beams"], 9);
-    let identity = json_file(&dir.join("run.json"));
     assert_eq!(identity["traffic_friction"], serde_json::json!([0.2, 0.3]));
     assert_eq!(identity["lidar_beams"], 9);
     assert_eq!(identity["start_practice"], 1);

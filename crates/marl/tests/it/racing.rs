@@ -1074,51 +1074,34 @@ fn the_overtake_reward_pays_the_passing_car_once_per_pass() {
     assert_eq!(c.total_reward, plain_c.total_reward);
 }
 
-/// The rewards of the step in which car 0, driving at 2 m/s, runs into car 1 standing on the
-/// lower straight ahead of it (car 2 parked on the upper straight), and of the step in which car
-/// 0 hits a wall.
+/// The rewards of the step in which car 0 runs into car 1 ([`drive_car_0_into_car_1`]; car 2
+/// parked on the upper straight), and car 0's of the step in which it hits a wall.
 fn contact_and_wall_rewards(rewards: RacingRewards) -> ([f32; 3], f32) {
     let config = RacingConfig {
         cars: 3,
         rewards,
         ..RacingConfig::default()
     };
-    let park_car_2 = |env: &mut RacingEnv| {
+    let three_cars = || {
+        let (mut env, b) = scene(config.clone());
         env.place_car(
             2,
             Pose2::new(5.0, 11.0, std::f64::consts::PI),
             0.0,
             LapCounter::new(),
         );
+        (env, b)
     };
-    let (mut env, mut b) = scene(config.clone());
-    park_car_2(&mut env);
-    env.place_car(1, Pose2::new(19.6, 1.0, 0.0), 0.0, counter_at(&env, 4.6));
-    env.place_car(0, Pose2::new(18.0, 1.0, 0.0), 2.0, counter_at(&env, 3.0));
-    let mut contact = None;
-    for _ in 0..200 {
-        env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0], [0.0, 0.0]], b.output())
-            .unwrap();
-        if b.terminated[0] {
-            assert!(b.terminated[1] && !b.terminated[2]);
-            let stats = b.infos[0].episode.as_ref().unwrap();
-            assert_eq!(stats.metric("collision_opponent"), Some(1.0));
-            contact = Some([b.rewards[0], b.rewards[1], b.rewards[2]]);
-            break;
-        }
-    }
-    let (mut env, mut b) = scene(config);
-    park_car_2(&mut env);
-    env.place_car(
-        0,
-        Pose2::new(10.0, 0.45, -std::f64::consts::FRAC_PI_2),
-        2.0,
-        LapCounter::new(),
-    );
-    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0], [0.0, 0.0]], b.output())
-        .unwrap();
+    let (mut env, mut b) = three_cars();
+    drive_car_0_into_car_1(&mut env, &mut b);
+    assert!(b.terminated[1] && !b.terminated[2]);
+    let stats = b.infos[0].episode.as_ref().unwrap();
+    assert_eq!(stats.metric("collision_opponent"), Some(1.0));
+    let contact = [b.rewards[0], b.rewards[1], b.rewards[2]];
+    let (mut env, mut b) = three_cars();
+    drive_car_0_into_the_lower_wall(&mut env, &mut b);
     assert!(b.terminated[0] && !b.terminated[1] && !b.terminated[2]);
-    (contact.expect("car 0 reaches car 1"), b.rewards[0])
+    (contact, b.rewards[0])
 }
 
 #[test]
@@ -1219,7 +1202,14 @@ fn a_shuffled_grid_draws_both_orders_and_cars_restart_in_their_own_slot() {
     assert!(in_slot(&env, 0, 1));
 }
 
-/// Sends car 0 at 2 m/s into the rectangle's lower wall for one decision (car 1 still).
+/// Controls that drive car 0 at `speed` m/s straight ahead and hold every other car still.
+fn car_0_at(env: &RacingEnv, speed: f64) -> Vec<[f64; 2]> {
+    let mut controls = vec![[0.0, 0.0]; env.cars().len()];
+    controls[0] = [speed / 22.88, 0.0];
+    controls
+}
+
+/// Sends car 0 at 2 m/s into the rectangle's lower wall for one decision (the others still).
 fn drive_car_0_into_the_lower_wall(env: &mut RacingEnv, b: &mut StepBuffers) {
     env.place_car(
         0,
@@ -1227,8 +1217,22 @@ fn drive_car_0_into_the_lower_wall(env: &mut RacingEnv, b: &mut StepBuffers) {
         2.0,
         LapCounter::new(),
     );
-    env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
-        .unwrap();
+    env.step_controls(&car_0_at(env, 2.0), b.output()).unwrap();
+}
+
+/// Drives car 0 at 2 m/s into car 1, standing across the lower straight 1.6 m ahead of it (the
+/// others still), until car 0's episode ends.
+fn drive_car_0_into_car_1(env: &mut RacingEnv, b: &mut StepBuffers) {
+    env.place_car(1, Pose2::new(19.6, 1.0, 0.0), 0.0, counter_at(env, 4.6));
+    env.place_car(0, Pose2::new(18.0, 1.0, 0.0), 2.0, counter_at(env, 3.0));
+    let controls = car_0_at(env, 2.0);
+    for _ in 0..200 {
+        env.step_controls(&controls, b.output()).unwrap();
+        if b.terminated[0] {
+            return;
+        }
+    }
+    panic!("car 0 did not reach car 1 in 200 decisions");
 }
 
 /// Whether car `car` stands exactly in grid slot `slot`.
@@ -1849,16 +1853,7 @@ fn with_rewind_a_young_episode_a_contact_or_restart_together_goes_to_the_grid() 
         assert!(in_slot(&env, 0, 0), "{config:?}");
     }
     let (mut env, mut b) = scene(rewind(0.2));
-    // Car 1 stands across the corridor 1.6 m ahead of car 0, which drives into it.
-    env.place_car(1, Pose2::new(19.6, 1.0, 0.0), 0.0, counter_at(&env, 4.6));
-    env.place_car(0, Pose2::new(18.0, 1.0, 0.0), 2.0, counter_at(&env, 3.0));
-    for _ in 0..200 {
-        env.step_controls(&[[2.0 / 22.88, 0.0], [0.0, 0.0]], b.output())
-            .unwrap();
-        if b.terminated[0] {
-            break;
-        }
-    }
+    drive_car_0_into_car_1(&mut env, &mut b);
     assert!(b.terminated[0] && b.terminated[1]);
     let stats = b.infos[0].episode.as_ref().unwrap();
     assert_eq!(stats.metric("collision_opponent"), Some(1.0));
